@@ -1,0 +1,1 @@
+"""The HTTP service: FastAPI app running the exported ONNX model with onnxruntime (no torch)."""

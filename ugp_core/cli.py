@@ -1,0 +1,43 @@
+"""The `ugp` command: a thin argparse front over the library.
+
+Each subcommand lives in `ugp_core.commands.<name>` and exposes `add_parser(subparsers)`, which
+registers its arguments and sets `func` to a callable taking the parsed namespace and returning an
+exit code. Heavy imports (torch, onnxruntime, open3d) happen inside those callables, so
+`ugp --help` stays fast and works with only the base install.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ugp_core import __version__
+
+# Order is the order shown in `ugp --help`.
+COMMAND_MODULES: tuple[str, ...] = ()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ugp",
+        description="LiDAR point-cloud registration with UGP (KPConv-FPN + BEV + progressive self-attention).",
+    )
+    parser.add_argument("--version", action="version", version=f"ugp {__version__}")
+    subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(f"ugp_core.commands.{name}").add_parser(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "func"):
+        parser.print_help()
+        return 0
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
