@@ -1,0 +1,85 @@
+"""The app's state across its life: loading the model, the warm-up inference, readiness.
+
+The model loads in a background thread after the server starts, so /healthz answers at once and
+/readyz (and /register) answer 503 until the model is loaded and one registration has run (the
+first onnxruntime run allocates its arenas; the warm-up pays that instead of the first client).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from service.limiter import InferenceLimiter
+from service.metrics import ServiceMetrics
+from service.protocols import RegistrarLike
+from service.settings import Settings
+from ugp_core.pipeline.cache import EncodingCache
+
+logger = logging.getLogger("ugp.service")
+
+
+@dataclass(frozen=True)
+class WarmupConfig:
+    min_points: int = 4096  # enough for every pyramid stage of the real model to hold points
+    extent_m: float = 40.0  # side of the synthetic square scene, about a 64-beam scan's dense core
+    height_m: float = 3.0
+    yaw_deg: float = 5.0  # the target is the source moved by a small, typical inter-scan motion
+    shift_m: float = 1.0
+    seed: int = 0
+
+
+def synthetic_pair(num_points: int, config: WarmupConfig) -> tuple[np.ndarray, np.ndarray]:
+    """A random box scene and a moved copy: source, target (num_points, 3) float32."""
+    rng = np.random.default_rng(config.seed)
+    half = config.extent_m / 2
+    source = rng.uniform((-half, -half, 0.0), (half, half, config.height_m), size=(num_points, 3))
+    yaw = np.deg2rad(config.yaw_deg)
+    rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+    target = source @ rotation.T + np.array([config.shift_m, 0.0, 0.0])
+    return source.astype(np.float32), target.astype(np.float32)
+
+
+def warm_up(registrar: RegistrarLike, config: WarmupConfig = WarmupConfig()) -> None:
+    """Encode and match a synthetic pair once (outside the cache: it is nobody's scan)."""
+    source, target = synthetic_pair(max(config.min_points, registrar.min_points), config)
+    registrar.match(registrar.encode(source), registrar.encode(target))
+
+
+def load_registrar(settings: Settings) -> RegistrarLike:
+    from ugp_core.pipeline import Registrar  # onnxruntime loads here, not at import of the app
+
+    return Registrar(model_path=settings.model_path, num_threads=settings.num_threads)
+
+
+@dataclass
+class ServiceState:
+    """Everything the routes need; `app.state.ugp`."""
+
+    settings: Settings
+    metrics: ServiceMetrics
+    cache: EncodingCache[Any]
+    registrar: RegistrarLike | None = None
+    limiter: InferenceLimiter | None = None
+    ready: bool = False
+    failed: bool = False  # loading or warm-up raised: the process cannot serve, /healthz says so
+    detail: str = "loading model"
+
+    async def start(self, registrar: RegistrarLike | None) -> None:
+        """Load (unless injected) and warm up in a thread; sets ready or failed."""
+        try:
+            self.registrar = registrar or await asyncio.to_thread(load_registrar, self.settings)
+            self.detail = "warming up"
+            await asyncio.to_thread(warm_up, self.registrar)
+        except Exception as exc:
+            logger.exception("model load or warm-up failed")
+            self.failed = True
+            self.detail = f"model load or warm-up failed: {exc}"
+            return
+        self.ready = True
+        self.detail = "ready"
+        logger.info("model ready: %s", {k: self.registrar.metadata.get(k) for k in ("name", "version")})

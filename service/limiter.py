@@ -1,0 +1,111 @@
+"""The bounded inference pool: at most N registrations at once, a bounded wait, a quick 503 beyond.
+
+A request is first *admitted* (before its body is read, so refused requests cost no memory):
+at most `max_concurrent + max_queued` requests are admitted at once, the rest are refused at
+once. An admitted request then waits at most `queue_wait_s` for one of the `max_concurrent`
+slots of the thread pool, and is refused if none frees in time. Both refusals raise
+`Overloaded`, an ApiError answered as 503 with Retry-After.
+
+Create it inside the running event loop (the app's lifespan): its semaphore belongs to that loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import AsyncIterator, Callable
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import asynccontextmanager
+from typing import TypeVar
+
+from service.errors import ApiError
+from service.metrics import ServiceMetrics
+
+T = TypeVar("T")
+
+
+class Overloaded(ApiError):
+    """503 with Retry-After: the service is busy, not the request wrong."""
+
+    def __init__(self, reason: str, retry_after_s: int) -> None:
+        problems = {
+            "queue_full": "busy: the inference queue is full",
+            "queue_wait": "busy: no inference slot freed within the queue wait limit",
+        }
+        super().__init__(
+            503, "service", problems[reason], f"retry after {retry_after_s} s, or another replica",
+            headers={"Retry-After": str(retry_after_s)},
+        )
+        self.reason = reason
+
+
+class InferenceLimiter:
+    def __init__(self, max_concurrent: int, max_queued: int, queue_wait_s: float, metrics: ServiceMetrics) -> None:
+        self._max_admitted = max_concurrent + max_queued
+        self._queue_wait_s = queue_wait_s
+        self._slots = asyncio.Semaphore(max_concurrent)
+        self._executor = ThreadPoolExecutor(max_workers=max_concurrent, thread_name_prefix="ugp-inference")
+        self._admitted = 0  # touched only on the event loop thread
+        self._last_inference_s = 0.0
+        self._metrics = metrics
+
+    @property
+    def retry_after_s(self) -> int:
+        """Whole seconds a refused client should wait: about one inference's duration."""
+        return max(1, math.ceil(self._last_inference_s))
+
+    @asynccontextmanager
+    async def admit(self) -> AsyncIterator[None]:
+        """Hold an admission for the request's lifetime; raises Overloaded when the queue is full."""
+        if self._admitted >= self._max_admitted:
+            self._metrics.overload_refusals.labels(reason="queue_full").inc()
+            raise Overloaded("queue_full", self.retry_after_s)
+        self._admitted += 1
+        self._metrics.requests_admitted.inc()
+        try:
+            yield
+        finally:
+            self._admitted -= 1
+            self._metrics.requests_admitted.dec()
+
+    async def run(self, work: Callable[[], T]) -> tuple[T, float]:
+        """Run `work()` in the pool once a slot frees. Returns (result, seconds waited for the slot).
+
+        Raises Overloaded if no slot frees within the queue wait limit.
+        """
+        start = time.perf_counter()
+        try:
+            await asyncio.wait_for(self._slots.acquire(), timeout=self._queue_wait_s)
+        except TimeoutError:
+            self._metrics.overload_refusals.labels(reason="queue_wait").inc()
+            raise Overloaded("queue_wait", self.retry_after_s) from None
+        waited_s = time.perf_counter() - start
+        loop = asyncio.get_running_loop()
+        self._metrics.inferences_running.inc()
+        future = self._executor.submit(self._timed, work)
+        # Free the slot when the work really ends, even if the request is cancelled meanwhile
+        # (a client that disconnects cannot make the pool run more than max_concurrent jobs).
+        future.add_done_callback(lambda _: _call_soon_if_open(loop, self._release))
+        return await asyncio.wrap_future(future), waited_s
+
+    def _timed(self, work: Callable[[], T]) -> T:
+        start = time.perf_counter()
+        try:
+            return work()
+        finally:
+            self._last_inference_s = time.perf_counter() - start
+
+    def _release(self) -> None:
+        self._metrics.inferences_running.dec()
+        self._slots.release()
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=False, cancel_futures=True)
+
+
+def _call_soon_if_open(loop: asyncio.AbstractEventLoop, callback: Callable[[], object]) -> None:
+    try:
+        loop.call_soon_threadsafe(callback)
+    except RuntimeError:  # the loop closed at shutdown while the job ran: its slot no longer matters
+        pass

@@ -1,0 +1,171 @@
+"""Turn a POST /register request (JSON or multipart) into two point arrays and the parameters.
+
+Both paths end in the same `RegisterJob` with (N, 3) float32 clouds, so JSON and files give the
+same answer for the same points. Every problem becomes an `ApiError` naming the field.
+CPU-heavy parsing (a 64-beam scan is megabytes of text) runs in a worker thread, off the event loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pydantic import TypeAdapter, ValidationError
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import Request
+
+from service.errors import ApiError, validation_error
+from service.schemas import ESTIMATORS, Estimator, RegisterJSONRequest
+from ugp_core.io import SUPPORTED_FORMATS, PointCloudFormatError, format_from_name, read_points
+
+CLOUD_PARTS = ("source", "target")
+FORM_PARAMETERS = ("format", "estimator", "return_correspondences")
+MEDIA_TYPES = ("application/json", "multipart/form-data")
+
+_FORMATS_TEXT = ", ".join(SUPPORTED_FORMATS)
+_POINTS_TEXT = "a list of [x, y, z] rows of finite numbers"
+
+# What each field accepts, for the "allowed" part of validation errors (longest matching path wins).
+ALLOWED_BY_FIELD: dict[str, str] = {
+    "": "a JSON object with source, target and optionally estimator, return_correspondences",
+    "source": "an object {\"points\": [[x, y, z], ...]}",
+    "target": "an object {\"points\": [[x, y, z], ...]}",
+    "source.points": _POINTS_TEXT,
+    "target.points": _POINTS_TEXT,
+    "estimator": f"one of {', '.join(ESTIMATORS)}",
+    "return_correspondences": "true or false",
+    "format": f"one of {_FORMATS_TEXT}",
+}
+
+_ESTIMATOR = TypeAdapter(Estimator)
+_FLAG = TypeAdapter(bool)
+_TEXT = TypeAdapter(str)
+
+
+@dataclass(frozen=True)
+class RegisterJob:
+    source: np.ndarray  # (N, 3) float32
+    target: np.ndarray  # (M, 3) float32
+    estimator: str
+    return_correspondences: bool
+    field_of: dict[str, str]  # part -> the field name to report for that cloud ("source.points" or "source")
+
+
+async def read_register_request(request: Request) -> RegisterJob:
+    media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if media_type == "application/json":
+        return await _read_json(request)
+    if media_type == "multipart/form-data":
+        return await _read_multipart(request)
+    raise ApiError(
+        415, "Content-Type", f"unsupported media type {media_type or '(none)'!r}", " or ".join(MEDIA_TYPES)
+    )
+
+
+def _as_cloud(rows: list[Any]) -> np.ndarray:
+    """(N, 3) float32 from validated [x, y, z] rows; values beyond float32's range become inf (refused later)."""
+    with np.errstate(over="ignore"):
+        return np.asarray(rows, dtype=np.float32).reshape(-1, 3)
+
+
+def _parse_json(body: bytes) -> RegisterJob:
+    try:
+        request = RegisterJSONRequest.model_validate_json(body)
+    except ValidationError as exc:
+        errors = exc.errors(include_url=False)
+        status = 400 if errors[0]["type"] == "json_invalid" else 422
+        raise validation_error(errors, ALLOWED_BY_FIELD, status) from None
+    return RegisterJob(
+        source=_as_cloud(request.source.points),
+        target=_as_cloud(request.target.points),
+        estimator=request.estimator,
+        return_correspondences=request.return_correspondences,
+        field_of={part: f"{part}.points" for part in CLOUD_PARTS},
+    )
+
+
+async def _read_json(request: Request) -> RegisterJob:
+    body = await request.body()
+    if not body:
+        raise ApiError(400, "body", "empty body", ALLOWED_BY_FIELD[""])
+    return await run_in_threadpool(_parse_json, body)
+
+
+def _form_value(adapter: TypeAdapter[Any], value: Any, field: str) -> Any:
+    if not isinstance(value, str):
+        raise ApiError(422, field, "must be a plain form field, not a file", ALLOWED_BY_FIELD[field])
+    try:
+        return adapter.validate_python(value)
+    except ValidationError as exc:
+        raise ApiError(422, field, exc.errors(include_url=False)[0]["msg"], ALLOWED_BY_FIELD[field]) from None
+
+
+def _format_of(part: str, upload: UploadFile, format_field: str | None) -> str:
+    if format_field is not None:
+        return format_field
+    if not upload.filename:
+        raise ApiError(
+            422, part, "the file has no name to take its format from",
+            f"a filename ending in one of {_FORMATS_TEXT}, or the format field",
+        )
+    try:
+        return format_from_name(upload.filename)
+    except PointCloudFormatError as exc:
+        raise _format_error(part, exc) from None
+
+
+def _format_error(part: str, exc: PointCloudFormatError) -> ApiError:
+    # ugp_core.io keeps the parts of its message; fall back to the whole message if a reader did not.
+    problem = getattr(exc, "problem", None) or str(exc)
+    expected = getattr(exc, "expected", None) or f"a valid {_FORMATS_TEXT} file"
+    return ApiError(422, part, problem, expected)
+
+
+def _decode_cloud(part: str, data: bytes, format: str, filename: str | None) -> np.ndarray:
+    try:
+        return read_points(data, format=format, name=filename or part)
+    except PointCloudFormatError as exc:
+        raise _format_error(part, exc) from None
+
+
+async def _read_multipart(request: Request) -> RegisterJob:
+    try:
+        form = await request.form(max_files=len(CLOUD_PARTS), max_fields=len(FORM_PARAMETERS))
+    except StarletteHTTPException as exc:  # malformed multipart, too many parts
+        raise ApiError(400, "body", f"malformed multipart body: {exc.detail}", "multipart/form-data with files source and target") from None
+    try:
+        for name in form.keys():
+            if name not in CLOUD_PARTS + FORM_PARAMETERS:
+                raise ApiError(422, name, "unknown form field", f"fields {', '.join(CLOUD_PARTS + FORM_PARAMETERS)}")
+            if len(form.getlist(name)) > 1:
+                raise ApiError(422, name, "given more than once", "each field at most once")
+        format_field = None
+        if "format" in form:
+            raw = _form_value(_TEXT, form["format"], "format")
+            format_field = raw.lower().lstrip(".")
+            if format_field not in SUPPORTED_FORMATS:
+                raise ApiError(422, "format", f"unknown format {raw!r}", ALLOWED_BY_FIELD["format"])
+        estimator = _form_value(_ESTIMATOR, form["estimator"], "estimator") if "estimator" in form else "lgr"
+        flag = form.get("return_correspondences")
+        return_correspondences = _form_value(_FLAG, flag, "return_correspondences") if flag is not None else False
+        clouds = {}
+        for part in CLOUD_PARTS:
+            upload = form.get(part)
+            if not isinstance(upload, UploadFile):
+                problem = "missing file" if upload is None else "must be a file part (with a filename)"
+                raise ApiError(422, part, problem, f"a {_FORMATS_TEXT} file")
+            fmt = _format_of(part, upload, format_field)
+            data = await upload.read()
+            clouds[part] = await run_in_threadpool(_decode_cloud, part, data, fmt, upload.filename)
+    finally:
+        await form.close()
+    return RegisterJob(
+        source=clouds["source"],
+        target=clouds["target"],
+        estimator=estimator,
+        return_correspondences=return_correspondences,
+        field_of={part: part for part in CLOUD_PARTS},
+    )

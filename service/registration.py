@@ -1,0 +1,136 @@
+"""One POST /register, end to end: admit, parse, validate, encode both scans through the cache, match.
+
+The two encodings and the match run in one pool job, so a request holds one inference slot for
+its whole computation. Stage latencies go to the metrics and to the response's timings_ms.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from starlette.requests import Request
+
+from service.errors import ApiError
+from service.limiter import InferenceLimiter
+from service.metrics import ServiceMetrics
+from service.parsing import RegisterJob, read_register_request
+from service.protocols import RegistrarLike, RegistrationLike
+from service.schemas import CacheInfo, ModelInfo, RegisterResponse
+from service.validation import check_cloud, check_distinct
+from ugp_core.pipeline.cache import EncodingCache, points_key
+
+MS_PER_S = 1000.0
+
+
+def model_info(metadata: dict[str, Any]) -> ModelInfo:
+    return ModelInfo(name=str(metadata.get("name", "unknown")), version=str(metadata.get("version", "unknown")))
+
+
+@dataclass
+class _Computed:
+    registration: RegistrationLike
+    hits: dict[str, bool]
+    timings_ms: dict[str, float]
+
+
+class RegistrationService:
+    def __init__(
+        self,
+        registrar: RegistrarLike,
+        cache: EncodingCache[Any],
+        limiter: InferenceLimiter,
+        metrics: ServiceMetrics,
+        max_points: int,
+    ) -> None:
+        self._registrar = registrar
+        self._cache = cache
+        self._limiter = limiter
+        self._metrics = metrics
+        self._max_points = max_points
+
+    async def register(self, request: Request) -> RegisterResponse:
+        async with self._limiter.admit():
+            start = time.perf_counter()
+            job = await read_register_request(request)
+            keys = self._validate(job)
+            parse_s = time.perf_counter() - start
+            self._metrics.observe_stage("parse", parse_s)
+            computed, waited_s = await self._limiter.run(lambda: self._compute(job, keys))
+            self._metrics.observe_stage("queue_wait", waited_s)
+        timings = {"parse": parse_s * MS_PER_S, "queue_wait": waited_s * MS_PER_S, **computed.timings_ms}
+        timings["total"] = (time.perf_counter() - start) * MS_PER_S
+        return self._response(job, computed, timings)
+
+    def _validate(self, job: RegisterJob) -> dict[str, str]:
+        """Check both clouds; returns part -> cache key."""
+        clouds = {"source": job.source, "target": job.target}
+        for part, points in clouds.items():
+            check_cloud(points, job.field_of[part], self._registrar.min_points, self._max_points)
+        keys = {part: points_key(points) for part, points in clouds.items()}
+        check_distinct(keys["source"], keys["target"], job.field_of["target"])
+        return keys
+
+    def _compute(self, job: RegisterJob, keys: dict[str, str]) -> _Computed:
+        """Runs in a pool thread."""
+        timings: dict[str, float] = {}
+        hits: dict[str, bool] = {}
+        encodings: dict[str, Any] = {}
+        for part, points in (("source", job.source), ("target", job.target)):
+            start = time.perf_counter()
+            encodings[part], hits[part] = self._encode(points, keys[part], job.field_of[part])
+            timings[f"encode_{part}"] = (time.perf_counter() - start) * MS_PER_S
+        start = time.perf_counter()
+        registration = self._registrar.match(
+            encodings["source"],
+            encodings["target"],
+            estimator=job.estimator,
+            return_correspondences=job.return_correspondences,
+        )
+        match_s = time.perf_counter() - start
+        self._metrics.observe_stage("match", match_s)
+        for stage, ms in registration.timings_ms.items():
+            self._metrics.observe_stage(f"match.{stage}", ms / MS_PER_S)
+        timings["match"] = match_s * MS_PER_S
+        timings.update({f"match.{stage}": float(ms) for stage, ms in registration.timings_ms.items()})
+        return _Computed(registration, hits, timings)
+
+    def _encode(self, points: np.ndarray, key: str, field: str) -> tuple[Any, bool]:
+        """The scan's encoding from the cache, or computed (and timed as stage 'encode')."""
+
+        def compute() -> Any:
+            start = time.perf_counter()
+            encoding = self._registrar.encode(points)
+            self._metrics.observe_stage("encode", time.perf_counter() - start)
+            return encoding
+
+        try:
+            return self._cache.get_or_compute(key, compute)
+        except ValueError as exc:
+            # The pipeline refuses clouds it cannot encode (e.g. too few distinct voxels) with
+            # ValueError: that is a property of the input, so it is the client's 422, not a 500.
+            raise ApiError(422, field, f"cannot be encoded: {exc}", "a scan with enough distinct points") from None
+
+    def _response(self, job: RegisterJob, computed: _Computed, timings_ms: dict[str, float]) -> RegisterResponse:
+        registration = computed.registration
+        transform = np.asarray(registration.transform, dtype=np.float64)
+        # The fields of `ugp register --json` (Registration.to_dict), typed, plus the service's own.
+        payload: dict[str, Any] = dict(
+            transform=transform.tolist(),
+            rotation=transform[:3, :3].tolist(),
+            translation=transform[:3, 3].tolist(),
+            ok=bool(registration.ok),
+            confidence=float(registration.confidence),
+            inliers=int(registration.inliers),
+            num_correspondences=int(registration.num_correspondences),
+            timings_ms=timings_ms,
+            estimator=str(registration.estimator),
+            correspondences=None,
+            model=model_info(self._registrar.metadata),
+            cache=CacheInfo(source_hit=computed.hits["source"], target_hit=computed.hits["target"]),
+        )
+        if job.return_correspondences and registration.correspondences is not None:
+            payload["correspondences"] = np.asarray(registration.correspondences, dtype=np.float64).tolist()
+        return RegisterResponse.model_validate(payload)

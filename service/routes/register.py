@@ -1,0 +1,30 @@
+"""POST /register."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Request
+
+from service.auth import require_api_key
+from service.dependencies import get_registration_service
+from service.openapi import REGISTER_REQUEST_BODY, error_responses
+from service.registration import RegistrationService
+from service.schemas import RegisterResponse
+
+router = APIRouter(dependencies=[Depends(require_api_key)])
+
+
+@router.post(
+    "/register",
+    response_model=RegisterResponse,
+    summary="Register two scans",
+    description="Send two scans (JSON points or files) and get the rigid transform that maps the source "
+    "scan into the target's frame, with a calibrated confidence.",
+    responses=error_responses(400, 401, 413, 415, 422, 503),
+    openapi_extra=REGISTER_REQUEST_BODY,
+)
+async def register(
+    request: Request, service: Annotated[RegistrationService, Depends(get_registration_service)]
+) -> RegisterResponse:
+    return await service.register(request)

@@ -1,0 +1,164 @@
+"""The HTTP contract: request and response bodies (pydantic v2), each field with an example.
+
+These models generate /openapi.json, validate JSON requests, and shape every answer, so the page
+at /docs is the contract clients code against.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+ESTIMATORS: tuple[str, ...] = ("lgr", "ransac")
+Estimator = Literal["lgr", "ransac"]
+
+# Clouds must be in a local frame (sensor, or a map tile's origin): float32 resolves 1 cm only up
+# to about 1e5 m, and coordinates far beyond make the pose estimate numerically meaningless.
+MAX_ABS_COORDINATE_M = 1e5
+Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_ABS_COORDINATE_M, le=MAX_ABS_COORDINATE_M)]
+Point = tuple[Coordinate, Coordinate, Coordinate]
+
+_EXAMPLE_POINTS = [[12.31, -4.02, -1.71], [12.52, -3.96, -1.70], [13.07, -3.51, -1.69]]
+_EXAMPLE_TRANSFORM = [
+    [0.9962, -0.0872, 0.0, 4.98],
+    [0.0872, 0.9962, 0.0, 0.31],
+    [0.0, 0.0, 1.0, -0.02],
+    [0.0, 0.0, 0.0, 1.0],
+]
+
+ESTIMATOR_FIELD = Field(
+    default="lgr",
+    description="Pose estimator on the point correspondences: 'lgr' (local-to-global registration) or 'ransac'.",
+    examples=["lgr"],
+)
+RETURN_CORRESPONDENCES_FIELD = Field(
+    default=False,
+    description="Include the point correspondences (source xyz, target xyz) in the response.",
+    examples=[False],
+)
+
+
+class PointCloudIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    points: list[Point] = Field(
+        description="The scan as [x, y, z] rows in metres, finite, |value| <= 1e5 (a local frame); between the model's "
+        "minimum (see /v1/model min_points) and the service's UGP_MAX_POINTS points.",
+        examples=[_EXAMPLE_POINTS],
+    )
+
+
+class RegisterJSONRequest(BaseModel):
+    """application/json body of POST /register."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    source: PointCloudIn = Field(
+        description="The scan to move into the target's frame.", examples=[{"points": _EXAMPLE_POINTS}]
+    )
+    target: PointCloudIn = Field(description="The reference scan.", examples=[{"points": _EXAMPLE_POINTS}])
+    estimator: Estimator = ESTIMATOR_FIELD
+    return_correspondences: bool = RETURN_CORRESPONDENCES_FIELD
+
+
+class RegisterMultipartRequest(BaseModel):
+    """multipart/form-data body of POST /register (documentation of the form; parsed by service.parsing)."""
+
+    source: bytes = Field(
+        description="Source scan file: .bin (KITTI float32 x,y,z,i), .npy, .pcd, .ply, .las/.laz.",
+        examples=["000000.bin"],
+    )
+    target: bytes = Field(description="Target scan file, same formats as source.", examples=["000001.bin"])
+    format: str | None = Field(
+        default=None,
+        description="File format of both parts (bin, npy, pcd, ply, las, laz); unset: each part's filename extension.",
+        examples=["bin"],
+    )
+    estimator: Estimator = ESTIMATOR_FIELD
+    return_correspondences: bool = RETURN_CORRESPONDENCES_FIELD
+
+
+class ModelInfo(BaseModel):
+    name: str = Field(description="Model name from the ONNX metadata.", examples=["ugp_compact"])
+    version: str = Field(description="Model version from the ONNX metadata.", examples=["0.1.0"])
+
+
+class CacheInfo(BaseModel):
+    source_hit: bool = Field(description="The source encoding came from the encoding cache.", examples=[False])
+    target_hit: bool = Field(description="The target encoding came from the encoding cache.", examples=[True])
+
+
+Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Row4 = Annotated[list[float], Field(min_length=4, max_length=4)]
+
+
+class RegisterResponse(BaseModel):
+    """The registration; the same object as `ugp register --json` plus rotation, translation, model, cache."""
+
+    transform: Annotated[list[Row4], Field(min_length=4, max_length=4)] = Field(
+        description="4x4 homogeneous rigid transform mapping source points into the target frame (target ~= T @ source).",
+        examples=[_EXAMPLE_TRANSFORM],
+    )
+    rotation: Annotated[list[Row3], Field(min_length=3, max_length=3)] = Field(
+        description="The 3x3 rotation block of transform.", examples=[[row[:3] for row in _EXAMPLE_TRANSFORM[:3]]]
+    )
+    translation: Row3 = Field(
+        description="The translation column of transform, metres.", examples=[[row[3] for row in _EXAMPLE_TRANSFORM[:3]]]
+    )
+    ok: bool = Field(description="The registration is trustworthy (calibrated on validation pairs).", examples=[True])
+    confidence: float = Field(ge=0.0, le=1.0, description="Calibrated confidence in [0, 1].", examples=[0.97])
+    inliers: int = Field(ge=0, description="Correspondences consistent with transform.", examples=[412])
+    num_correspondences: int = Field(ge=0, description="Point correspondences found.", examples=[1024])
+    timings_ms: dict[str, float] = Field(
+        description="Milliseconds per pipeline stage of this request.",
+        examples=[{"parse": 35.2, "encode_source": 210.4, "encode_target": 0.0, "match": 96.1}],
+    )
+    estimator: Estimator = Field(description="The estimator that produced transform.", examples=["lgr"])
+    correspondences: list[Annotated[list[float], Field(min_length=6, max_length=6)]] | None = Field(
+        default=None,
+        description="Present when requested: rows [xs, ys, zs, xt, yt, zt].",
+        examples=[[[12.31, -4.02, -1.71, 7.64, -4.47, -1.69]]],
+    )
+    model: ModelInfo = Field(description="The model that answered.", examples=[{"name": "ugp_compact", "version": "0.1.0"}])
+    cache: CacheInfo = Field(
+        description="Whether each encoding was served from the cache.", examples=[{"source_hit": False, "target_hit": True}]
+    )
+
+
+class ErrorDetail(BaseModel):
+    field: str = Field(
+        description="What was wrong: a body path ('source.points.12.2'), a part ('target'), a header ('X-API-Key'), "
+        "'body', or 'service' for refusals that are not the client's fault.",
+        examples=["source.points"],
+    )
+    problem: str = Field(description="What is wrong with it.", examples=["too few points: 12"])
+    allowed: str = Field(description="What would be accepted.", examples=["at least 1024 points"])
+
+
+class ErrorResponse(BaseModel):
+    """The body of every 4xx and 5xx answer."""
+
+    error: ErrorDetail = Field(
+        examples=[{"field": "source.points", "problem": "too few points: 12", "allowed": "at least 1024 points"}]
+    )
+
+
+class HealthResponse(BaseModel):
+    status: Literal["ok"] = Field(description="The process is up.", examples=["ok"])
+
+
+class ReadyResponse(BaseModel):
+    ready: bool = Field(description="Model loaded and a warm-up inference done.", examples=[True])
+    detail: str = Field(description="Why not ready, or 'ready'.", examples=["ready"])
+
+
+class ModelResponse(BaseModel):
+    name: str = Field(description="Model name.", examples=["ugp_compact"])
+    version: str = Field(description="Model version.", examples=["0.1.0"])
+    min_points: int = Field(description="Fewest points per cloud the pipeline accepts.", examples=[1024])
+    max_points: int = Field(description="Most points per cloud this service accepts.", examples=[500000])
+    metadata: dict[str, Any] = Field(
+        description="Everything stored with the model: config, training data, checkpoint hash, ...",
+        examples=[{"name": "ugp_compact", "version": "0.1.0", "voxel_size": 0.3}],
+    )

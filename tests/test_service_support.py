@@ -1,0 +1,228 @@
+"""Shared pieces of the service tests: a deterministic fake Registrar, scan pairs, a live uvicorn.
+
+The fake registers index-aligned clouds with a Kabsch fit (target row i ~= T @ source row i), so
+every HTTP answer can be checked against the true transform. Holds no tests itself.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import httpx
+import numpy as np
+import uvicorn
+from prometheus_client.parser import text_string_to_metric_families
+
+from service.app import create_app
+from service.settings import Settings
+
+FAKE_MIN_POINTS = 16
+INLIER_RADIUS_M = 0.1
+READY_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class FakeEncoding:
+    points: np.ndarray  # (N, 3) float32
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.points.nbytes)
+
+
+@dataclass(frozen=True)
+class FakeRegistration:
+    transform: np.ndarray
+    ok: bool
+    confidence: float
+    inliers: int
+    num_correspondences: int
+    timings_ms: dict[str, float]
+    estimator: str
+    correspondences: np.ndarray | None
+
+    def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
+        out = {
+            "transform": self.transform.tolist(),
+            "ok": self.ok,
+            "confidence": self.confidence,
+            "inliers": self.inliers,
+            "num_correspondences": self.num_correspondences,
+            "timings_ms": self.timings_ms,
+            "estimator": self.estimator,
+        }
+        if include_correspondences and self.correspondences is not None:
+            out["correspondences"] = self.correspondences.tolist()
+        return out
+
+
+def kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """(4, 4) float64 T minimising sum ||T @ source_i - target_i||^2; source, target (n, 3)."""
+    src = source.astype(np.float64)
+    tgt = target.astype(np.float64)
+    src_mean, tgt_mean = src.mean(axis=0), tgt.mean(axis=0)
+    u, _, vt = np.linalg.svd((src - src_mean).T @ (tgt - tgt_mean))
+    sign = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    rotation = vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    transform[:3, 3] = tgt_mean - rotation @ src_mean
+    return transform
+
+
+class FakeRegistrar:
+    """Implements service.protocols.RegistrarLike with a Kabsch fit on index-aligned points.
+
+    encode_delay_s makes every encode slow (overload tests); `release` (if given) must be set
+    before any encode proceeds (readiness tests). Encodes are counted.
+    """
+
+    def __init__(
+        self, encode_delay_s: float = 0.0, min_points: int = FAKE_MIN_POINTS, release: threading.Event | None = None
+    ) -> None:
+        self.encode_delay_s = encode_delay_s
+        self.min_points = min_points
+        self.release = release
+        self.metadata = {"name": "fake-kabsch", "version": "test", "voxel_size": np.float32(0.3), "limits": np.arange(3)}
+        self.encode_calls = 0
+        self._lock = threading.Lock()
+
+    def encode(self, points: np.ndarray) -> FakeEncoding:
+        if self.release is not None:
+            self.release.wait()
+        with self._lock:
+            self.encode_calls += 1
+        time.sleep(self.encode_delay_s)
+        if np.ptp(points, axis=0).max() == 0.0:
+            raise ValueError("all points coincide")
+        return FakeEncoding(points.copy())
+
+    def match(
+        self, source: FakeEncoding, target: FakeEncoding, estimator: str = "lgr", return_correspondences: bool = False
+    ) -> FakeRegistration:
+        start = time.perf_counter()
+        count = min(len(source.points), len(target.points))
+        src, tgt = source.points[:count], target.points[:count]
+        transform = kabsch(src, tgt)
+        moved = src.astype(np.float64) @ transform[:3, :3].T + transform[:3, 3]
+        inlier_mask = np.linalg.norm(moved - tgt, axis=1) < INLIER_RADIUS_M
+        inliers = int(inlier_mask.sum())
+        confidence = inliers / count
+        return FakeRegistration(
+            transform=transform,
+            ok=confidence > 0.5,
+            confidence=confidence,
+            inliers=inliers,
+            num_correspondences=count,
+            timings_ms={"estimate": (time.perf_counter() - start) * 1000.0},
+            estimator=estimator,
+            correspondences=np.hstack([src, tgt]).astype(np.float32) if return_correspondences else None,
+        )
+
+
+@dataclass(frozen=True)
+class Pair:
+    source: np.ndarray  # (N, 3) float32
+    target: np.ndarray  # (N, 3) float32, row i = T @ source row i
+    transform: np.ndarray  # (4, 4) float64
+
+
+def make_pair(seed: int, num_points: int = 200) -> Pair:
+    rng = np.random.default_rng(seed)
+    source = rng.uniform(-20.0, 20.0, size=(num_points, 3)).astype(np.float32)
+    yaw = rng.uniform(-np.pi, np.pi)
+    transform = np.eye(4)
+    transform[:3, :3] = [[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
+    transform[:3, 3] = rng.uniform(-5.0, 5.0, size=3)
+    target = (source.astype(np.float64) @ transform[:3, :3].T + transform[:3, 3]).astype(np.float32)
+    return Pair(source, target, transform)
+
+
+def json_body(source: np.ndarray, target: np.ndarray, **parameters: Any) -> dict[str, Any]:
+    return {"source": {"points": source.tolist()}, "target": {"points": target.tolist()}, **parameters}
+
+
+def kitti_bin(points: np.ndarray) -> bytes:
+    """KITTI velodyne .bin bytes: float32 x, y, z, intensity rows."""
+    return np.hstack([points, np.zeros((len(points), 1))]).astype(np.float32).tobytes()
+
+
+def npy_bytes(points: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, points.astype(np.float32))
+    return buffer.getvalue()
+
+
+def bin_files(source: np.ndarray, target: np.ndarray) -> dict[str, tuple[str, bytes, str]]:
+    return {
+        "source": ("000000.bin", kitti_bin(source), "application/octet-stream"),
+        "target": ("000001.bin", kitti_bin(target), "application/octet-stream"),
+    }
+
+
+def metric_values(text: str) -> dict[tuple[str, tuple[tuple[str, str], ...]], float]:
+    """Prometheus text -> {(sample name, sorted labels): value}."""
+    values = {}
+    for family in text_string_to_metric_families(text):
+        for sample in family.samples:
+            values[(sample.name, tuple(sorted(sample.labels.items())))] = sample.value
+    return values
+
+
+def metric(values: dict, name: str, **labels: str) -> float:
+    return values.get((name, tuple(sorted(labels.items()))), 0.0)
+
+
+def wait_ready(get: Any, timeout_s: float = READY_TIMEOUT_S) -> None:
+    """Poll GET /readyz through `get(path)` until it answers 200."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if get("/readyz").status_code == 200:
+            return
+        time.sleep(0.01)
+    raise AssertionError("service did not become ready")
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@dataclass
+class LiveServer:
+    url: str
+    registrar: FakeRegistrar
+    app: Any
+    client: httpx.Client = field(repr=False)
+
+
+@contextlib.contextmanager
+def live_server(settings: Settings | None = None, registrar: FakeRegistrar | None = None) -> Iterator[LiveServer]:
+    """A real uvicorn serving create_app(settings, registrar) on 127.0.0.1 at a free port, in a thread."""
+    registrar = registrar or FakeRegistrar()
+    app = create_app(settings or Settings(), registrar)
+    port = _free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not server.started:
+            if time.monotonic() > deadline or not thread.is_alive():
+                raise AssertionError("uvicorn did not start")
+            time.sleep(0.01)
+        with httpx.Client(base_url=url, timeout=30.0) as client:
+            wait_ready(client.get)
+            yield LiveServer(url=url, registrar=registrar, app=app, client=client)
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10.0)
