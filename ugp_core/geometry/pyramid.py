@@ -91,18 +91,24 @@ def build_pyramid(points: np.ndarray, config: PyramidConfig) -> Pyramid:
     # One tree per stage, shared by that stage's neighbour, subsampling and upsampling queries.
     trees = [build_kdtree(p) for p in stages]
     limits = [int(k) for k in config.neighbor_limits]
-    neighbors = tuple(
-        radius_neighbors_in_tree(trees[s], stages[s], config.radius(s), limits[s])
-        for s in range(config.num_stages)
-    )
-    subsampling = tuple(
-        radius_neighbors_in_tree(trees[s], stages[s + 1], config.radius(s), limits[s])
-        for s in range(config.num_stages - 1)
-    )
+    neighbors, subsampling = [], []
+    for s in range(config.num_stages):
+        # neighbors[s] and subsampling[s] search the same tree with the same radius and limit: one
+        # query call over both query sets saves a thread fan-out per stage.
+        queries = stages[s] if s == config.num_stages - 1 else np.concatenate(stages[s : s + 2])
+        found = radius_neighbors_in_tree(trees[s], queries, config.radius(s), limits[s])
+        neighbors.append(found[: len(stages[s])])
+        if s < config.num_stages - 1:
+            subsampling.append(found[len(stages[s]) :])
     upsampling = tuple(
         nearest_neighbor_in_tree(trees[s + 1], stages[s]) for s in range(config.num_stages - 1)
     )
-    return Pyramid(points=stages, neighbors=neighbors, subsampling=subsampling, upsampling=upsampling)
+    return Pyramid(
+        points=stages,
+        neighbors=tuple(neighbors),
+        subsampling=tuple(subsampling),
+        upsampling=upsampling,
+    )
 
 
 def calibrate_neighbor_limits(

@@ -46,7 +46,9 @@ def _group_order(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     extent = shifted.max(axis=0) + 1
     if float(extent[0]) * float(extent[1]) * float(extent[2]) < _MAX_PACKED_CELLS:
         packed = (shifted[:, 0] * extent[1] + shifted[:, 1]) * extent[2] + shifted[:, 2]
-        order = np.argsort(packed, kind="stable")
+        # Unstable quicksort (AVX-512 in numpy >= 2) is ~1.5x faster than a stable sort; order
+        # within a voxel only changes the float64 summation order.
+        order = np.argsort(packed)
         sorted_packed = packed[order]
         changes = sorted_packed[1:] != sorted_packed[:-1]
     else:
