@@ -133,13 +133,17 @@ def _decode_cloud(part: str, data: bytes, format: str, filename: str | None) -> 
 
 async def _read_multipart(request: Request) -> RegisterJob:
     try:
-        form = await request.form(max_files=len(CLOUD_PARTS), max_fields=len(FORM_PARAMETERS))
+        # Counting the clouds among the plain fields too lets a cloud sent as text get its own 422.
+        form = await request.form(max_files=len(CLOUD_PARTS), max_fields=len(CLOUD_PARTS + FORM_PARAMETERS))
     except StarletteHTTPException as exc:  # malformed multipart, too many parts
         raise ApiError(400, "body", f"malformed multipart body: {exc.detail}", "multipart/form-data with files source and target") from None
     try:
         for name in form.keys():
             if name not in CLOUD_PARTS + FORM_PARAMETERS:
-                raise ApiError(422, name, "unknown form field", f"fields {', '.join(CLOUD_PARTS + FORM_PARAMETERS)}")
+                raise ApiError(
+                    422, name or "(unnamed form field)", "unknown form field",
+                    f"fields {', '.join(CLOUD_PARTS + FORM_PARAMETERS)}",
+                )
             if len(form.getlist(name)) > 1:
                 raise ApiError(422, name, "given more than once", "each field at most once")
         format_field = None

@@ -9,8 +9,12 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
+from pydantic.json_schema import SkipJsonSchema
+
+from ugp_core.io import SUPPORTED_FORMATS
 
 ESTIMATORS: tuple[str, ...] = ("lgr", "ransac")
+FormatName = Literal[SUPPORTED_FORMATS]  # type: ignore[valid-type]  # one source of truth: ugp_core.io
 Estimator = Literal["lgr", "ransac"]
 
 # Clouds must be in a local frame (sensor, or a map tile's origin): float32 resolves 1 cm only up
@@ -20,6 +24,8 @@ Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_ABS_COORDINATE_
 Point = tuple[Coordinate, Coordinate, Coordinate]
 
 _EXAMPLE_POINTS = [[12.31, -4.02, -1.71], [12.52, -3.96, -1.70], [13.07, -3.51, -1.69]]
+# The same three points seen from a sensor 5 m further along x (a distinct, valid target).
+_EXAMPLE_TARGET_POINTS = [[7.31, -4.02, -1.71], [7.52, -3.96, -1.70], [8.07, -3.51, -1.69]]
 _EXAMPLE_TRANSFORM = [
     [0.9962, -0.0872, 0.0, 4.98],
     [0.0872, 0.9962, 0.0, 0.31],
@@ -57,7 +63,7 @@ class RegisterJSONRequest(BaseModel):
     source: PointCloudIn = Field(
         description="The scan to move into the target's frame.", examples=[{"points": _EXAMPLE_POINTS}]
     )
-    target: PointCloudIn = Field(description="The reference scan.", examples=[{"points": _EXAMPLE_POINTS}])
+    target: PointCloudIn = Field(description="The reference scan.", examples=[{"points": _EXAMPLE_TARGET_POINTS}])
     estimator: Estimator = ESTIMATOR_FIELD
     return_correspondences: bool = RETURN_CORRESPONDENCES_FIELD
 
@@ -70,7 +76,8 @@ class RegisterMultipartRequest(BaseModel):
         examples=["000000.bin"],
     )
     target: bytes = Field(description="Target scan file, same formats as source.", examples=["000001.bin"])
-    format: str | None = Field(
+    # A form field cannot be null: absent means "from the filename", so null is kept out of the schema.
+    format: FormatName | SkipJsonSchema[None] = Field(
         default=None,
         description="File format of both parts (bin, npy, pcd, ply, las, laz); unset: each part's filename extension.",
         examples=["bin"],

@@ -190,7 +190,7 @@ def wait_ready(get: Any, timeout_s: float = READY_TIMEOUT_S) -> None:
     raise AssertionError("service did not become ready")
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
@@ -209,7 +209,7 @@ def live_server(settings: Settings | None = None, registrar: FakeRegistrar | Non
     """A real uvicorn serving create_app(settings, registrar) on 127.0.0.1 at a free port, in a thread."""
     registrar = registrar or FakeRegistrar()
     app = create_app(settings or Settings(), registrar)
-    port = _free_port()
+    port = free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on"))
     thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
     thread.start()
