@@ -64,19 +64,22 @@ class SimulatedDrive:
 def write_kitti_sequence(root: str | os.PathLike, sequence: str, spec: SimulationSpec,
                          progress: bool = True) -> Path:
     """Simulate a drive into ROOT/sequences/XX (velodyne/, calib.txt, times.txt,
-    simulation.json) and ROOT/poses/XX.txt. Returns the sequence directory."""
+    simulation.json) and ROOT/poses/XX.txt, replacing an earlier one. Returns the directory."""
     root = Path(root)
     directory = root / "sequences" / sequence
     (directory / "velodyne").mkdir(parents=True, exist_ok=True)
     (root / "poses").mkdir(parents=True, exist_ok=True)
+    for stale in (directory / "velodyne").glob("*.bin"):
+        stale.unlink()
     drive = SimulatedDrive(spec)
     tr = orthonormalized(np.vstack([KITTI_TR_VELO_TO_CAM, [0.0, 0.0, 0.0, 1.0]]))
     write_calib(directory / "calib.txt", tr)
     write_poses(root / "poses" / f"{sequence}.txt", lidar_to_cam_poses(drive.poses, tr))
     np.savetxt(directory / "times.txt", drive.times, fmt="%.6e")
-    (directory / "simulation.json").write_text(json.dumps(asdict(spec), indent=2) + "\n")
     frames = tqdm(range(spec.num_frames), desc=f"simulate {sequence} ({spec.style}, {spec.sensor})",
                   unit="scan", disable=not progress)
     for index in frames:
         write_scan(directory / "velodyne" / f"{index:06d}.bin", drive.scan(index).xyzi())
+    # Written last: its presence with all scans marks the sequence complete.
+    (directory / "simulation.json").write_text(json.dumps(asdict(spec), indent=2) + "\n")
     return directory

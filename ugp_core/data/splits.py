@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 from ugp_core.data.kitti import KittiSequence
-from ugp_core.data.sequence import SimulationSpec, write_kitti_sequence
 
 SPLIT_NAMES = ("train", "val", "test")
 KITTI_SPLITS: dict[str, tuple[str, ...]] = {
@@ -86,32 +85,3 @@ def split_sequences(root: str | os.PathLike, split: str) -> list[KittiSequence]:
     if split not in splits:
         raise KeyError(f"{root}: no split {split!r}; has {sorted(splits)}")
     return [KittiSequence(root, sequence) for sequence in splits[split]]
-
-
-def _complete(directory: Path, spec: SimulationSpec) -> bool:
-    """True when a sequence was already simulated with this exact spec (resume support)."""
-    meta = directory / "simulation.json"
-    if not meta.exists() or json.loads(meta.read_text()) != json.loads(json.dumps(asdict(spec))):
-        return False
-    return len(list((directory / "velodyne").glob("*.bin"))) == spec.num_frames
-
-
-def generate_dataset(out: str | os.PathLike, preset: DatasetPreset, sensors: tuple[str, ...],
-                     progress: bool = True) -> dict[str, Path]:
-    """Simulate every sequence of a preset for each sensor into OUT/<sensor>/ (KITTI layout +
-    splits.json + dataset.json). Sequences already complete with the same spec are skipped."""
-    roots = {}
-    for sensor in sensors:
-        root = Path(out) / sensor
-        root.mkdir(parents=True, exist_ok=True)
-        for plan in preset.plans:
-            spec = SimulationSpec(plan.style, sensor, plan.num_frames, plan.world_seed)
-            if not _complete(root / "sequences" / plan.sequence, spec):
-                write_kitti_sequence(root, plan.sequence, spec, progress=progress)
-        (root / SPLITS_FILE).write_text(
-            json.dumps({split: preset.split(split) for split in SPLIT_NAMES}, indent=2) + "\n")
-        (root / "dataset.json").write_text(json.dumps(
-            {"preset": preset.name, "sensor": sensor, "sequences": [asdict(p) for p in preset.plans]},
-            indent=2) + "\n")
-        roots[sensor] = root
-    return roots
