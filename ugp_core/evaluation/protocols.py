@@ -1,0 +1,99 @@
+"""The paper's experiments as evaluation presets: which conditions (table rows) to run at which
+distance splits (table columns).
+
+- cross-distance: the model as trained, tested at 10/20/30/40 m (train at 10 m is the model's
+  business; the table shows how it generalises).
+- cross-sensor: one row per test sensor (hdl64 = 64-beam KITTI-like, hdl32 = 32-beam
+  nuScenes-like) at 10 m, as the paper's cross-dataset tables; the model's training sensor is
+  named in the title when its metadata says.
+- noise: Gaussian point noise sigma 0.01/0.03/0.05 m clipped at 3 sigma, both clouds.
+- sparse: farthest point sampling of both clouds to 5000 points.
+- estimator: LGR vs RANSAC on the same correspondences.
+Noise and sparse variants come from ugp_core.data (the data engineer's PAPER_VARIANTS).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from ugp_core.data.augment import PAPER_VARIANTS, RobustnessVariant
+
+PAPER_DISTANCES = (10.0, 20.0, 30.0, 40.0)
+CROSS_SENSOR_DISTANCES = (10.0,)
+KITTI_TEST_SEQUENCES = ("08", "09", "10")
+REAL_KITTI_SENSOR = "hdl64"  # a KITTI-layout folder without simulation.json is real KITTI
+
+
+@dataclass(frozen=True)
+class Condition:
+    label: str  # the table row
+    variant: RobustnessVariant | None = None  # test-time corruption of both clouds
+    estimator: str = "lgr"
+    sensor: str | None = None  # only sequences recorded with this sensor
+
+
+@dataclass(frozen=True)
+class Protocol:
+    name: str
+    title: str
+    conditions: tuple[Condition, ...]
+    distances: tuple[float, ...]
+
+
+PROTOCOLS: dict[str, Protocol] = {
+    protocol.name: protocol
+    for protocol in (
+        Protocol("cross-distance", "Cross-distance generalisation", (Condition("UGP"),), PAPER_DISTANCES),
+        Protocol(
+            "cross-sensor",
+            "Cross-sensor generalisation (32-beam <-> 64-beam)",
+            (Condition("test on hdl64", sensor="hdl64"), Condition("test on hdl32", sensor="hdl32")),
+            CROSS_SENSOR_DISTANCES,
+        ),
+        Protocol(
+            "noise",
+            "Robustness to point noise (sigma clipped at 3 sigma)",
+            tuple(
+                Condition(f"UGP sigma={PAPER_VARIANTS[name].noise_sigma:g}", variant=PAPER_VARIANTS[name])
+                for name in ("noise-0.01", "noise-0.03", "noise-0.05")
+            ),
+            PAPER_DISTANCES,
+        ),
+        Protocol(
+            "sparse",
+            "Sparse input (farthest point sampling to 5000 points)",
+            (Condition("UGP sparse-5000", variant=PAPER_VARIANTS["sparse-5000"]),),
+            PAPER_DISTANCES,
+        ),
+        Protocol(
+            "estimator",
+            "Estimator: LGR vs RANSAC",
+            (Condition("UGP+LGR", estimator="lgr"), Condition("UGP+RANSAC", estimator="ransac")),
+            PAPER_DISTANCES,
+        ),
+    )
+}
+
+
+def sequence_sensor(root: str | Path, sequence: str) -> str:
+    """The sensor of a KITTI-layout sequence: simulation.json's "sensor" for simulated drives,
+    else hdl64 (real KITTI)."""
+    spec_path = Path(root) / "sequences" / sequence / "simulation.json"
+    if spec_path.exists():
+        return str(json.loads(spec_path.read_text())["sensor"])
+    return REAL_KITTI_SENSOR
+
+
+def available_sequences(root: str | Path) -> list[str]:
+    """Sequences of a KITTI-layout root that have ground-truth poses, sorted."""
+    root = Path(root)
+    return sorted(path.stem for path in (root / "poses").glob("*.txt") if (root / "sequences" / path.stem).is_dir())
+
+
+def default_test_sequences(root: str | Path) -> list[str]:
+    """KITTI's test split (08-10) where present, else every sequence with poses."""
+    available = available_sequences(root)
+    test = [sequence for sequence in available if sequence in KITTI_TEST_SEQUENCES]
+    return test or available

@@ -1,0 +1,163 @@
+"""Run a protocol: every condition x distance split over the test sequences, one record a pair.
+
+Records go to a resumable JSONL (the batch job's ResultsFile), so an interrupted evaluation
+continues where it stopped; they hold the errors against the ground truth, IR from the
+correspondences the registrar returns, and the run's timings under `run`.
+
+Encodings of clean scans are cached by (sequence, frame) across pairs and splits: a scan is
+encoded once per evaluation however many pairs use it. Noisy and sparse variants draw their
+corruption per pair (ugp_core.data.PairDataset), so those scans are encoded per pair.
+
+PIR needs the superpoint matches and their patches, which Registration does not expose; records
+carry pir = None and the table says n/a.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from ugp_core.batch.in_process import MIB
+from ugp_core.batch.registerer import Registerer
+from ugp_core.batch.results import RUN_FIELD, ResultsFile
+from ugp_core.data.kitti import KittiSequence
+from ugp_core.data.pairs import PairDataset
+from ugp_core.data.registration_pair import RegistrationPair
+from ugp_core.evaluation.protocols import Condition, Protocol, sequence_sensor
+from ugp_core.evaluation.tables import distance_label
+from ugp_core.metrics import inlier_ratio, is_registered, registration_errors
+from ugp_core.pipeline.cache import EncodingCache
+
+PIR_NOTE = "PIR: n/a, the pipeline's Registration does not expose superpoint matches; IR from its point correspondences."
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    distances: tuple[float, ...]
+    max_pairs: int | None = None  # per condition and split; an evenly spaced subset
+    cache_mb: float = 2048.0
+    seed: int = 0  # of the noise / sparse corruption
+
+
+def evenly_spaced(count: int, limit: int | None) -> list[int]:
+    """limit indices spread over range(count) (all of them when limit is None or >= count)."""
+    if limit is None or limit >= count:
+        return list(range(count))
+    return sorted({int(index) for index in np.linspace(0, count - 1, limit).round()})
+
+
+def evaluation_record(
+    pair_id: str, condition: Condition, split: float, pair: RegistrationPair, registration: Any
+) -> dict[str, Any]:
+    """The record of one evaluated pair (see module docstring)."""
+    transform = np.asarray(registration.transform, np.float64)
+    rre, rte = registration_errors(transform, pair.transform)
+    correspondences = registration.correspondences
+    ir = None
+    if correspondences is not None:
+        ir = inlier_ratio(correspondences[:, :3], correspondences[:, 3:6], pair.transform)
+    return {
+        "pair_id": pair_id,
+        "condition": condition.label,
+        "distance": float(split),
+        "sequence": pair.sequence,
+        "source_index": int(pair.source_index),
+        "target_index": int(pair.target_index),
+        "pair_distance": float(pair.distance),
+        "estimator": registration.estimator,
+        "transform": transform.tolist(),
+        "gt_transform": np.asarray(pair.transform, np.float64).tolist(),
+        "rre": float(rre),
+        "rte": float(rte),
+        "registered": bool(is_registered(rre, rte)),
+        "ir": ir,
+        "pir": None,
+        "ok": bool(registration.ok),
+        "confidence": float(registration.confidence),
+        "inliers": int(registration.inliers),
+        "num_correspondences": int(registration.num_correspondences),
+        RUN_FIELD: {"timings_ms": dict(registration.timings_ms)},
+    }
+
+
+def failed_record(
+    pair_id: str, condition: Condition, split: float, pair: RegistrationPair, message: str
+) -> dict[str, Any]:
+    """A pair the pipeline refused: no estimate, counted as not registered."""
+    return {
+        "pair_id": pair_id, "condition": condition.label, "distance": float(split), "sequence": pair.sequence,
+        "source_index": int(pair.source_index), "target_index": int(pair.target_index),
+        "pair_distance": float(pair.distance), "estimator": condition.estimator, "transform": None,
+        "gt_transform": np.asarray(pair.transform, np.float64).tolist(), "rre": None, "rte": None,
+        "registered": False, "ir": None, "pir": None, "error": message, RUN_FIELD: {},
+    }
+
+
+class ProtocolEvaluation:
+    def __init__(
+        self, registrar: Registerer, protocol: Protocol, data_root: str | Path, sequences: Sequence[str],
+        config: EvaluationConfig,
+    ) -> None:
+        self.registrar = registrar
+        self.protocol = protocol
+        self.data_root = Path(data_root)
+        self.sequence_names = list(sequences)
+        self.config = config
+        self.cache: EncodingCache[Any] = EncodingCache(int(config.cache_mb * MIB))
+
+    def _sequences(self, condition: Condition) -> list[KittiSequence]:
+        names = [
+            name for name in self.sequence_names
+            if condition.sensor is None or sequence_sensor(self.data_root, name) == condition.sensor
+        ]
+        return [KittiSequence(self.data_root, name) for name in names]
+
+    def _encode(self, points: np.ndarray, key: str | None) -> Any:
+        if key is None:
+            return self.registrar.encode(points)
+        return self.cache.get_or_compute(key, lambda: self.registrar.encode(points))[0]
+
+    def _jobs(self) -> list[tuple[Condition, float, PairDataset, int]]:
+        jobs = []
+        for condition in self.protocol.conditions:
+            sequences = self._sequences(condition)
+            if not sequences:
+                continue
+            for distance in self.config.distances:
+                dataset = PairDataset(sequences, distance, variant=condition.variant, seed=self.config.seed)
+                jobs += [(condition, distance, dataset, item) for item in evenly_spaced(len(dataset), self.config.max_pairs)]
+        return jobs
+
+    def run(self, results_path: str | Path, progress: bool = True) -> list[dict[str, Any]]:
+        """Evaluate every pending pair into results_path; returns all records of this protocol."""
+        results = ResultsFile(results_path)
+        done = results.load()
+        records = []
+        for condition, distance, dataset, item in tqdm(self._jobs(), desc=f"eval {self.protocol.name}", unit="pair",
+                                                        disable=not progress):
+            s, i, j = dataset.index[item]
+            sequence = dataset.sequences[s].name
+            pair_id = f"{condition.label}@{distance_label(distance)}m/{sequence}/{i:06d}-{j:06d}"
+            if pair_id in done:
+                records.append(done[pair_id])
+                continue
+            pair = dataset[item]
+            clean = condition.variant is None
+            try:
+                source = self._encode(pair.source, f"{sequence}/{i}" if clean else None)
+                target = self._encode(pair.target, f"{sequence}/{j}" if clean else None)
+                registration = self.registrar.match(
+                    source, target, estimator=condition.estimator, return_correspondences=True
+                )
+            except ValueError as exc:  # a scan the pipeline refuses (too few points after FPS, ...)
+                record = failed_record(pair_id, condition, distance, pair, f"{type(exc).__name__}: {exc}")
+            else:
+                record = evaluation_record(pair_id, condition, distance, pair, registration)
+            results.append(record)
+            records.append(record)
+        return records
