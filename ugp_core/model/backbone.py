@@ -1,0 +1,95 @@
+"""KPConv-FPN point encoder (5 stages) and decoder (to the fine level, stage 1).
+
+Layout of GeoTransformer's KITTI backbone, widths from ModelConfig (c = init_dim, D_s = 2^(s+1) c):
+    stage 0:  ConvBlock(input_dim -> c), ResidualBlock(c -> D_0)
+    stage s:  strided ResidualBlock(D_{s-1} -> D_{s-1}) from stage s-1 onto stage s (its radius is
+              stage s-1's, matching Pyramid.subsampling[s-1]), ResidualBlock(D_{s-1} -> D_s),
+              ResidualBlock(D_s -> D_s)
+KPConv radius of stage s = pyramid radius(s) (radius_scale x voxel(s)), sigma = sigma_scale x voxel(s).
+
+Decoder (the paper's change to GeoTransformer): it starts from the ATTENTION output at the coarse
+level instead of the raw stage-4 features, then three nearest-upsampling steps
+    stage 3: Unary(coarse_dim + D_3 -> D_3); stage 2: Unary(D_3 + D_2 -> D_2);
+    stage 1: Linear(D_2 + D_1 -> fine_dim)
+each concatenating [upsampled, encoder skip] as GeoTransformer does.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ugp_core.config import NUM_ENCODER_STAGES, ModelConfig
+from ugp_core.geometry import PyramidConfig
+
+from .blocks import ConvBlock, ResidualBlock, UnaryBlock
+
+FINE_STAGE = 1
+
+
+class KPConvFPNEncoder(nn.Module):
+    def __init__(self, model: ModelConfig, pyramid: PyramidConfig):
+        super().__init__()
+        dims = model.encoder_dims()
+        args = dict(kernel_size=model.kernel_size, group_norm=model.group_norm)
+
+        def geometry(s: int) -> dict[str, float]:
+            return dict(radius=pyramid.radius(s), sigma=model.sigma_scale * pyramid.voxel(s))
+
+        self.stem = nn.ModuleList(
+            [
+                ConvBlock(model.input_dim, model.init_dim, **geometry(0), **args),
+                ResidualBlock(model.init_dim, dims[0], **geometry(0), **args),
+            ]
+        )
+        self.stages = nn.ModuleList(
+            nn.ModuleList(
+                [
+                    ResidualBlock(dims[s - 1], dims[s - 1], **geometry(s - 1), **args, strided=True),
+                    ResidualBlock(dims[s - 1], dims[s], **geometry(s), **args),
+                    ResidualBlock(dims[s], dims[s], **geometry(s), **args),
+                ]
+            )
+            for s in range(1, NUM_ENCODER_STAGES)
+        )
+
+    def forward(
+        self,
+        feats: torch.Tensor,
+        points: list[torch.Tensor],
+        neighbors: list[torch.Tensor],
+        subsampling: list[torch.Tensor],
+    ) -> list[torch.Tensor]:
+        """feats (N_0, input_dim); points[s] (N_s, 3); neighbors[s] (N_s, K_s); subsampling[s]
+        (N_{s+1}, K_s). Returns the 5 stage features, stage s: (N_s, D_s) float32."""
+        for block in self.stem:
+            feats = block(feats, points[0], points[0], neighbors[0])
+        stage_feats = [feats]
+        for s, (strided, expand, keep) in enumerate(self.stages, start=1):
+            feats = strided(feats, points[s], points[s - 1], subsampling[s - 1])
+            feats = expand(feats, points[s], points[s], neighbors[s])
+            feats = keep(feats, points[s], points[s], neighbors[s])
+            stage_feats.append(feats)
+        return stage_feats
+
+
+class KPConvFPNDecoder(nn.Module):
+    def __init__(self, model: ModelConfig):
+        super().__init__()
+        dims = model.encoder_dims()
+        self.to_stage3 = UnaryBlock(model.coarse_dim + dims[3], dims[3], model.group_norm)
+        self.to_stage2 = UnaryBlock(dims[3] + dims[2], dims[2], model.group_norm)
+        self.to_stage1 = nn.Linear(dims[2] + dims[1], model.fine_dim)
+
+    def forward(
+        self,
+        coarse_feats: torch.Tensor,
+        stage_feats: list[torch.Tensor],
+        upsampling: list[torch.Tensor],
+    ) -> torch.Tensor:
+        """coarse_feats (N_4, coarse_dim) attention output; stage_feats[s] (N_s, D_s);
+        upsampling[s] (N_s,) nearest stage-(s+1) point. Returns (N_1, fine_dim) float32."""
+        feats = coarse_feats
+        for s, layer in ((3, self.to_stage3), (2, self.to_stage2), (FINE_STAGE, self.to_stage1)):
+            feats = layer(torch.cat([feats[upsampling[s]], stage_feats[s]], dim=1))
+        return feats

@@ -1,0 +1,90 @@
+"""Rigid kernel point convolution (KPConv, Thomas et al. 2019) as GeoTransformer uses it.
+
+For a query q with neighbours x_h (indices into the supports, padded with the shadow index N):
+    out(q) = 1/n_q * sum_h sum_k max(0, 1 - ||(x_h - q) - p_k|| / sigma) * f_h W_k
+with K kernel points p_k, one weight matrix W_k (C_in, C_out) each, n_q = number of real
+(non-shadow) neighbours of q (>= 1). The shadow neighbour sits at SHADOW_DISTANCE from every query
+(so it has zero influence) and carries a zero feature row.
+
+Kernel disposition (fixed, deterministic, no optimisation at start-up): one point at the centre and
+K - 1 points on a Fibonacci sphere of radius KERNEL_SHELL_RATIO x radius. Original KPConv optimises
+a repulsive layout whose outer points end up at about 2/3 of the radius; the Fibonacci layout is a
+near-uniform spherical layout at the same shell radius, reproducible bit for bit across machines,
+so exported and trained models always share the kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+KERNEL_SHELL_RATIO = 2.0 / 3.0  # outer kernel points at this fraction of the KPConv radius
+SHADOW_DISTANCE = 1e6  # m: the padding neighbour's coordinate, far outside any kernel
+
+
+def kernel_points(kernel_size: int, radius: float) -> np.ndarray:
+    """(kernel_size, 3) float32: the centre, then kernel_size - 1 Fibonacci-sphere points."""
+    if kernel_size < 2:
+        raise ValueError("KPConv needs at least the centre and one outer kernel point")
+    num_shell = kernel_size - 1
+    i = np.arange(num_shell, dtype=np.float64)
+    z = 1.0 - 2.0 * (i + 0.5) / num_shell
+    ring = np.sqrt(1.0 - z**2)
+    phi = i * math.pi * (3.0 - math.sqrt(5.0))  # golden angle
+    shell = np.stack([ring * np.cos(phi), ring * np.sin(phi), z], axis=1)
+    points = np.concatenate([np.zeros((1, 3)), shell * KERNEL_SHELL_RATIO * radius], axis=0)
+    return points.astype(np.float32)
+
+
+def pad_with_shadow(values: torch.Tensor, fill: float) -> torch.Tensor:
+    """(N, C) -> (N + 1, C): append the shadow row (index N) filled with `fill`."""
+    return torch.cat([values, torch.full_like(values[:1], fill)], dim=0)
+
+
+class KPConv(nn.Module):
+    """Rigid KPConv layer: (N, C_in) support features -> (M, C_out) query features."""
+
+    def __init__(self, in_dim: int, out_dim: int, kernel_size: int, radius: float, sigma: float):
+        super().__init__()
+        self.in_dim, self.out_dim = in_dim, out_dim
+        self.radius, self.sigma = radius, sigma
+        self.register_buffer("kernel", torch.from_numpy(kernel_points(kernel_size, radius)))
+        self.weights = nn.Parameter(torch.empty(kernel_size, in_dim, out_dim))
+        nn.init.kaiming_uniform_(self.weights, a=math.sqrt(5))
+
+    def forward(
+        self,
+        s_feats: torch.Tensor,
+        q_points: torch.Tensor,
+        s_points: torch.Tensor,
+        neighbor_indices: torch.Tensor,
+    ) -> torch.Tensor:
+        """s_feats (N, C_in), q_points (M, 3), s_points (N, 3) float32; neighbor_indices (M, H)
+        int64 into s_points with pad N. Returns (M, C_out) float32."""
+        num_supports = s_points.shape[0]
+        neighbors = pad_with_shadow(s_points, SHADOW_DISTANCE)[neighbor_indices]  # (M, H, 3)
+        offsets = neighbors - q_points.unsqueeze(1)
+        # ||o - p||^2 = ||o||^2 - 2 o.p + ||p||^2 without the (M, H, K, 3) difference tensor.
+        sq_dist = (
+            offsets.pow(2).sum(-1, keepdim=True)
+            - 2.0 * offsets @ self.kernel.T
+            + self.kernel.pow(2).sum(-1)
+        )  # (M, H, K)
+        influence = torch.clamp(1.0 - torch.sqrt(torch.clamp(sq_dist, min=0.0)) / self.sigma, min=0.0)
+        neighbor_feats = pad_with_shadow(s_feats, 0.0)[neighbor_indices]  # (M, H, C_in)
+        weighted = influence.transpose(1, 2) @ neighbor_feats  # (M, K, C_in)
+        kernel_size = self.weights.shape[0]
+        out = weighted.reshape(-1, kernel_size * self.in_dim) @ self.weights.reshape(
+            kernel_size * self.in_dim, self.out_dim
+        )
+        num_real = (neighbor_indices < num_supports).sum(dim=1, keepdim=True).clamp(min=1)
+        return out / num_real.to(out.dtype)
+
+    def extra_repr(self) -> str:
+        return (
+            f"{self.in_dim}, {self.out_dim}, kernel_size={self.weights.shape[0]}, "
+            f"radius={self.radius:.3g}, sigma={self.sigma:.3g}"
+        )

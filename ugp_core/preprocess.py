@@ -1,0 +1,67 @@
+"""Everything the network needs from one raw cloud, computed once in numpy (torch-free).
+
+Training (ugp_core.model / ugp_core.train), the torch registration helper and the onnxruntime
+pipeline all call `preprocess_cloud`, so there is exactly one implementation of preprocessing.
+
+Per cloud:
+    pyramid               5-stage voxel pyramid (ugp_core.geometry.build_pyramid)
+    bev_grid, bev_image   (H, W) float32 binary occupancy of the stage-0 points (fixed metric grid)
+    superpoint_bev_index  (M, 2) int64 (u, v) BEV patch of each superpoint (pixel >> beta)
+    partition             stage-1 (fine) points grouped into patches around the stage-4 superpoints
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ugp_core.config import PreprocessConfig
+from ugp_core.geometry import (
+    BEVGrid,
+    NodePartition,
+    Pyramid,
+    bev_grid,
+    bev_patch_index,
+    build_pyramid,
+    point_to_node_partition,
+    rasterize_bev,
+)
+
+FINE_STAGE = 1  # dense matching level (spec)
+
+
+@dataclass(frozen=True)
+class CloudInputs:
+    pyramid: Pyramid
+    bev_grid: BEVGrid
+    bev_image: np.ndarray  # (H, W) float32 in {0, 1}
+    superpoint_bev_index: np.ndarray  # (M, 2) int64 (u, v) into the BEV CNN output map
+    partition: NodePartition  # fine points -> superpoint patches
+
+    @property
+    def superpoints(self) -> np.ndarray:
+        """(M, 3) float32 coarsest-stage points."""
+        return self.pyramid.points[-1]
+
+    @property
+    def fine_points(self) -> np.ndarray:
+        """(N1, 3) float32 stage-1 points."""
+        return self.pyramid.points[FINE_STAGE]
+
+
+def preprocess_cloud(points: np.ndarray, config: PreprocessConfig) -> CloudInputs:
+    """points (N, 3) float32 raw cloud (N >= 1) -> CloudInputs (see module docstring)."""
+    points = np.ascontiguousarray(points, dtype=np.float32)
+    pyramid = build_pyramid(points, config.pyramid)
+    grid = bev_grid(pyramid.points[0], config.bev)
+    superpoints = pyramid.points[-1]
+    return CloudInputs(
+        pyramid=pyramid,
+        bev_grid=grid,
+        bev_image=rasterize_bev(pyramid.points[0], grid),
+        superpoint_bev_index=bev_patch_index(superpoints, grid, config.bev.num_poolings),
+        partition=point_to_node_partition(
+            pyramid.points[FINE_STAGE], superpoints, config.max_points_per_node
+        ),
+    )
