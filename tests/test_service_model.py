@@ -1,0 +1,116 @@
+"""The service with the real Registrar and the bundled ONNX model, on simulated 64-beam pairs, over HTTP.
+
+Skipped until ugp_core.pipeline.Registrar and models/ugp_compact.onnx exist (issue 5).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from service.settings import Settings
+from test_service_support import json_body, live_server, metric, metric_values
+from ugp_core.metrics import is_registered, relative_rotation_error, relative_translation_error
+
+MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "ugp_compact.onnx"
+NUM_PAIRS = 3
+PAIR_DISTANCE_M = 10.0
+
+pytestmark = pytest.mark.skipif(
+    importlib.util.find_spec("ugp_core.pipeline.registrar") is None or not MODEL_PATH.exists(),
+    reason="needs ugp_core.pipeline.Registrar and models/ugp_compact.onnx (issue 5)",
+)
+
+
+@dataclass(frozen=True)
+class SimulatedPair:
+    source_bin: bytes  # KITTI .bin bytes
+    target_bin: bytes
+    transform: np.ndarray  # (4, 4) float64 ground truth, target ~= T @ source
+
+
+@pytest.fixture(scope="module")
+def pairs() -> list[SimulatedPair]:
+    """NUM_PAIRS 64-beam pairs ~10 m apart from one simulated urban drive (open3d ray casting)."""
+    pytest.importorskip("open3d")
+    from ugp_core.data import make_pair_indices, relative_transform
+    from ugp_core.data.sequence import SimulatedDrive, SimulationSpec
+
+    drive = SimulatedDrive(SimulationSpec(style="urban", sensor="hdl64", num_frames=NUM_PAIRS * 30, seed=3))
+    indices = make_pair_indices(drive.poses, PAIR_DISTANCE_M)[:NUM_PAIRS]
+    assert len(indices) == NUM_PAIRS
+    return [
+        SimulatedPair(
+            drive.scan(i).xyzi().astype(np.float32).tobytes(),
+            drive.scan(j).xyzi().astype(np.float32).tobytes(),
+            relative_transform(drive.poses[i], drive.poses[j]),
+        )
+        for i, j in indices
+    ]
+
+
+@pytest.fixture(scope="module")
+def registrar():
+    from ugp_core.pipeline import Registrar
+
+    return Registrar(model_path=MODEL_PATH)
+
+
+def xyz(kitti_bytes: bytes) -> np.ndarray:
+    return np.frombuffer(kitti_bytes, dtype=np.float32).reshape(-1, 4)[:, :3]
+
+
+def bin_parts(pair) -> dict:
+    return {
+        "source": ("source.bin", pair.source_bin, "application/octet-stream"),
+        "target": ("target.bin", pair.target_bin, "application/octet-stream"),
+    }
+
+
+def assert_registered(body: dict, truth: np.ndarray) -> None:
+    transform = np.asarray(body["transform"])
+    rre = relative_rotation_error(transform[:3, :3], truth[:3, :3])
+    rte = relative_translation_error(transform[:3, 3], truth[:3, 3])
+    assert is_registered(rre, rte), f"RRE {rre:.2f} deg, RTE {rte:.2f} m"
+    assert body["ok"] is True
+
+
+def test_real_pairs_register_within_rr_thresholds_and_json_equals_multipart(pairs, registrar):
+    # No cache: the JSON request must re-encode, so equality proves both parsers give the same points.
+    with live_server(Settings(cache_memory_mb=0), registrar) as server:
+        for pair in pairs:
+            as_files = server.client.post("/register", files=bin_parts(pair))
+            assert as_files.status_code == 200, as_files.text
+            assert_registered(as_files.json(), pair.transform)
+            as_json = server.client.post("/register", json=json_body(xyz(pair.source_bin), xyz(pair.target_bin)))
+            assert as_json.status_code == 200, as_json.text
+            np.testing.assert_allclose(as_json.json()["transform"], as_files.json()["transform"], atol=1e-6)
+        model = server.client.get("/v1/model").json()
+        assert model["name"] == registrar.metadata.get("name", "unknown")
+        assert model["min_points"] == registrar.min_points
+
+
+def test_answer_holds_every_field_of_the_cli_result(pairs, registrar):
+    pair = pairs[0]
+    registration = registrar.match(registrar.encode(xyz(pair.source_bin)), registrar.encode(xyz(pair.target_bin)))
+    with live_server(Settings(), registrar) as server:
+        body = server.client.post("/register", files=bin_parts(pair)).json()
+    assert set(registration.to_dict()) <= set(body)
+    np.testing.assert_allclose(body["transform"], registration.transform, atol=1e-6)
+
+
+def test_a_scan_shared_by_two_pairs_is_encoded_once(pairs, registrar):
+    first, second = pairs[0], pairs[1]
+    with live_server(Settings(), registrar) as server:
+        before = metric(metric_values(server.client.get("/metrics").text), "ugp_encoding_cache_misses_total")
+        a = server.client.post("/register", files=bin_parts(first)).json()
+        chained = {**bin_parts(second), "source": ("source.bin", first.source_bin, "application/octet-stream")}
+        b = server.client.post("/register", files=chained).json()
+        values = metric_values(server.client.get("/metrics").text)
+    assert a["cache"] == {"source_hit": False, "target_hit": False}
+    assert b["cache"] == {"source_hit": True, "target_hit": False}
+    assert metric(values, "ugp_encoding_cache_misses_total") - before == 3
