@@ -6,11 +6,15 @@ Times, per repeat on the same synthetic scan (bench/synthetic_scan.py, ~125k poi
 build_pyramid (5 stages, default PyramidConfig), bev (bev_grid + rasterize_bev of stage 0),
 bev_patch_index of the superpoints, point_to_node_partition of the stage-1 points around the
 superpoints, and their total. Target on the 2-core dev machine: total median <= 150 ms.
+Also prints the process CPU time of the whole pass (all threads) and the 1-minute load average,
+because the dev machine is shared: wall times are only comparable at similar load, CPU time is
+roughly load-independent.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -33,6 +37,7 @@ MAX_POINTS_PER_NODE = 128  # reference patch size (DESIGN.md)
 def preprocess_once(points, pyramid_config, bev_config) -> dict[str, float]:
     """One timed pass; returns milliseconds per component."""
     times = {}
+    cpu_start = time.process_time()
     start = time.perf_counter()
     pyramid = build_pyramid(points, pyramid_config)
     t1 = time.perf_counter()
@@ -48,6 +53,7 @@ def preprocess_once(points, pyramid_config, bev_config) -> dict[str, float]:
     times["bev_patch_index"] = (t3 - t2) * 1e3
     times["partition"] = (t4 - t3) * 1e3
     times["total"] = (t4 - start) * 1e3
+    times["total (cpu time)"] = (time.process_time() - cpu_start) * 1e3
     return times
 
 
@@ -61,9 +67,13 @@ def main() -> int:
     pyramid_config, bev_config = PyramidConfig(), BEVConfig()
     pyramid = build_pyramid(points, pyramid_config)
     sizes = ", ".join(str(len(p)) for p in pyramid.points)
-    print(f"scan: {len(points)} points; stage sizes: {sizes}; limits {pyramid_config.neighbor_limits}")
+    print(
+        f"scan: {len(points)} points; stage sizes: {sizes}; limits {pyramid_config.neighbor_limits}"
+    )
     preprocess_once(points, pyramid_config, bev_config)  # warm-up (imports, allocator)
+    load_before = os.getloadavg()[0]
     runs = [preprocess_once(points, pyramid_config, bev_config) for _ in range(args.repeats)]
+    print(f"1-min load average before / after: {load_before:.2f} / {os.getloadavg()[0]:.2f}")
     print(f"{'component':<20} {'median ms':>10} {'p90 ms':>10}   ({args.repeats} repeats)")
     for name in runs[0]:
         values = np.array([run[name] for run in runs])

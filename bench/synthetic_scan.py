@@ -84,8 +84,13 @@ def synthetic_scan(seed: int = 0, config: ScanConfig = ScanConfig()) -> np.ndarr
 
     with np.errstate(divide="ignore"):
         t = np.where(dirs[:, 2] < 0, -config.sensor_height / dirs[:, 2], np.inf)
-    boxes = [(xy, rng.uniform([1.6, 1.6, 1.4], [4.5, 4.5, 2.0])) for xy in place(config.num_cars, 4.0)]
-    boxes += [(xy, rng.uniform([8.0, 8.0, 5.0], [25.0, 25.0, 20.0])) for xy in place(config.num_buildings, 25.0)]
+    boxes = [
+        (xy, rng.uniform([1.6, 1.6, 1.4], [4.5, 4.5, 2.0])) for xy in place(config.num_cars, 4.0)
+    ]
+    boxes += [
+        (xy, rng.uniform([8.0, 8.0, 5.0], [25.0, 25.0, 20.0]))
+        for xy in place(config.num_buildings, 25.0)
+    ]
     for xy, size in boxes:
         lo = np.array([*(xy - size[:2] / 2), 0.0])
         hi = np.array([*(xy + size[:2] / 2), size[2]])

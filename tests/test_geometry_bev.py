@@ -24,7 +24,9 @@ def random_cloud(seed, n, extent):
 
 
 @SETTINGS
-@given(seed=st.integers(0, 2**31), n=st.integers(1, 500), extent=st.floats(0.5, 40.0), config=configs)
+@given(
+    seed=st.integers(0, 2**31), n=st.integers(1, 500), extent=st.floats(0.5, 40.0), config=configs
+)
 def test_occupancy_matches_naive_loop(seed, n, extent, config):
     points = random_cloud(seed, n, extent)
     grid = bev_grid(points, config)
@@ -40,7 +42,9 @@ def test_occupancy_matches_naive_loop(seed, n, extent, config):
 
 
 @SETTINGS
-@given(seed=st.integers(0, 2**31), n=st.integers(1, 300), extent=st.floats(0.5, 40.0), config=configs)
+@given(
+    seed=st.integers(0, 2**31), n=st.integers(1, 300), extent=st.floats(0.5, 40.0), config=configs
+)
 def test_grid_is_centred_on_bbox_with_fixed_resolution(seed, n, extent, config):
     points = random_cloud(seed, n, extent)
     grid = bev_grid(points, config)
@@ -51,7 +55,9 @@ def test_grid_is_centred_on_bbox_with_fixed_resolution(seed, n, extent, config):
 
 
 @SETTINGS
-@given(seed=st.integers(0, 2**31), n=st.integers(1, 300), extent=st.floats(0.5, 40.0), config=configs)
+@given(
+    seed=st.integers(0, 2**31), n=st.integers(1, 300), extent=st.floats(0.5, 40.0), config=configs
+)
 def test_pixel_index_clips_and_patch_is_pixel_shifted(seed, n, extent, config):
     points = random_cloud(seed, n, extent)
     grid = bev_grid(points, config)

@@ -13,7 +13,9 @@ def check_against_brute_force(queries, supports, radius, limit):
     result = radius_neighbors(queries, supports, radius, limit)
     n = len(supports)
     assert result.shape == (len(queries), limit) and result.dtype == np.int64
-    dists = np.linalg.norm(queries[:, None].astype(np.float64) - supports[None].astype(np.float64), axis=2)
+    dists = np.linalg.norm(
+        queries[:, None].astype(np.float64) - supports[None].astype(np.float64), axis=2
+    )
     for q in range(len(queries)):
         within = np.sort(dists[q][dists[q] <= radius])
         num_valid = min(len(within), limit)
@@ -65,7 +67,9 @@ def test_empty_supports_are_all_padding():
 
 
 @SETTINGS
-@given(seed=st.integers(0, 2**31), num_queries=st.integers(1, 100), num_supports=st.integers(1, 200))
+@given(
+    seed=st.integers(0, 2**31), num_queries=st.integers(1, 100), num_supports=st.integers(1, 200)
+)
 def test_nearest_neighbor_is_the_true_nearest(seed, num_queries, num_supports):
     rng = np.random.default_rng(seed)
     supports = rng.normal(size=(num_supports, 3)).astype(np.float32)

@@ -46,7 +46,9 @@ def test_pyramid_invariants(seed, n):
         assert stage.dtype == np.float32 and stage.ndim == 2 and stage.shape[1] == 3
         if s > 0:
             assert len(stage) <= len(pyramid.points[s - 1])
-            np.testing.assert_array_equal(stage, grid_subsample(pyramid.points[s - 1], config.voxel(s)))
+            np.testing.assert_array_equal(
+                stage, grid_subsample(pyramid.points[s - 1], config.voxel(s))
+            )
         neighbors = pyramid.neighbors[s]
         assert neighbors.shape == (len(stage), config.neighbor_limits[s])
         assert neighbors.dtype == np.int64

@@ -50,7 +50,9 @@ def test_inverse_and_composition(seed):
     np.testing.assert_allclose(
         apply_transform(apply_transform(points, a), b), apply_transform(points, b @ a), atol=1e-9
     )
-    np.testing.assert_allclose(apply_transform(apply_transform(points, a), inverse_transform(a)), points, atol=1e-9)
+    np.testing.assert_allclose(
+        apply_transform(apply_transform(points, a), inverse_transform(a)), points, atol=1e-9
+    )
     assert np.all(np.abs(a[:3, 3]) <= 50.0)
 
 
@@ -58,7 +60,9 @@ def test_inverse_and_composition(seed):
 @given(seed=seeds, angle=st.floats(0.0, 179.0))
 def test_axis_angle_and_yaw_have_their_angle(seed, angle):
     axis = np.random.default_rng(seed).normal(size=3)
-    assert rotation_angle_deg(rotation_from_axis_angle(axis, np.deg2rad(angle))) == pytest.approx(angle, abs=1e-5)
+    assert rotation_angle_deg(rotation_from_axis_angle(axis, np.deg2rad(angle))) == pytest.approx(
+        angle, abs=1e-5
+    )
     assert rotation_angle_deg(rotation_about_z(np.deg2rad(angle))) == pytest.approx(angle, abs=1e-5)
 
 
@@ -67,7 +71,11 @@ def test_euler_order_and_translation():
     np.testing.assert_allclose(yaw_only, make_transform(rotation_about_z(0.7), [1, 2, 3]))
     # R = Rz @ Ry @ Rx: roll acts first, so x stays on the x-z plane after a roll.
     T = transform_from_euler(0.3, 0.2, 0.1)
-    expected = rotation_about_z(0.1) @ rotation_from_axis_angle([0, 1, 0], 0.2) @ rotation_from_axis_angle([1, 0, 0], 0.3)
+    expected = (
+        rotation_about_z(0.1)
+        @ rotation_from_axis_angle([0, 1, 0], 0.2)
+        @ rotation_from_axis_angle([1, 0, 0], 0.3)
+    )
     np.testing.assert_allclose(T[:3, :3], expected)
     assert is_rotation(T[:3, :3])
 

@@ -50,7 +50,9 @@ def test_output_order_is_independent_of_input_order(seed, n, voxel):
     rng = np.random.default_rng(seed)
     points = (rng.integers(-20, 20, (n, 3)) * 0.17).astype(np.float32)
     shuffled = points[rng.permutation(n)]
-    np.testing.assert_allclose(grid_subsample(shuffled, voxel), grid_subsample(points, voxel), atol=1e-6)
+    np.testing.assert_allclose(
+        grid_subsample(shuffled, voxel), grid_subsample(points, voxel), atol=1e-6
+    )
 
 
 def test_huge_extent_uses_exact_row_sort():
@@ -64,7 +66,9 @@ def test_huge_extent_uses_exact_row_sort():
 
 def test_points_in_one_voxel_collapse_to_their_mean():
     points = np.array([[0.01, 0.02, 0.03], [0.2, 0.1, 0.0], [0.29, 0.29, 0.29]], dtype=np.float32)
-    np.testing.assert_allclose(grid_subsample(points, 0.3), points.mean(0, keepdims=True), rtol=1e-6)
+    np.testing.assert_allclose(
+        grid_subsample(points, 0.3), points.mean(0, keepdims=True), rtol=1e-6
+    )
 
 
 def test_empty_input_gives_empty_output():

@@ -41,9 +41,9 @@ from .se3 import (
 from .voxel import grid_subsample, voxel_keys
 
 __all__ = [
+    "DEFAULT_NEIGHBOR_LIMITS",
     "BEVConfig",
     "BEVGrid",
-    "DEFAULT_NEIGHBOR_LIMITS",
     "NodePartition",
     "Pyramid",
     "PyramidConfig",
@@ -67,6 +67,7 @@ __all__ = [
     "radius_neighbors_in_tree",
     "random_rotation",
     "random_transform",
+    "rasterize_bev",
     "rotation_about_z",
     "rotation_angle_deg",
     "rotation_from_axis_angle",

@@ -3,9 +3,11 @@
 Shapes (S = config.num_stages, N_s = points at stage s, K_s = config.neighbor_limits[s]):
     points[s]       (N_s, 3)        float32  stage 0 = input voxelised at voxel(0); stage s > 0 =
                                              grid_subsample(points[s-1], voxel(s))
-    neighbors[s]    (N_s, K_s)      int64    radius(s) neighbours of points[s] in points[s], pad N_s
-    subsampling[s]  (N_{s+1}, K_s)  int64    radius(s) neighbours of points[s+1] in points[s], pad N_s
-    upsampling[s]   (N_s,)          int64    nearest point of points[s+1] for each point of points[s]
+    neighbors[s]    (N_s, K_s)      int64    radius(s) neighbours of points[s] in points[s],
+                                             nearest first, pad N_s
+    subsampling[s]  (N_{s+1}, K_s)  int64    radius(s) neighbours of points[s+1] in points[s],
+                                             nearest first, pad N_s
+    upsampling[s]   (N_s,)          int64    nearest point of points[s+1] to each of points[s]
 for s in [0, S) (neighbors) and [0, S-1) (subsampling, upsampling). Fine level = stage 1, coarse
 (superpoints) = stage S-1.
 

@@ -49,7 +49,8 @@ def rotation_from_axis_angle(axis: np.ndarray, angle_rad: float) -> np.ndarray:
 def transform_from_euler(
     roll_rad: float, pitch_rad: float, yaw_rad: float, translation: np.ndarray = (0.0, 0.0, 0.0)
 ) -> np.ndarray:
-    """(4, 4) float64 with R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (extrinsic x-y-z, vehicle convention)."""
+    """(4, 4) float64 with R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (extrinsic x-y-z, vehicle
+    convention: roll applied first) and the given translation (3,)."""
     rx = rotation_from_axis_angle(np.array([1.0, 0.0, 0.0]), roll_rad)
     ry = rotation_from_axis_angle(np.array([0.0, 1.0, 0.0]), pitch_rad)
     return make_transform(rotation_about_z(yaw_rad) @ ry @ rx, translation)
