@@ -2,11 +2,12 @@
 
 - hdl64: Velodyne HDL-64E as on the KITTI car: two laser blocks, the upper 32 beams spaced
   1/3 deg from +2.0 deg, the lower 32 beams ~0.51 deg apart down to -24.8 deg; 0.17 deg azimuth
-  steps (10 Hz) -> ~135k rays, ~120k returns in a town.
+  steps (10 Hz) -> ~135k rays, ~105-120k returns (sky and dropout take the rest).
 - hdl32: Velodyne HDL-32E as on the nuScenes car: 32 beams evenly from -30.67 to +10.67 deg.
   The azimuth step is chosen so a scan keeps ~35k returns like a nuScenes sweep (the upper beams
   mostly see sky).
-- vlp16: Velodyne VLP-16 (Puck): 16 beams every 2 deg over +-15 deg, 0.2 deg steps (10 Hz).
+- vlp16: Velodyne VLP-16 (Puck): 16 beams every 2 deg over +-15 deg, 0.15 deg steps (the
+  Puck spinning at 7.5 Hz) -> ~38k rays, ~20-30k returns in a town (half the beams look up).
 
 Motion distortion within a sweep is not modelled (each scan is taken at one pose).
 """
@@ -64,7 +65,7 @@ def _hdl64_elevations() -> tuple[float, ...]:
 SENSORS: dict[str, SensorModel] = {
     "hdl64": SensorModel(
         name="hdl64", elevations_deg=_hdl64_elevations(), azimuth_resolution_deg=0.17,
-        max_range=120.0, min_range=2.5, range_noise_std=0.02, dropout=0.03, far_dropout=0.25,
+        max_range=120.0, min_range=2.5, range_noise_std=0.02, dropout=0.01, far_dropout=0.25,
         mount_height=1.73,
     ),
     "hdl32": SensorModel(
@@ -74,7 +75,7 @@ SENSORS: dict[str, SensorModel] = {
     ),
     "vlp16": SensorModel(
         name="vlp16", elevations_deg=tuple(float(e) for e in np.linspace(15.0, -15.0, 16)),
-        azimuth_resolution_deg=0.2, max_range=100.0, min_range=1.0, range_noise_std=0.03,
+        azimuth_resolution_deg=0.15, max_range=100.0, min_range=1.0, range_noise_std=0.03,
         dropout=0.02, far_dropout=0.3, mount_height=1.6,
     ),
 }
