@@ -113,9 +113,10 @@ def synthetic_drive_poses(num_frames: int, step_m: float = 1.5, seed: int = 0) -
 
 
 def write_synthetic_drive(root: Path, sequence: str = "00", num_frames: int = 31, num_points: int = 400,
-                          seed: int = 0) -> np.ndarray:
+                          seed: int = 0, sensor: str | None = None) -> np.ndarray:
     """A KITTI-layout drive whose every scan is the same world points in the frame's sensor
-    frame (row i of every scan is world point i). Returns the (F, 4, 4) lidar poses."""
+    frame (row i of every scan is world point i); `sensor` writes a dataset.json naming it.
+    Returns the (F, 4, 4) lidar poses."""
     rng = np.random.default_rng(seed)
     world = np.column_stack([rng.uniform(-30, 80, num_points), rng.uniform(-30, 30, num_points),
                              rng.uniform(-2, 5, num_points)])
@@ -126,6 +127,8 @@ def write_synthetic_drive(root: Path, sequence: str = "00", num_frames: int = 31
     tr = orthonormalized(np.vstack([KITTI_TR_VELO_TO_CAM, [0.0, 0.0, 0.0, 1.0]]))
     write_calib(directory / "calib.txt", tr)
     write_poses(root / "poses" / f"{sequence}.txt", lidar_to_cam_poses(poses, tr))
+    if sensor is not None:
+        (root / "dataset.json").write_text(json.dumps({"sensor": sensor}))
     for index, pose in enumerate(poses):
         scan = apply_transform(world, inverse_transform(pose)).astype(np.float32)
         write_scan(directory / "velodyne" / f"{index:06d}.bin", np.column_stack([scan, np.zeros(len(scan))]).astype(np.float32))

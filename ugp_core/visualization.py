@@ -73,7 +73,7 @@ def render_registration_bev(
     target_drawn = _subset(np.asarray(target, dtype=np.float64), config.max_points_drawn, rng)
     moved = apply_transform(source_drawn, transform)
 
-    figure, (before, after) = plt.subplots(1, 2, figsize=config.figure_inches, dpi=config.dpi)
+    figure, (before, after) = plt.subplots(1, 2, figsize=config.figure_inches, dpi=config.dpi, sharex=True, sharey=True)
     panels = ((before, source_drawn, "before (as given)"), (after, moved, "after registration"))
     for axes, source_points, label in panels:
         axes.scatter(target_drawn[:, 0], target_drawn[:, 1], s=config.point_size, c=config.target_colour, linewidths=0, label="target")

@@ -117,7 +117,7 @@ def _positional_row(path: Path, line_number: int, cells: list[str]) -> dict[str,
     if len(cells) == 3:
         return {"source": cells[0], "target": cells[1], "transform": cells[2]}
     if len(cells) == 2 + TRANSFORM_NUMBERS:
-        return {"source": cells[0], "target": cells[1], "transform": [float(cell) for cell in cells[2:]]}
+        return {"source": cells[0], "target": cells[1], "transform": cells[2:]}
     raise ManifestError(
         f"{path}:{line_number}: {len(cells)} cells; expected source,target[,transform] or source,target + 16 numbers"
     )

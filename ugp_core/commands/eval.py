@@ -23,12 +23,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "eval", help="evaluate on a dataset with one of the paper's protocols", description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--data", required=True, help="KITTI-layout root (ROOT/sequences, ROOT/poses)")
+    parser.add_argument("--data", required=True,
+                        help="a KITTI-layout root, a folder of them per sensor (ugp dataset), or a nuScenes folder")
     parser.add_argument("--protocol", required=True, choices=PROTOCOL_NAMES)
     parser.add_argument("--distances", type=float, nargs="+", default=None,
                         help="distance splits in m (default: the protocol's, 10 20 30 40 or 10)")
     parser.add_argument("--sequences", nargs="+", default=None,
-                        help="test sequences (default: 08 09 10 where present, else all with poses)")
+                        help="test sequences / nuScenes scenes (default: the test split, see docs/evaluation.md)")
+    parser.add_argument("--sensor", default=None, help="which sensor's data when --data holds several (not cross-sensor)")
     parser.add_argument("--max-pairs", type=int, default=None, help="at most N pairs per row and split, evenly spaced")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -37,32 +39,38 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ugp_core.evaluation.protocols import PROTOCOLS, available_sequences, default_test_sequences
+    from ugp_core.evaluation.datasets import open_test_data
+    from ugp_core.evaluation.protocols import PROTOCOLS
     from ugp_core.evaluation.report import write_report
     from ugp_core.evaluation.runner import PIR_NOTE, EvaluationConfig, ProtocolEvaluation
 
     protocol = PROTOCOLS[args.protocol]
     data = Path(args.data)
-    sequences = args.sequences or default_test_sequences(data)
-    missing = sorted(set(sequences) - set(available_sequences(data)))
-    if not sequences or missing:
-        print(f"ugp eval: {data}: no sequences with poses named {missing or 'at all'}", file=sys.stderr)
-        return 2
     distances = tuple(args.distances) if args.distances else protocol.distances
-    registrar = registrar_spec(args).build()
-    evaluation = ProtocolEvaluation(
-        registrar, protocol, data, sequences, EvaluationConfig(distances=distances, max_pairs=args.max_pairs)
-    )
+    try:
+        test_data = open_test_data(data, args.sequences)
+        registrar = registrar_spec(args).build()
+        config = EvaluationConfig(distances=distances, max_pairs=args.max_pairs)
+        evaluation = ProtocolEvaluation(registrar, protocol, test_data, config, sensor=args.sensor)
+    except (FileNotFoundError, KeyError, ValueError) as exc:
+        print(f"ugp eval: {exc}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     records = evaluation.run(out / "pairs.jsonl", progress=not args.no_progress)
     metadata = dict(getattr(registrar, "metadata", {}) or {})
-    title = f"{protocol.title} on {data.name} (sequences {', '.join(sequences)})"
+    used = [data for data in test_data.values() if any(chosen is data for chosen in evaluation.data.values())]
+    described = "; ".join(
+        f"{data.name} ({data.sensor}: {', '.join(sequence.name for sequence in data.sequences)})" for data in used
+    )
+    title = f"{protocol.title} on {described}"
     if args.protocol == "cross-sensor" and "sensor" in metadata:
         title += f"; model trained on {metadata['sensor']}"
-    notes = [PIR_NOTE] if all(record.get("pir") is None for record in records) else []
+    notes = [f"{label}: no such test data under {data}" for label, chosen in evaluation.data.items() if chosen is None]
+    if all(record.get("pir") is None for record in records):
+        notes.append(PIR_NOTE)
     table, paths = write_report(
         records, [condition.label for condition in protocol.conditions], distances, title, out, notes,
-        metadata={"protocol": args.protocol, "sequences": sequences, "model": _json_metadata(metadata)},
+        metadata={"protocol": args.protocol, "data": str(data), "model": _json_metadata(metadata)},
     )
     print((out / "table.md").read_text(), end="")
     print(f"wrote {', '.join(str(path) for path in paths)}")

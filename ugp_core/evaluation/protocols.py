@@ -14,16 +14,12 @@ Noise and sparse variants come from ugp_core.data (the data engineer's PAPER_VAR
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
-from pathlib import Path
 
 from ugp_core.data.augment import PAPER_VARIANTS, RobustnessVariant
 
 PAPER_DISTANCES = (10.0, 20.0, 30.0, 40.0)
 CROSS_SENSOR_DISTANCES = (10.0,)
-KITTI_TEST_SEQUENCES = ("08", "09", "10")
-REAL_KITTI_SENSOR = "hdl64"  # a KITTI-layout folder without simulation.json is real KITTI
 
 
 @dataclass(frozen=True)
@@ -75,25 +71,3 @@ PROTOCOLS: dict[str, Protocol] = {
         ),
     )
 }
-
-
-def sequence_sensor(root: str | Path, sequence: str) -> str:
-    """The sensor of a KITTI-layout sequence: simulation.json's "sensor" for simulated drives,
-    else hdl64 (real KITTI)."""
-    spec_path = Path(root) / "sequences" / sequence / "simulation.json"
-    if spec_path.exists():
-        return str(json.loads(spec_path.read_text())["sensor"])
-    return REAL_KITTI_SENSOR
-
-
-def available_sequences(root: str | Path) -> list[str]:
-    """Sequences of a KITTI-layout root that have ground-truth poses, sorted."""
-    root = Path(root)
-    return sorted(path.stem for path in (root / "poses").glob("*.txt") if (root / "sequences" / path.stem).is_dir())
-
-
-def default_test_sequences(root: str | Path) -> list[str]:
-    """KITTI's test split (08-10) where present, else every sequence with poses."""
-    available = available_sequences(root)
-    test = [sequence for sequence in available if sequence in KITTI_TEST_SEQUENCES]
-    return test or available

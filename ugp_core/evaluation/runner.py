@@ -14,7 +14,6 @@ carry pir = None and the table says n/a.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,10 +24,10 @@ from tqdm import tqdm
 from ugp_core.batch.in_process import MIB
 from ugp_core.batch.registerer import Registerer
 from ugp_core.batch.results import RUN_FIELD, ResultsFile
-from ugp_core.data.kitti import KittiSequence
 from ugp_core.data.pairs import PairDataset
 from ugp_core.data.registration_pair import RegistrationPair
-from ugp_core.evaluation.protocols import Condition, Protocol, sequence_sensor
+from ugp_core.evaluation.datasets import TestData, select_test_data
+from ugp_core.evaluation.protocols import Condition, Protocol
 from ugp_core.evaluation.tables import distance_label
 from ugp_core.metrics import inlier_ratio, is_registered, registration_errors
 from ugp_core.pipeline.cache import EncodingCache
@@ -99,38 +98,35 @@ def failed_record(
 
 
 class ProtocolEvaluation:
+    """test_data: sensor -> TestData (datasets.open_test_data); sensor: the one to use for
+    conditions without a sensor of their own when there are several (--sensor)."""
+
     def __init__(
-        self, registrar: Registerer, protocol: Protocol, data_root: str | Path, sequences: Sequence[str],
-        config: EvaluationConfig,
+        self, registrar: Registerer, protocol: Protocol, test_data: dict[str, TestData], config: EvaluationConfig,
+        sensor: str | None = None,
     ) -> None:
         self.registrar = registrar
         self.protocol = protocol
-        self.data_root = Path(data_root)
-        self.sequence_names = list(sequences)
         self.config = config
         self.cache: EncodingCache[Any] = EncodingCache(int(config.cache_mb * MIB))
-
-    def _sequences(self, condition: Condition) -> list[KittiSequence]:
-        names = [
-            name for name in self.sequence_names
-            if condition.sensor is None or sequence_sensor(self.data_root, name) == condition.sensor
-        ]
-        return [KittiSequence(self.data_root, name) for name in names]
+        # Resolved up front so that an ambiguous choice fails before any registration.
+        self.data = {condition.label: select_test_data(test_data, condition.sensor, sensor) for condition in protocol.conditions}
 
     def _encode(self, points: np.ndarray, key: str | None) -> Any:
         if key is None:
             return self.registrar.encode(points)
         return self.cache.get_or_compute(key, lambda: self.registrar.encode(points))[0]
 
-    def _jobs(self) -> list[tuple[Condition, float, PairDataset, int]]:
+    def _jobs(self) -> list[tuple[Condition, float, str, PairDataset, int]]:
         jobs = []
         for condition in self.protocol.conditions:
-            sequences = self._sequences(condition)
-            if not sequences:
+            data = self.data[condition.label]
+            if data is None:
                 continue
             for distance in self.config.distances:
-                dataset = PairDataset(sequences, distance, variant=condition.variant, seed=self.config.seed)
-                jobs += [(condition, distance, dataset, item) for item in evenly_spaced(len(dataset), self.config.max_pairs)]
+                dataset = PairDataset(data.sequences, distance, variant=condition.variant, seed=self.config.seed)
+                items = evenly_spaced(len(dataset), self.config.max_pairs)
+                jobs += [(condition, distance, data.name, dataset, item) for item in items]
         return jobs
 
     def run(self, results_path: str | Path, progress: bool = True) -> list[dict[str, Any]]:
@@ -138,10 +134,10 @@ class ProtocolEvaluation:
         results = ResultsFile(results_path)
         done = results.load()
         records = []
-        for condition, distance, dataset, item in tqdm(self._jobs(), desc=f"eval {self.protocol.name}", unit="pair",
-                                                        disable=not progress):
+        jobs = tqdm(self._jobs(), desc=f"eval {self.protocol.name}", unit="pair", disable=not progress)
+        for condition, distance, data_name, dataset, item in jobs:
             s, i, j = dataset.index[item]
-            sequence = dataset.sequences[s].name
+            sequence = f"{data_name}/{dataset.sequences[s].name}"
             pair_id = f"{condition.label}@{distance_label(distance)}m/{sequence}/{i:06d}-{j:06d}"
             if pair_id in done:
                 records.append(done[pair_id])
