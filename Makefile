@@ -17,7 +17,7 @@ setup: $(VENV)/bin/python
 setup-dev: $(VENV)/bin/python
 	@command -v apt-get >/dev/null && ! ldconfig -p | grep -q libusb-1.0 && \
 		(apt-get update -qq && apt-get install -y -qq libusb-1.0-0) || true
-	$(PIP) install -q -e '.[serve,sim,train,las,dev]'
+	$(PIP) install -q -e '.[serve,sim,train,las,dev,ray]'
 
 serve: setup
 	$(VENV)/bin/ugp serve
