@@ -72,7 +72,7 @@ class ServiceState:
     async def start(self, registrar: RegistrarLike | None) -> None:
         """Load (unless injected) and warm up in a thread; sets ready or failed."""
         try:
-            self.registrar = registrar or await asyncio.to_thread(load_registrar, self.settings)
+            self.registrar = registrar if registrar is not None else await asyncio.to_thread(load_registrar, self.settings)
             self.detail = "warming up"
             await asyncio.to_thread(warm_up, self.registrar)
         except Exception as exc:

@@ -165,5 +165,11 @@ def test_a_valid_request_still_succeeds_after_the_matrix(client):
 def test_the_matrix_never_reached_the_catch_all_handler(client):
     values = metric_values(client.get("/metrics").text)
     assert metric(values, "ugp_unhandled_errors_total") == 0
-    server_errors = [key for key, value in values.items() if key[0] == "ugp_http_requests_total" and dict(key[1])["status"].startswith("5") and value]
+    # /readyz answers 503 while the warm-up runs: that is its job, not an error.
+    server_errors = [
+        labels
+        for (name, labels), value in values.items()
+        if name == "ugp_http_requests_total" and value and dict(labels)["status"].startswith("5")
+        and dict(labels)["route"] != "/readyz"
+    ]
     assert server_errors == []
