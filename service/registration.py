@@ -26,7 +26,10 @@ MS_PER_S = 1000.0
 
 
 def model_info(metadata: dict[str, Any]) -> ModelInfo:
-    return ModelInfo(name=str(metadata.get("name", "unknown")), version=str(metadata.get("version", "unknown")))
+    """Name and version from the model metadata (keys name/version, or the ONNX export's model_name/model_version)."""
+    name = metadata.get("name", metadata.get("model_name", "unknown"))
+    version = metadata.get("version", metadata.get("model_version", "unknown"))
+    return ModelInfo(name=str(name), version=str(version))
 
 
 @dataclass
@@ -109,9 +112,12 @@ class RegistrationService:
         try:
             return self._cache.get_or_compute(key, compute)
         except ValueError as exc:
-            # The pipeline refuses clouds it cannot encode (e.g. too few distinct voxels) with
-            # ValueError: that is a property of the input, so it is the client's 422, not a 500.
-            raise ApiError(422, field, f"cannot be encoded: {exc}", "a scan with enough distinct points") from None
+            # The pipeline refuses clouds it cannot encode (e.g. too small an extent to form the
+            # superpoint level) with a ValueError (ugp_core.pipeline.InvalidPointCloud, which keeps
+            # problem/allowed): a property of the input, so the client's 422, not a 500.
+            problem = getattr(exc, "problem", None) or str(exc)
+            allowed = getattr(exc, "allowed", None) or "a scan the pipeline can encode"
+            raise ApiError(422, field, f"cannot be encoded: {problem}", allowed) from None
 
     def _response(self, job: RegisterJob, computed: _Computed, timings_ms: dict[str, float]) -> RegisterResponse:
         registration = computed.registration

@@ -90,7 +90,7 @@ def test_real_pairs_register_within_rr_thresholds_and_json_equals_multipart(pair
             assert as_json.status_code == 200, as_json.text
             np.testing.assert_allclose(as_json.json()["transform"], as_files.json()["transform"], atol=1e-6)
         model = server.client.get("/v1/model").json()
-        assert model["name"] == registrar.metadata.get("name", "unknown")
+        assert (model["name"], model["version"]) == (registrar.model_name, registrar.model_version)
         assert model["min_points"] == registrar.min_points
 
 
