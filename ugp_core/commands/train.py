@@ -1,0 +1,80 @@
+"""`ugp train`: train a UGP model, or export a trained checkpoint's weights for shipping.
+
+    ugp train --config compact --data data/sim/hdl64 --out runs/compact --max-minutes 90
+    ugp train --out runs/compact --resume                 # continue runs/compact/last.pt exactly
+    ugp train --export-weights runs/compact/best.pt models/ugp_compact.pt
+
+RUN_DIR gets last.pt (every --checkpoint-minutes, at the end, on Ctrl-C), best.pt (best val RR),
+log.jsonl and curves.png; see ugp_core.train.trainer. Ctrl-C stops after the current iteration
+and checkpoints; a second Ctrl-C aborts at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "train", help="train a UGP model on a KITTI-layout dataset, or export shipping weights",
+        description="Train UGP (one pair per iteration, Adam + step LR, full-circle yaw "
+        "augmentation) on the train split of a KITTI-layout root, validating RR on its val split.",
+    )
+    parser.add_argument("--config", choices=("compact", "paper"),
+                        help="model + training preset (ugp_core.config / ugp_core.train.settings)")
+    parser.add_argument("--data", metavar="DATA_ROOT",
+                        help="KITTI-layout root with splits.json, e.g. data/sim/hdl64 from `ugp dataset`")
+    parser.add_argument("--out", metavar="RUN_DIR", help="run directory (checkpoints, log, curves)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue RUN_DIR/last.pt (config and data root come from it)")
+    parser.add_argument("--max-iterations", type=int, help="stop at this iteration count (total)")
+    parser.add_argument("--max-minutes", type=float, help="stop (and checkpoint) after this many minutes")
+    parser.add_argument("--val-every", type=int, help="iterations between validations")
+    parser.add_argument("--val-pairs", type=int, help="size of the fixed validation subset")
+    parser.add_argument("--log-every", type=int, help="iterations between JSONL train records")
+    parser.add_argument("--checkpoint-minutes", type=float, help="minutes between last.pt writes (default 5)")
+    parser.add_argument("--distance", type=float, dest="pair_distance",
+                        help="pair distance in metres (default 10)")
+    parser.add_argument("--num-workers", type=int, help="DataLoader worker processes (default 1)")
+    parser.add_argument("--threads", type=int, dest="torch_threads", help="torch threads (default 2)")
+    parser.add_argument("--seed", type=int, help="seed of init, data order and augmentation")
+    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar (log file only)")
+    parser.add_argument("--export-weights", nargs=2, metavar=("CHECKPOINT", "OUT"),
+                        help="write the weights-only shipping file (<= 20 MB) of a checkpoint and exit")
+    parser.set_defaults(func=run)
+
+
+OVERRIDES = ("max_iterations", "val_every", "val_pairs", "log_every", "checkpoint_minutes",
+             "pair_distance", "num_workers", "torch_threads", "seed")
+
+
+def _export(checkpoint: str, out: str) -> int:
+    from ugp_core.train.export_weights import export_weights
+
+    summary = export_weights(checkpoint, out)
+    best = summary.get("best_validation") or {}
+    print(f"wrote {out}: {summary['num_parameters']:,} parameters, iteration {summary['iteration']}, "
+          f"best val RR {100 * best.get('RR', float('nan')):.1f} %")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.export_weights:
+        return _export(*args.export_weights)
+    if args.out is None or (not args.resume and (args.config is None or args.data is None)):
+        print("ugp train: need --out RUN_DIR and, for a new run, --config and --data "
+              "(or --export-weights CHECKPOINT OUT)", file=sys.stderr)
+        return 2
+    from ugp_core.train.launch import launch_training
+
+    result = launch_training(
+        args.out, data_root=args.data, config_name=args.config, resume=args.resume,
+        overrides={name: getattr(args, name) for name in OVERRIDES},
+        max_minutes=args.max_minutes, show_progress=not args.no_progress,
+    )
+    best = result.progress.best_validation
+    best_text = f", best val RR {100 * best['RR']:.1f} % at it {best['iteration']}" if best else ""
+    print(f"stopped ({result.stopped_by}) at iteration {result.iteration} after "
+          f"{result.progress.wall_time_s / 60:.1f} min{best_text}; checkpoint {result.run_dir}/last.pt")
+    return 0
