@@ -3,7 +3,6 @@ encodes each scan of a drive once."""
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess

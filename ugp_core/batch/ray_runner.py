@@ -13,7 +13,7 @@ Python environment with ugp installed. `ray` is the optional extra `ugp[ray]`.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from ugp_core.batch.in_process import DEFAULT_CACHE_MB, InProcessBackend
@@ -30,7 +30,6 @@ class RayConfig:
     cpus_per_actor: float = 1.0
     chunk_pairs: int = DEFAULT_CHUNK_PAIRS
     cache_mb: float = DEFAULT_CACHE_MB
-    runtime_env: dict[str, Any] | None = field(default=None)  # e.g. {"env_vars": {"PYTHONPATH": ...}}
 
 
 def contiguous_chunks(pairs: list[PairSpec], chunk_pairs: int) -> list[list[PairSpec]]:
@@ -66,7 +65,8 @@ class RayBackend:
         from ray.util import ActorPool
 
         if not ray.is_initialized():
-            ray.init(address=self.config.address, runtime_env=self.config.runtime_env, include_dashboard=False)
+            # Workers inherit this process's environment (PYTHONPATH included) on a local instance.
+            ray.init(address=self.config.address, include_dashboard=False)
         remote_actor = ray.remote(num_cpus=self.config.cpus_per_actor)(RegistrarActor)
         actors = [
             remote_actor.remote(self.spec, self.estimator, self.config.cache_mb, f"ray-actor-{index}")
