@@ -46,7 +46,7 @@ def _group_order(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     extent = shifted.max(axis=0) + 1
     if float(extent[0]) * float(extent[1]) * float(extent[2]) < _MAX_PACKED_CELLS:
         packed = (shifted[:, 0] * extent[1] + shifted[:, 1]) * extent[2] + shifted[:, 2]
-        # Unstable quicksort (AVX-512 in numpy >= 2) is ~1.5x faster than a stable sort; order
+        # Unstable quicksort (SIMD in numpy >= 2) is ~1.3x faster than a stable sort; order
         # within a voxel only changes the float64 summation order.
         order = np.argsort(packed)
         sorted_packed = packed[order]
