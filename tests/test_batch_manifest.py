@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ugp_core.batch.manifest import ManifestError, parse_transform, read_manifest
-from ugp_core.batch.results import ResultsFile
+from ugp_core.batch.results import ResultsFile, ResultsFileError
 
 T = np.arange(16, dtype=np.float64).reshape(4, 4) / 7.0
 
@@ -79,3 +79,11 @@ def test_a_torn_last_line_is_cut_on_load(tmp_path):
     assert list(results.load()) == ["a", "b"]
     results.append({"pair_id": "c", "value": 3})
     assert [json.loads(line)["pair_id"] for line in results.path.read_text().splitlines()] == ["a", "b", "c"]
+
+
+def test_an_unreadable_middle_line_is_refused(tmp_path):
+    path = tmp_path / "r.jsonl"
+    path.write_text('{"pair_id": "a"}\nnot json\n{"pair_id": "b"}\n')
+    with pytest.raises(ResultsFileError, match="r.jsonl:2"):
+        ResultsFile(path).load()
+    assert path.read_text().count("\n") == 3

@@ -20,6 +20,10 @@ from typing import Any
 RUN_FIELD = "run"  # the one non-deterministic field of a record
 
 
+class ResultsFileError(ValueError):
+    """A results file that cannot be resumed onto; the message names the file and line."""
+
+
 class ResultsFile:
     """Append-only JSONL of records keyed by their "pair_id"."""
 
@@ -27,18 +31,24 @@ class ResultsFile:
         self.path = Path(path)
 
     def load(self) -> dict[str, dict[str, Any]]:
-        """pair_id -> record of the complete lines; cuts a torn trailing line off the file."""
+        """pair_id -> record of the complete lines; cuts a torn last line off the file.
+
+        Raises ResultsFileError for an unreadable line before the last one (not a crash's doing: the
+        file was edited or mixed up, and resuming onto it would hide that)."""
         if not self.path.exists():
             return {}
         data = self.path.read_bytes()
+        lines = data.splitlines(keepends=True)
         records: dict[str, dict[str, Any]] = {}
         good_end = 0
-        for line in data.splitlines(keepends=True):
-            if not line.endswith(b"\n"):
-                break
+        for number, line in enumerate(lines, start=1):
             try:
-                record = json.loads(line)
+                record = json.loads(line) if line.endswith(b"\n") else None
             except json.JSONDecodeError:
+                record = None
+            if record is None:
+                if number < len(lines):
+                    raise ResultsFileError(f"{self.path}:{number}: not a JSON record; fix or remove the line to resume")
                 break
             records[str(record["pair_id"])] = record
             good_end += len(line)

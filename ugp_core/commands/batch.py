@@ -108,7 +108,7 @@ def _backend(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from ugp_core.batch.manifest import ManifestError
-    from ugp_core.batch.results import ResultsFile
+    from ugp_core.batch.results import ResultsFile, ResultsFileError
     from ugp_core.batch.runner import run_batch
     from ugp_core.batch.server_client import ServerError
     from ugp_core.batch.summary import render_summary
@@ -128,6 +128,9 @@ def run(args: argparse.Namespace) -> int:
     except ServerError as exc:
         print(f"ugp batch: {exc}; finished pairs are in {args.out}, rerun to resume", file=sys.stderr)
         return 1
+    except ResultsFileError as exc:
+        print(f"ugp batch: {exc}", file=sys.stderr)
+        return 2
     wanted = {pair.pair_id for pair in pairs}
     records = [record for pair_id, record in ResultsFile(args.out).load().items() if pair_id in wanted]
     print(render_summary(records, outcome.skipped, outcome.written, split), end="")
