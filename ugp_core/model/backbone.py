@@ -23,6 +23,7 @@ from ugp_core.config import NUM_ENCODER_STAGES, ModelConfig
 from ugp_core.geometry import PyramidConfig
 
 from .blocks import ConvBlock, ResidualBlock, UnaryBlock
+from .kpconv import KernelGeometry, gather_rows
 
 FINE_STAGE = 1
 
@@ -31,23 +32,20 @@ class KPConvFPNEncoder(nn.Module):
     def __init__(self, model: ModelConfig, pyramid: PyramidConfig):
         super().__init__()
         dims = model.encoder_dims()
-        args = dict(kernel_size=model.kernel_size, group_norm=model.group_norm)
-
-        def geometry(s: int) -> dict[str, float]:
-            return dict(radius=pyramid.radius(s), sigma=model.sigma_scale * pyramid.voxel(s))
-
+        k, g = model.kernel_size, model.group_norm
+        self.kernels = nn.ModuleList(
+            KernelGeometry(k, pyramid.radius(s), model.sigma_scale * pyramid.voxel(s))
+            for s in range(NUM_ENCODER_STAGES)
+        )
         self.stem = nn.ModuleList(
-            [
-                ConvBlock(model.input_dim, model.init_dim, **geometry(0), **args),
-                ResidualBlock(model.init_dim, dims[0], **geometry(0), **args),
-            ]
+            [ConvBlock(model.input_dim, model.init_dim, k, g), ResidualBlock(model.init_dim, dims[0], k, g)]
         )
         self.stages = nn.ModuleList(
             nn.ModuleList(
                 [
-                    ResidualBlock(dims[s - 1], dims[s - 1], **geometry(s - 1), **args, strided=True),
-                    ResidualBlock(dims[s - 1], dims[s], **geometry(s), **args),
-                    ResidualBlock(dims[s], dims[s], **geometry(s), **args),
+                    ResidualBlock(dims[s - 1], dims[s - 1], k, g, strided=True),
+                    ResidualBlock(dims[s - 1], dims[s], k, g),
+                    ResidualBlock(dims[s], dims[s], k, g),
                 ]
             )
             for s in range(1, NUM_ENCODER_STAGES)
@@ -62,13 +60,17 @@ class KPConvFPNEncoder(nn.Module):
     ) -> list[torch.Tensor]:
         """feats (N_0, input_dim); points[s] (N_s, 3); neighbors[s] (N_s, K_s); subsampling[s]
         (N_{s+1}, K_s). Returns the 5 stage features, stage s: (N_s, D_s) float32."""
+        influence = self.kernels[0](points[0], points[0], neighbors[0])
         for block in self.stem:
-            feats = block(feats, points[0], points[0], neighbors[0])
+            feats = block(feats, neighbors[0], influence)
         stage_feats = [feats]
         for s, (strided, expand, keep) in enumerate(self.stages, start=1):
-            feats = strided(feats, points[s], points[s - 1], subsampling[s - 1])
-            feats = expand(feats, points[s], points[s], neighbors[s])
-            feats = keep(feats, points[s], points[s], neighbors[s])
+            # The strided block convolves stage s-1 supports around stage-s queries with the
+            # kernel of stage s-1 (the radius Pyramid.subsampling[s-1] was searched with).
+            down = self.kernels[s - 1](points[s], points[s - 1], subsampling[s - 1])
+            feats = strided(feats, subsampling[s - 1], down)
+            influence = self.kernels[s](points[s], points[s], neighbors[s])
+            feats = keep(expand(feats, neighbors[s], influence), neighbors[s], influence)
             stage_feats.append(feats)
         return stage_feats
 
@@ -91,5 +93,5 @@ class KPConvFPNDecoder(nn.Module):
         upsampling[s] (N_s,) nearest stage-(s+1) point. Returns (N_1, fine_dim) float32."""
         feats = coarse_feats
         for s, layer in ((3, self.to_stage3), (2, self.to_stage2), (FINE_STAGE, self.to_stage1)):
-            feats = layer(torch.cat([feats[upsampling[s]], stage_feats[s]], dim=1))
+            feats = layer(torch.cat([gather_rows(feats, upsampling[s]), stage_feats[s]], dim=1))
         return feats

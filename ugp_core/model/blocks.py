@@ -1,7 +1,8 @@
 """KPConv-FPN building blocks (GeoTransformer's KITTI backbone blocks).
 
 Features are (N, C) per cloud; GroupNorm normalises over all points of the cloud (GeoTransformer
-reshapes to (1, C, N) the same way). Activations are LeakyReLU(0.1).
+reshapes to (1, C, N) the same way). Activations are LeakyReLU(0.1). Convolution blocks take the
+neighbour indices and the matching KernelGeometry influences (M, K, H) of their stage.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .kpconv import KPConv, pad_with_shadow
+from .kpconv import KPConv, gather_rows, pad_with_shadow
 
 LEAKY_SLOPE = 0.1
 
@@ -41,35 +42,35 @@ class UnaryBlock(nn.Module):
 class ConvBlock(nn.Module):
     """KPConv -> GroupNorm -> LeakyReLU."""
 
-    def __init__(self, in_dim, out_dim, kernel_size, radius, sigma, group_norm):
+    def __init__(self, in_dim: int, out_dim: int, kernel_size: int, group_norm: int):
         super().__init__()
-        self.conv = KPConv(in_dim, out_dim, kernel_size, radius, sigma)
+        self.conv = KPConv(in_dim, out_dim, kernel_size)
         self.norm = PointGroupNorm(group_norm, out_dim)
         self.activation = nn.LeakyReLU(LEAKY_SLOPE)
 
-    def forward(self, s_feats, q_points, s_points, neighbor_indices):
-        """See KPConv.forward; returns (M, C_out)."""
-        return self.activation(self.norm(self.conv(s_feats, q_points, s_points, neighbor_indices)))
+    def forward(self, s_feats, neighbor_indices, influence):
+        """s_feats (N, C_in); neighbor_indices (M, H); influence (M, K, H) -> (M, C_out)."""
+        return self.activation(self.norm(self.conv(s_feats, neighbor_indices, influence)))
 
 
 def neighbor_maxpool(feats: torch.Tensor, neighbor_indices: torch.Tensor) -> torch.Tensor:
     """(N, C) support features, (M, H) indices (pad N) -> (M, C) max over the neighbours; the
     shadow row is zero, as in GeoTransformer's maxpool shortcut."""
-    return pad_with_shadow(feats, 0.0)[neighbor_indices].max(dim=1).values
+    return gather_rows(pad_with_shadow(feats, 0.0), neighbor_indices).max(dim=1).values
 
 
 class ResidualBlock(nn.Module):
     """Bottleneck KPConv residual block; `strided` blocks move features to the next (coarser)
     stage, with a neighbour max-pool on the shortcut."""
 
-    def __init__(self, in_dim, out_dim, kernel_size, radius, sigma, group_norm, strided=False):
+    def __init__(self, in_dim: int, out_dim: int, kernel_size: int, group_norm: int, strided: bool = False):
         super().__init__()
         mid_dim = out_dim // 4
         self.strided = strided
         self.unary1 = (
             UnaryBlock(in_dim, mid_dim, group_norm) if in_dim != mid_dim else nn.Identity()
         )
-        self.conv = KPConv(mid_dim, mid_dim, kernel_size, radius, sigma)
+        self.conv = KPConv(mid_dim, mid_dim, kernel_size)
         self.norm_conv = PointGroupNorm(group_norm, mid_dim)
         self.unary2 = UnaryBlock(mid_dim, out_dim, group_norm, has_relu=False)
         self.shortcut = (
@@ -79,11 +80,11 @@ class ResidualBlock(nn.Module):
         )
         self.activation = nn.LeakyReLU(LEAKY_SLOPE)
 
-    def forward(self, s_feats, q_points, s_points, neighbor_indices):
-        """s_feats (N, C_in) on s_points (N, 3); q_points (M, 3) (= s_points unless strided);
-        neighbor_indices (M, H) pad N. Returns (M, C_out)."""
+    def forward(self, s_feats, neighbor_indices, influence):
+        """s_feats (N, C_in); neighbor_indices (M, H) into the N supports (M = N unless strided);
+        influence (M, K, H). Returns (M, C_out)."""
         x = self.unary1(s_feats)
-        x = self.activation(self.norm_conv(self.conv(x, q_points, s_points, neighbor_indices)))
+        x = self.activation(self.norm_conv(self.conv(x, neighbor_indices, influence)))
         x = self.unary2(x)
         shortcut = neighbor_maxpool(s_feats, neighbor_indices) if self.strided else s_feats
         return self.activation(x + self.shortcut(shortcut))

@@ -15,7 +15,7 @@ import math
 import torch
 from torch import nn
 
-from .kpconv import pad_with_shadow
+from .kpconv import gather_rows, pad_with_shadow
 
 MASK_SCORE = 1e12  # finite "-inf": keeps logsumexp of fully masked rows free of NaNs
 
@@ -28,8 +28,8 @@ def patch_scores(
 ) -> torch.Tensor:
     """src_fine_feats (N1, d), tgt_fine_feats (M1, d); knn indices (B, K) / (B, L) into them, pad
     = N1 / M1. Returns (B, K, L) float32 scores f_i . f_j / sqrt(d) (padding rows are zeros)."""
-    src = pad_with_shadow(src_fine_feats, 0.0)[src_knn_indices]
-    tgt = pad_with_shadow(tgt_fine_feats, 0.0)[tgt_knn_indices]
+    src = gather_rows(pad_with_shadow(src_fine_feats, 0.0), src_knn_indices)
+    tgt = gather_rows(pad_with_shadow(tgt_fine_feats, 0.0), tgt_knn_indices)
     return src @ tgt.transpose(1, 2) / math.sqrt(src_fine_feats.shape[1])
 
 

@@ -5,12 +5,12 @@ d_ij = ||p_i - p_j||; angle_ijx = angle between (p_x - p_i) and (p_j - p_i) for 
 neighbours x of p_i; g = sinusoidal embedding (interleaved sin/cos, transformer style).
 
 Cost. Evaluated literally, W_A g(.) is a (dim x dim) product for each of M^2 k triplets: 13 GFLOP
-per cloud at M = 700, dim = 64, more than the rest of a training step. But x -> W g(x) is a smooth
-curve in R^dim of ONE scalar (its fastest frequency is 1 rad per unit), so it is tabulated at
-TABLE_SIZE points over [0, x_max] (one small product) and read by linear interpolation: cost
-O(M^2 k dim), the same values up to the interpolation error h^2 / 8 relative to the table's scale
-(h = x_max / (TABLE_SIZE - 1): ~5e-6 for angles, which span 12 units, ~1e-4 for distances up to
-240 m = 50 units), and W gets the gradients of exactly what is computed.
+per cloud at M = 700, dim = 64, more than the rest of a training step. But x -> W g(x) is a curve
+in R^dim of ONE scalar, so it is tabulated (one small product per forward) and looked up: the
+distance is rounded to DISTANCE_BIN metres (at most MAX_DISTANCE, farther pairs get the last bin)
+and the angle to pi / (ANGLE_BINS - 1) rad before embedding. The rounding (<= 2.5 cm, <= 0.05 deg)
+is far below the superpoints' own positional noise (centroids of 4.8 m voxels); W gets the exact
+gradients of what is computed, and the lookup is an ONNX Gather.
 The projections carry no bias: r_ij only enters attention as q_i . r_ij W_R, and a bias constant
 over j cancels in the softmax (GeoTransformer's biases there receive zero gradient).
 
@@ -26,7 +26,11 @@ import math
 import torch
 from torch import nn
 
-TABLE_SIZE = 2048
+from .kpconv import gather_rows
+
+DISTANCE_BIN = 0.05  # m
+MAX_DISTANCE = 409.6  # m: 8192 bins; two superpoints of one scan are never this far apart
+ANGLE_BINS = 2048  # over [0, pi]
 
 
 class SinusoidalEmbedding(nn.Module):
@@ -45,23 +49,18 @@ class SinusoidalEmbedding(nn.Module):
 
 
 class TabulatedProjection(nn.Module):
-    """x -> W g(x) (bias-free linear of the sinusoidal embedding) by table interpolation."""
+    """Bin b -> W g(b * bin_size / scale) (bias-free linear of the sinusoidal embedding) from a
+    table over all bins."""
 
-    def __init__(self, dim: int):
+    def __init__(self, dim: int, num_bins: int, bin_size: float, scale: float):
         super().__init__()
         self.embedding = SinusoidalEmbedding(dim)
         self.proj = nn.Linear(dim, dim, bias=False)
+        self.register_buffer("grid", torch.arange(num_bins, dtype=torch.float32) * (bin_size / scale))
 
-    def forward(self, x: torch.Tensor, x_max: torch.Tensor) -> torch.Tensor:
-        """x (...) float >= 0, x_max () float >= max(x) -> (..., dim)."""
-        step = torch.clamp(x_max, min=1e-6) / (TABLE_SIZE - 1)
-        grid = torch.arange(TABLE_SIZE, dtype=x.dtype, device=x.device) * step
-        table = self.proj(self.embedding(grid))  # (TABLE_SIZE, dim)
-        position = x / step
-        lower = torch.clamp(torch.floor(position), max=TABLE_SIZE - 2)
-        fraction = (position - lower).unsqueeze(-1)
-        lower = lower.long()
-        return table[lower] * (1.0 - fraction) + table[lower + 1] * fraction
+    def forward(self, bins: torch.Tensor) -> torch.Tensor:
+        """bins (...) int64 in [0, num_bins) -> (..., dim) float32."""
+        return gather_rows(self.proj(self.embedding(self.grid)), bins)
 
 
 def pairwise_distances(points: torch.Tensor) -> torch.Tensor:
@@ -87,21 +86,23 @@ def triplet_angles(points: torch.Tensor, distances: torch.Tensor, k: int) -> tor
 class GeometricStructureEmbedding(nn.Module):
     def __init__(self, dim: int, sigma_d: float, sigma_a_deg: float, angle_k: int):
         super().__init__()
-        self.sigma_d = sigma_d
-        self.angle_factor = 180.0 / (sigma_a_deg * math.pi)  # radians -> units of sigma_a
         self.angle_k = angle_k
-        self.distance_projection = TabulatedProjection(dim)
-        self.angle_projection = TabulatedProjection(dim)
+        num_distance_bins = round(MAX_DISTANCE / DISTANCE_BIN)
+        self.distance_projection = TabulatedProjection(dim, num_distance_bins, DISTANCE_BIN, sigma_d)
+        self.angle_bin = math.pi / (ANGLE_BINS - 1)
+        self.angle_projection = TabulatedProjection(
+            dim, ANGLE_BINS, self.angle_bin, math.radians(sigma_a_deg)
+        )
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         """points (M, 3) float32 superpoints -> (M, M, dim) float32 embeddings r_ij."""
         distances = pairwise_distances(points)
-        scaled = distances / self.sigma_d
-        embedding = self.distance_projection(scaled, scaled.max())
-        angles = triplet_angles(points, distances, self.angle_k) * self.angle_factor
-        angle_max = torch.tensor(math.pi * self.angle_factor, dtype=points.dtype)
+        max_bin = self.distance_projection.grid.shape[0] - 1
+        distance_bins = torch.clamp(torch.round(distances / DISTANCE_BIN), max=max_bin).long()
+        embedding = self.distance_projection(distance_bins)
+        angle_bins = torch.round(triplet_angles(points, distances, self.angle_k) / self.angle_bin).long()
         # Max over the k reference neighbours, one at a time to keep the peak at (M, M, dim).
-        reduced = self.angle_projection(angles[:, :, 0], angle_max)
-        for x in range(1, self.angle_k):
-            reduced = torch.maximum(reduced, self.angle_projection(angles[:, :, x], angle_max))
+        for x in range(self.angle_k):
+            angle = self.angle_projection(angle_bins[:, :, x])
+            reduced = angle if x == 0 else torch.maximum(reduced, angle)
         return embedding + reduced

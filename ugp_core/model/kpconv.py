@@ -11,6 +11,9 @@ K - 1 points on a Fibonacci sphere of radius KERNEL_SHELL_RATIO x radius. Origin
 a repulsive layout whose outer points end up at about 2/3 of the radius; the Fibonacci layout is a
 near-uniform spherical layout at the same shell radius, reproducible bit for bit across machines,
 so exported and trained models always share the kernel.
+
+Split: `KernelGeometry` turns (queries, supports, neighbour indices) into normalised influences
+(M, K, H) (no parameters, no gradient needed); `KPConv` holds the weights and applies them.
 """
 
 from __future__ import annotations
@@ -44,28 +47,33 @@ def pad_with_shadow(values: torch.Tensor, fill: float) -> torch.Tensor:
     return torch.cat([values, torch.full_like(values[:1], fill)], dim=0)
 
 
-class KPConv(nn.Module):
-    """Rigid KPConv layer: (N, C_in) support features -> (M, C_out) query features."""
+def gather_rows(values: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
+    """values (N, C), indices (...) int64 in [0, N) -> (..., C).
 
-    def __init__(self, in_dim: int, out_dim: int, kernel_size: int, radius: float, sigma: float):
+    index_select rather than values[indices]: its backward is a row-wise index_add, several
+    times faster on CPU than the accumulating index_put of advanced indexing."""
+    return values.index_select(0, indices.reshape(-1)).reshape(*indices.shape, values.shape[1])
+
+
+class KernelGeometry(nn.Module):
+    """The fixed kernel of one stage and the (learning-free) neighbour influences it induces.
+
+    Every KPConv of a stage shares radius, sigma and kernel, so the influences of a neighbour set
+    are computed once per forward and reused by all convolutions on that set.
+    """
+
+    def __init__(self, kernel_size: int, radius: float, sigma: float):
         super().__init__()
-        self.in_dim, self.out_dim = in_dim, out_dim
         self.radius, self.sigma = radius, sigma
         self.register_buffer("kernel", torch.from_numpy(kernel_points(kernel_size, radius)))
-        self.weights = nn.Parameter(torch.empty(kernel_size, in_dim, out_dim))
-        nn.init.kaiming_uniform_(self.weights, a=math.sqrt(5))
 
     def forward(
-        self,
-        s_feats: torch.Tensor,
-        q_points: torch.Tensor,
-        s_points: torch.Tensor,
-        neighbor_indices: torch.Tensor,
+        self, q_points: torch.Tensor, s_points: torch.Tensor, neighbor_indices: torch.Tensor
     ) -> torch.Tensor:
-        """s_feats (N, C_in), q_points (M, 3), s_points (N, 3) float32; neighbor_indices (M, H)
-        int64 into s_points with pad N. Returns (M, C_out) float32."""
+        """q_points (M, 3), s_points (N, 3) float32, neighbor_indices (M, H) int64 (pad N) ->
+        (M, K, H) float32 influences max(0, 1 - ||(x_h - q) - p_k|| / sigma) / n_q."""
         num_supports = s_points.shape[0]
-        neighbors = pad_with_shadow(s_points, SHADOW_DISTANCE)[neighbor_indices]  # (M, H, 3)
+        neighbors = gather_rows(pad_with_shadow(s_points, SHADOW_DISTANCE), neighbor_indices)
         offsets = neighbors - q_points.unsqueeze(1)
         # ||o - p||^2 = ||o||^2 - 2 o.p + ||p||^2 without the (M, H, K, 3) difference tensor.
         sq_dist = (
@@ -73,18 +81,35 @@ class KPConv(nn.Module):
             - 2.0 * offsets @ self.kernel.T
             + self.kernel.pow(2).sum(-1)
         )  # (M, H, K)
-        influence = torch.clamp(1.0 - torch.sqrt(torch.clamp(sq_dist, min=0.0)) / self.sigma, min=0.0)
-        neighbor_feats = pad_with_shadow(s_feats, 0.0)[neighbor_indices]  # (M, H, C_in)
-        weighted = influence.transpose(1, 2) @ neighbor_feats  # (M, K, C_in)
-        kernel_size = self.weights.shape[0]
-        out = weighted.reshape(-1, kernel_size * self.in_dim) @ self.weights.reshape(
-            kernel_size * self.in_dim, self.out_dim
-        )
-        num_real = (neighbor_indices < num_supports).sum(dim=1, keepdim=True).clamp(min=1)
-        return out / num_real.to(out.dtype)
+        distance = torch.sqrt(torch.clamp(sq_dist, min=0.0))
+        # Dividing the influences by n_q divides the (linear) convolution output by n_q.
+        num_real = (neighbor_indices < num_supports).sum(dim=1).clamp(min=1).to(distance.dtype)
+        scale = (1.0 / num_real).view(-1, 1, 1)
+        influence = torch.relu(scale - distance * (scale / self.sigma))  # = max(0, 1 - d/sigma) / n_q
+        return influence.transpose(1, 2)
 
     def extra_repr(self) -> str:
-        return (
-            f"{self.in_dim}, {self.out_dim}, kernel_size={self.weights.shape[0]}, "
-            f"radius={self.radius:.3g}, sigma={self.sigma:.3g}"
-        )
+        return f"kernel_size={self.kernel.shape[0]}, radius={self.radius:.3g}, sigma={self.sigma:.3g}"
+
+
+class KPConv(nn.Module):
+    """Rigid KPConv layer: (N, C_in) support features -> (M, C_out) query features."""
+
+    def __init__(self, in_dim: int, out_dim: int, kernel_size: int):
+        super().__init__()
+        self.in_dim, self.out_dim = in_dim, out_dim
+        self.weights = nn.Parameter(torch.empty(kernel_size * in_dim, out_dim))
+        # Fan-in of one output = K * C_in inputs (as a (K, C_in, C_out) tensor would get).
+        nn.init.kaiming_uniform_(self.weights.T, a=math.sqrt(5))
+
+    def forward(
+        self, s_feats: torch.Tensor, neighbor_indices: torch.Tensor, influence: torch.Tensor
+    ) -> torch.Tensor:
+        """s_feats (N, C_in) float32; neighbor_indices (M, H) int64 (pad N); influence (M, K, H)
+        from KernelGeometry. Returns (M, C_out) float32."""
+        neighbor_feats = gather_rows(pad_with_shadow(s_feats, 0.0), neighbor_indices)  # (M, H, C_in)
+        weighted = influence @ neighbor_feats  # (M, K, C_in)
+        return weighted.flatten(1) @ self.weights
+
+    def extra_repr(self) -> str:
+        return f"{self.in_dim}, {self.out_dim}, kernel_size={self.weights.shape[0] // self.in_dim}"
