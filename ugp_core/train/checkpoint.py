@@ -4,6 +4,7 @@ A checkpoint is a dict saved with torch.save:
     "format"        CHECKPOINT_FORMAT
     "iteration"     optimizer steps completed
     "model"         model.state_dict()
+    "num_parameters" trainable parameter count (the state dict also holds buffers)
     "optimizer"     optimizer.state_dict()   (Adam moments + step counts)
     "scheduler"     scheduler.state_dict()   (the step LR schedule position)
     "model_config"  ModelConfig.to_dict()

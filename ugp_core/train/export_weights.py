@@ -44,7 +44,7 @@ def export_weights(
         "train_config": checkpoint["train_config"],
         "validation": progress.get("last_validation"),
         "best_validation": progress.get("best_validation"),
-        "num_parameters": int(sum(t.numel() for t in state_dict.values() if t.is_floating_point())),
+        "num_parameters": int(checkpoint["num_parameters"]),
     }
     package = {
         "format": WEIGHTS_FORMAT,

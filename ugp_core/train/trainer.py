@@ -148,6 +148,7 @@ class Trainer:
             "format": CHECKPOINT_FORMAT,
             "iteration": self.iteration,
             "model": self.model.state_dict(),
+            "num_parameters": sum(p.numel() for p in self.model.parameters()),
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
             "ugp_config": self.config.to_dict(),
