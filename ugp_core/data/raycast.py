@@ -22,7 +22,7 @@ from ugp_core.data.world.mesh import TriangleMesh
 
 VEHICLE_REACH = 15.0        # moving vehicles farther than max_range + this are not cast against
 PORE_STEP = 0.05            # a beam through foliage continues this far past the hit (m)
-GRAZING_DROPOUT = 0.5       # loss probability at grazing incidence, scaled by (1 - cos)^6
+GRAZING_DROPOUT = 0.5       # loss probability at grazing incidence, scaled by (1 - cos)^20
 INTENSITY_NOISE = 0.02
 
 
@@ -112,7 +112,7 @@ class LidarSimulator:
         cosine = np.abs(np.einsum("ij,ij->i", normals, world_directions))
         relative_range = ranges / sensor.max_range
         loss = (sensor.dropout + MATERIAL_DROPOUT[materials] + sensor.far_dropout * relative_range**2
-                + GRAZING_DROPOUT * (1.0 - cosine) ** 6)
+                + GRAZING_DROPOUT * (1.0 - cosine) ** 20)
         keep = (np.isfinite(ranges) & (ranges >= sensor.min_range) & (ranges <= sensor.max_range)
                 & (rng.random(len(ranges)) >= loss))
         noise = np.clip(rng.normal(0.0, sensor.range_noise_std, int(keep.sum())),

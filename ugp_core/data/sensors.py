@@ -25,7 +25,7 @@ class SensorModel:
     elevations_deg: tuple[float, ...]   # one per beam, top beam first
     azimuth_resolution_deg: float
     max_range: float                    # m; farther hits give no return
-    min_range: float                    # m; closer hits (own car, sensor housing) are discarded
+    min_range: float                    # m; closer hits (sensor housing) are discarded
     range_noise_std: float              # m, Gaussian along the beam
     dropout: float                      # probability that any return is lost
     far_dropout: float                  # extra loss probability at max range, grows as (r/max)^2
@@ -65,12 +65,12 @@ def _hdl64_elevations() -> tuple[float, ...]:
 SENSORS: dict[str, SensorModel] = {
     "hdl64": SensorModel(
         name="hdl64", elevations_deg=_hdl64_elevations(), azimuth_resolution_deg=0.17,
-        max_range=120.0, min_range=2.5, range_noise_std=0.02, dropout=0.01, far_dropout=0.25,
+        max_range=120.0, min_range=1.0, range_noise_std=0.02, dropout=0.01, far_dropout=0.25,
         mount_height=1.73,
     ),
     "hdl32": SensorModel(
         name="hdl32", elevations_deg=tuple(float(round(e, 4)) for e in np.linspace(10.67, -30.67, 32)),
-        azimuth_resolution_deg=0.25, max_range=80.0, min_range=1.5, range_noise_std=0.02,
+        azimuth_resolution_deg=0.27, max_range=80.0, min_range=1.0, range_noise_std=0.02,
         dropout=0.03, far_dropout=0.3, mount_height=1.84,
     ),
     "vlp16": SensorModel(

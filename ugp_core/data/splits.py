@@ -55,10 +55,10 @@ def _preset(name: str, splits: dict[str, tuple[tuple[str, ...], int]]) -> Datase
 
 
 PRESETS: dict[str, DatasetPreset] = {
-    # ~2.9k scans a sensor: ~2.7 km of train drive (~270 pairs at 10 m), test ~1 km
-    # (~95 / 45 / 30 / 24 pairs at 10 / 20 / 30 / 40 m).
+    # ~3.5k scans a sensor (see docs/data.md for pair counts, time and disk).
     "standard": _preset("standard", {
-        "train": (("urban", "suburban", "rural", "highway", "urban", "suburban", "rural", "urban"), 200),
+        "train": (("urban", "suburban", "rural", "highway", "urban",
+                   "suburban", "rural", "urban", "suburban", "highway"), 250),
         "val": (("urban", "rural"), 150),
         "test": (("urban", "suburban", "rural"), 250),
     }),
