@@ -70,7 +70,7 @@ def throughput(num_scans: int) -> None:
     median = float(np.median(times))
     print(f"world generation ({plan.style}, {drive.world.mesh.num_triangles} triangles): {world_seconds:.2f} s")
     print(f"hdl64 scan: median {median * 1000:.1f} ms over {num_scans} scans -> {1 / median:.1f} scans/s "
-          f"(median {int(np.median(counts))} points)")
+          f"(median {int(np.median(counts))} points of {drive.sensor.rays_per_scan} rays)")
 
 
 class _Scans:

@@ -19,7 +19,8 @@ def _drive(rng: np.random.Generator, frames: int, stop_every: int = 0) -> np.nda
     steps = rng.uniform(0.0, 2.5, frames)
     if stop_every:
         steps[::stop_every] = 0.0
-    positions = np.cumsum(np.c_[np.cos(headings), np.sin(headings), rng.normal(0, 0.02, frames)] * steps[:, None], axis=0)
+    directions = np.c_[np.cos(headings), np.sin(headings), rng.normal(0, 0.02, frames)]
+    positions = np.cumsum(directions * steps[:, None], axis=0)
     poses = np.stack([random_transform(rng, 0.0, max_angle_deg=20.0) for _ in range(frames)])
     poses[:, :3, 3] = positions
     return poses

@@ -70,7 +70,7 @@ SENSORS: dict[str, SensorModel] = {
     ),
     "hdl32": SensorModel(
         name="hdl32", elevations_deg=tuple(float(round(e, 4)) for e in np.linspace(10.67, -30.67, 32)),
-        azimuth_resolution_deg=0.27, max_range=80.0, min_range=1.0, range_noise_std=0.02,
+        azimuth_resolution_deg=0.25, max_range=80.0, min_range=1.0, range_noise_std=0.02,
         dropout=0.03, far_dropout=0.3, mount_height=1.84,
     ),
     "vlp16": SensorModel(

@@ -55,10 +55,9 @@ def _preset(name: str, splits: dict[str, tuple[tuple[str, ...], int]]) -> Datase
 
 
 PRESETS: dict[str, DatasetPreset] = {
-    # ~3.5k scans a sensor (see docs/data.md for pair counts, time and disk).
+    # ~2.9k scans a sensor (see docs/data.md for pair counts, time and disk).
     "standard": _preset("standard", {
-        "train": (("urban", "suburban", "rural", "highway", "urban",
-                   "suburban", "rural", "urban", "suburban", "highway"), 250),
+        "train": (("urban", "suburban", "rural", "highway", "urban", "suburban", "rural", "urban"), 200),
         "val": (("urban", "rural"), 150),
         "test": (("urban", "suburban", "rural"), 250),
     }),

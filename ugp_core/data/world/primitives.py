@@ -39,17 +39,6 @@ def box(x: float, y: float, z0: float, length: float, width: float, height: floa
     return place_local(vertices, x, y, z0, yaw), triangles
 
 
-def prism_local(polygon: np.ndarray, z0: float, z1: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vertical prism over a convex (P, 2) polygon (any orientation): walls plus a top fan."""
-    num = len(polygon)
-    vertices = np.concatenate([np.c_[polygon, np.full(num, z0)], np.c_[polygon, np.full(num, z1)]])
-    i = np.arange(num)
-    j = (i + 1) % num
-    walls = np.concatenate([np.c_[i, j, j + num], np.c_[i, j + num, i + num]])
-    top = np.c_[np.full(num - 2, num), np.arange(1, num - 1) + num, np.arange(2, num) + num]
-    return vertices, np.concatenate([walls, top])
-
-
 def frustum_local(radius_bottom: float, radius_top: float, z0: float, z1: float,
                   segments: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Truncated cone (a cylinder when the radii are equal) with a top cap."""

@@ -95,7 +95,8 @@ def _forest_points(rng: np.random.Generator, network: RoadNetwork, patches_per_k
         k = int(rng.integers(len(road.centerline)))
         radius = rng.uniform(*FOREST_RADIUS)
         side = rng.choice([-1.0, 1.0])
-        centre = road.centerline[k] + road.frames[1][k] * side * (road.corridor_half_width + radius + rng.uniform(2, 20))
+        offset = road.corridor_half_width + radius + rng.uniform(2, 20)
+        centre = road.centerline[k] + road.frames[1][k] * side * offset
         count = int(np.pi * radius**2 / FOREST_SPACING**2)
         angles, radii = rng.uniform(0, 2 * np.pi, count), radius * np.sqrt(rng.random(count))
         points.append(centre + np.c_[np.cos(angles), np.sin(angles)] * radii[:, None])
