@@ -4,7 +4,8 @@ A building is a few boxes (rectangle, L, T, U or stepped footprints) in a local 
 runs along the road and whose v axis points away from it (v = 0 is the front line). Facades facing
 the road get relief (pilasters, balconies with railings, cornices, shop canopies), flat roofs get
 parapets and rooftop plant, houses get gable or hip roofs. Lots vary in frontage, gap and setback
-and follow the curving road, so facades never form one long regular wall.
+and follow the curving road, so facades never form one long regular wall. Ranges drawn inside the
+part functions are real-world sizes in metres (balconies 0.9-1.6 m deep, and so on).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ ROW_GAP = (3.0, 9.0)       # between a front-row lot and the one behind it
 PLACEMENT_MARGIN = 0.4     # free space kept around a footprint
 GLASS_FACADE_PROBABILITY = 0.12
 ROUND_TOWER_PROBABILITY = 0.05
+LOT_START = (0.0, 10.0)    # first lot's distance from a road's start
 
 
 @dataclass(frozen=True)
@@ -206,7 +208,7 @@ def place_buildings(rng: np.random.Generator, network: RoadNetwork, ground: Grou
         for side in (1.0, -1.0):
             for row in range(style.rows):
                 row_offset = row * (style.depth[1] + rng.uniform(*ROW_GAP))
-                s = rng.uniform(0.0, 10.0)
+                s = rng.uniform(*LOT_START)
                 while s < road.length:
                     frontage, depth = rng.uniform(*style.frontage), rng.uniform(*style.depth)
                     k = min(int((s + frontage / 2) / ROAD_SAMPLE_SPACING), len(road.centerline) - 1)

@@ -2,7 +2,8 @@
 utility poles, rocks, lot fences / walls / hedges, field fences, guardrails and noise walls.
 
 Thin vertical structures (poles, posts) are what registration features latch onto in real scans,
-so they are placed irregularly along every road, never on a fixed grid.
+so they are placed irregularly along every road, never on a fixed grid. Ranges drawn inside the
+object functions are real-world sizes in metres (a street lamp is 6-10 m tall, and so on).
 """
 
 from __future__ import annotations
@@ -15,13 +16,19 @@ from ugp_core.data.world.materials import Material
 from ugp_core.data.world.mesh import MeshBuilder, place_local
 from ugp_core.data.world.primitives import blob_local, box, extrude_profile, frustum_local
 from ugp_core.data.world.road_mesh import road_side_points, true_runs
-from ugp_core.data.world.roads import RoadNetwork
+from ugp_core.data.world.roads import POINT_CHECK_REACH, RoadNetwork
 from ugp_core.data.world.styles import StreetStyle
 from ugp_core.data.world.terrain import Ground
 
-POLE_OFFSET = 0.45            # beyond the kerb line
+POLE_OFFSET = 0.45            # beyond the kerb line, on the sidewalk
+VERGE_OFFSET = {"lamp": 1.5, "sign": 1.2}   # beyond the road edge where there is no sidewalk
+UTILITY_POLE_OFFSET = (2.0, 4.0)
 GUARDRAIL_OFFSET = 0.8        # beyond the carriageway edge
+NOISE_WALL_OFFSET = (4.0, 8.0)
 FIELD_FENCE_OFFSET = (4.0, 14.0)
+LOT_FENCE_SETBACK = (1.0, 2.0)  # in front of the building line
+GATE_WIDTH = 3.5
+BARRIER_STRETCH = (0.3, 1.0)  # share of a road's length a guardrail / wall / fence runs along
 
 
 def _pole(builder: MeshBuilder, x: float, y: float, z: float, height: float, radius: float,
@@ -109,9 +116,9 @@ def _lot_boundaries(builder: MeshBuilder, rng: np.random.Generator, ground: Grou
             continue
         c, s = np.cos(lot.yaw), np.sin(lot.yaw)
         along, away = np.array([c, s]), np.array([-s, c])
-        front = lot.origin - away * rng.uniform(1.0, 2.0)
+        front = lot.origin - away * rng.uniform(*LOT_FENCE_SETBACK)
         gate = rng.uniform(-0.3, 0.2) * lot.frontage
-        for u0, u1 in ((-lot.frontage / 2, gate), (gate + 3.5, lot.frontage / 2)):
+        for u0, u1 in ((-lot.frontage / 2, gate), (gate + GATE_WIDTH, lot.frontage / 2)):
             if u1 - u0 < 2.0:
                 continue
             line = front + np.linspace(u0, u1, max(int(u1 - u0), 2))[:, None] * along
@@ -126,21 +133,21 @@ def _side_objects(builder: MeshBuilder, rng: np.random.Generator, network: RoadN
         sidewalk = road.sidewalk_width
         for side in (1.0, -1.0):
             placements = [
-                (street_lamp, style.lamp_spacing, POLE_OFFSET if sidewalk else 1.5, 0.4),
-                (road_sign, style.sign_spacing, POLE_OFFSET if sidewalk else 1.2, 0.3),
-                (_utility_pole, style.utility_pole_spacing, rng.uniform(2.0, 4.0), 0.4),
+                (street_lamp, style.lamp_spacing, POLE_OFFSET if sidewalk else VERGE_OFFSET["lamp"], 0.4),
+                (road_sign, style.sign_spacing, POLE_OFFSET if sidewalk else VERGE_OFFSET["sign"], 0.3),
+                (_utility_pole, style.utility_pole_spacing, rng.uniform(*UTILITY_POLE_OFFSET), 0.4),
             ]
             if style.furniture_density > 0 and sidewalk > 0:
                 gap = 1.0 / style.furniture_density
                 placements.append((furniture, (gap * 0.3, gap * 1.7), rng.uniform(0.5, sidewalk), 0.5))
             for place, spacing, offset, radius in placements:
                 positions, headings = road_side_points(road, side, offset, spacing, rng)
-                for (x, y), heading in zip(positions, headings):
-                    clear = network.clearance(np.array([[x, y]]), exclude=road_id, sidewalks=False)[0] > 1.0
-                    if clear and kerb_grid.try_place(disk_samples(x, y, radius)):
-                        z = float(ground.height(np.array([[x, y]]))[0])
-                        towards_road = heading - side * np.pi / 2
-                        place(builder, rng, x, y, z, towards_road)
+                clear = network.clearance(positions, exclude=road_id, sidewalks=False,
+                                          max_distance=POINT_CHECK_REACH) > 1.0
+                heights = ground.height(positions)
+                for (x, y), z, heading, free in zip(positions, heights, headings, clear):
+                    if free and kerb_grid.try_place(disk_samples(x, y, radius)):
+                        place(builder, rng, x, y, z, heading - side * np.pi / 2)
 
 
 def _utility_pole(builder: MeshBuilder, rng: np.random.Generator, x: float, y: float, z: float,
@@ -159,7 +166,8 @@ def _junction_lights(builder: MeshBuilder, rng: np.random.Generator, network: Ro
         for _ in range(int(rng.integers(0, 4))):
             angle = rng.uniform(0, 2 * np.pi)
             xy = centre + np.array([np.cos(angle), np.sin(angle)]) * (route.half_width + 1.0) * 1.5
-            if network.clearance(xy[None], sidewalks=False)[0] > 0.3 and kerb_grid.try_place(disk_samples(*xy, 0.4)):
+            clear = network.clearance(xy[None], sidewalks=False, max_distance=POINT_CHECK_REACH)[0] > 0.3
+            if clear and kerb_grid.try_place(disk_samples(*xy, 0.4)):
                 z = float(ground.height(xy[None])[0])
                 traffic_light(builder, rng, xy[0], xy[1], z, angle + np.pi)
 
@@ -172,12 +180,12 @@ def _road_barriers(builder: MeshBuilder, rng: np.random.Generator, network: Road
         for side in (1.0, -1.0):
             for kind, probability, offset in (
                 ("guardrail", style.guardrail_probability, road.half_width + GUARDRAIL_OFFSET),
-                ("noise_wall", style.noise_wall_probability, road.half_width + rng.uniform(4.0, 8.0)),
+                ("noise_wall", style.noise_wall_probability, road.half_width + rng.uniform(*NOISE_WALL_OFFSET)),
                 ("field", style.field_fence_probability, road.corridor_half_width + rng.uniform(*FIELD_FENCE_OFFSET)),
             ):
                 if rng.random() >= probability:
                     continue
-                length = int(rng.uniform(0.3, 1.0) * len(road.centerline))
+                length = int(rng.uniform(*BARRIER_STRETCH) * len(road.centerline))
                 start = int(rng.integers(0, len(road.centerline) - length + 1))
                 stretch = road.centerline[start:start + length] + normals[start:start + length] * side * offset
                 free = network.clearance(stretch, sidewalks=False, max_distance=60.0) > 0.5
@@ -207,7 +215,8 @@ def _rocks(builder: MeshBuilder, rng: np.random.Generator, network: RoadNetwork,
     count = rng.poisson(density * (xmax - xmin + 120) * (ymax - ymin + 120) / 1000.0)
     for x, y in rng.uniform((xmin - 60, ymin - 60), (xmax + 60, ymax + 60), size=(count, 2)):
         size = rng.uniform(0.3, 1.5)
-        if network.clearance(np.array([[x, y]]))[0] > 1.0 and grid.try_place(disk_samples(x, y, size)):
+        clear = network.clearance(np.array([[x, y]]), max_distance=POINT_CHECK_REACH)[0] > 1.0
+        if clear and grid.try_place(disk_samples(x, y, size)):
             vertices, faces = blob_local((size, size * rng.uniform(0.6, 1.0), size * 0.6), rng, 0.35, 1)
             z = float(ground.height(np.array([[x, y]]))[0])
             builder.add(vertices + (x, y, z), faces, Material.ROCK)

@@ -12,6 +12,11 @@ import numpy as np
 
 from ugp_core.data.world.mesh import place_local
 
+# Corners of the unit box [-0.5, 0.5]^2 x [0, 1]: bottom ring then top ring.
+_UNIT_BOX = np.array(
+    [[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, 0.5, 0.0],
+     [-0.5, -0.5, 1.0], [0.5, -0.5, 1.0], [0.5, 0.5, 1.0], [-0.5, 0.5, 1.0]]
+)
 _BOX_FACES = np.array(
     [
         [0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6],  # bottom, top
@@ -24,11 +29,7 @@ _BOX_FACES = np.array(
 def box_local(length: float, width: float, height: float, cx: float = 0.0, cy: float = 0.0,
               z0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned box, `length` along x and `width` along y, centred on (cx, cy), z0..z0+height."""
-    hx, hy = length / 2.0, width / 2.0
-    corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]) + (cx, cy)
-    vertices = np.concatenate(
-        [np.c_[corners, np.full(4, z0)], np.c_[corners, np.full(4, z0 + height)]]
-    )
+    vertices = _UNIT_BOX * (length, width, height) + (cx, cy, z0)
     return vertices, _BOX_FACES.copy()
 
 
@@ -39,21 +40,33 @@ def box(x: float, y: float, z0: float, length: float, width: float, height: floa
     return place_local(vertices, x, y, z0, yaw), triangles
 
 
+@lru_cache(maxsize=8)
+def _frustum_template(segments: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit ring (segments, 2) and the faces of a frustum with a top cap."""
+    angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    ring = np.column_stack([np.cos(angles), np.sin(angles)])
+    i = np.arange(segments)
+    j = (i + 1) % segments
+    faces = np.concatenate([
+        np.column_stack([i, j, j + segments]), np.column_stack([i, j + segments, i + segments]),
+        np.column_stack([np.full(segments, 2 * segments), i + segments, j + segments]),
+    ])
+    ring.flags.writeable = False
+    faces.flags.writeable = False
+    return ring, faces
+
+
 def frustum_local(radius_bottom: float, radius_top: float, z0: float, z1: float,
                   segments: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Truncated cone (a cylinder when the radii are equal) with a top cap."""
-    angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
-    ring = np.c_[np.cos(angles), np.sin(angles)]
-    vertices = np.concatenate(
-        [np.c_[ring * radius_bottom, np.full(segments, z0)],
-         np.c_[ring * radius_top, np.full(segments, z1)],
-         [[0.0, 0.0, z1]]]
-    )
-    i = np.arange(segments)
-    j = (i + 1) % segments
-    walls = np.concatenate([np.c_[i, j, j + segments], np.c_[i, j + segments, i + segments]])
-    cap = np.c_[np.full(segments, 2 * segments), i + segments, j + segments]
-    return vertices, np.concatenate([walls, cap])
+    ring, faces = _frustum_template(segments)
+    vertices = np.empty((2 * segments + 1, 3))
+    vertices[:segments, :2] = ring * radius_bottom
+    vertices[:segments, 2] = z0
+    vertices[segments:2 * segments, :2] = ring * radius_top
+    vertices[segments:2 * segments, 2] = z1
+    vertices[-1] = (0.0, 0.0, z1)
+    return vertices, faces.copy()
 
 
 @lru_cache(maxsize=4)

@@ -18,6 +18,8 @@ from ugp_core.data.world.primitives import polyline_frames
 from ugp_core.data.world.styles import RoadStyle
 
 ROAD_SAMPLE_SPACING = 1.0
+# Bounded KD queries are far faster; placement checks only care about nearby roads.
+POINT_CHECK_REACH = 40.0
 TURN_ANGLE_STD_DEG = 12.0       # junction turns are about, not exactly, 90 degrees
 BRANCH_ANGLE_STD_DEG = 18.0
 RAMP_LENGTH = (5.0, 15.0)       # curvature transition length for turns and for bends (m)

@@ -1,7 +1,8 @@
 """Trees (trunk + irregular crown), conifers and bushes: street rows, scattered trees, forests.
 
 Crowns are unions of randomly modulated blobs, so every tree has its own silhouette; conifers are
-tapered blobs. Foliage is porous to the ray caster (see materials), trunks are solid.
+tapered blobs. Foliage is porous to the ray caster (see materials), trunks are solid. Ranges drawn
+inside tree_parts / bush_parts are real-world sizes in metres.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from ugp_core.data.world.materials import Material
 from ugp_core.data.world.mesh import MeshBuilder
 from ugp_core.data.world.primitives import blob_local, frustum_local
 from ugp_core.data.world.road_mesh import road_side_points
-from ugp_core.data.world.roads import RoadNetwork
+from ugp_core.data.world.roads import POINT_CHECK_REACH, RoadNetwork
 from ugp_core.data.world.styles import VegetationStyle
 from ugp_core.data.world.terrain import Ground
 
@@ -23,6 +24,8 @@ SCATTER_REACH = 80.0           # no vegetation farther than this from any road (
 FOREST_RADIUS = (15.0, 40.0)
 FOREST_SPACING = 5.0           # mean distance between forest trees (m)
 STREET_TREE_OFFSET = 0.9       # beyond the kerb line, inside the sidewalk
+VERGE_TREE_OFFSET = (3.0, 6.0)  # beyond the road edge where there is no sidewalk
+FOREST_GAP = (2.0, 20.0)       # between the road corridor and a forest patch's edge
 
 
 def tree_parts(rng: np.random.Generator, conifer: bool) -> list[tuple[np.ndarray, np.ndarray, int]]:
@@ -67,8 +70,7 @@ def bush_parts(rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray, i
     return [(vertices, faces, Material.FOLIAGE)]
 
 
-def _plant(builder: MeshBuilder, ground: Ground, parts: list, x: float, y: float, yaw: float) -> None:
-    z = float(ground.height(np.array([[x, y]]))[0])
+def _plant(builder: MeshBuilder, parts: list, x: float, y: float, z: float, yaw: float) -> None:
     c, s = np.cos(yaw), np.sin(yaw)
     for vertices, faces, material in parts:
         placed = vertices.copy()
@@ -95,11 +97,11 @@ def _forest_points(rng: np.random.Generator, network: RoadNetwork, patches_per_k
         k = int(rng.integers(len(road.centerline)))
         radius = rng.uniform(*FOREST_RADIUS)
         side = rng.choice([-1.0, 1.0])
-        offset = road.corridor_half_width + radius + rng.uniform(2, 20)
+        offset = road.corridor_half_width + radius + rng.uniform(*FOREST_GAP)
         centre = road.centerline[k] + road.frames[1][k] * side * offset
         count = int(np.pi * radius**2 / FOREST_SPACING**2)
         angles, radii = rng.uniform(0, 2 * np.pi, count), radius * np.sqrt(rng.random(count))
-        points.append(centre + np.c_[np.cos(angles), np.sin(angles)] * radii[:, None])
+        points.append(centre + np.column_stack([np.cos(angles), np.sin(angles)]) * radii[:, None])
     return np.concatenate(points) if points else np.zeros((0, 2))
 
 
@@ -111,21 +113,24 @@ def place_vegetation(rng: np.random.Generator, network: RoadNetwork, ground: Gro
         for side in (1.0, -1.0):
             if rng.random() >= style.street_tree_probability:
                 continue
-            offset = STREET_TREE_OFFSET if road.sidewalk_width > 0 else rng.uniform(3.0, 6.0)
+            offset = STREET_TREE_OFFSET if road.sidewalk_width > 0 else rng.uniform(*VERGE_TREE_OFFSET)
             positions, _ = road_side_points(road, side, offset, style.street_tree_spacing, rng)
             conifer_row = rng.random() < style.conifer_fraction * 0.5
-            for x, y in positions:
-                clear = network.clearance(np.array([[x, y]]), exclude=road_id, sidewalks=False)[0] > 1.0
+            clear = network.clearance(positions, exclude=road_id, sidewalks=False,
+                                      max_distance=POINT_CHECK_REACH) > 1.0
+            heights = ground.height(positions)
+            for (x, y), z, free in zip(positions, heights, clear):
                 footprint = disk_samples(x, y, TRUNK_CLEARANCE)
-                if clear and kerb_grid.try_place(footprint):
+                if free and kerb_grid.try_place(footprint):
                     grid.mark(footprint)
-                    _plant(builder, ground, tree_parts(rng, conifer_row), x, y, rng.uniform(0, 2 * np.pi))
+                    _plant(builder, tree_parts(rng, conifer_row), x, y, z, rng.uniform(0, 2 * np.pi))
     trees = np.concatenate([_scatter(rng, network, style.scattered_tree_density),
                             _forest_points(rng, network, style.forest_patches_per_km)])
-    for x, y in trees:
+    for (x, y), z in zip(trees, ground.height(trees)):
         if grid.try_place(disk_samples(x, y, TRUNK_CLEARANCE)):
             conifer = rng.random() < style.conifer_fraction
-            _plant(builder, ground, tree_parts(rng, conifer), x, y, rng.uniform(0, 2 * np.pi))
-    for x, y in _scatter(rng, network, style.bush_density):
+            _plant(builder, tree_parts(rng, conifer), x, y, z, rng.uniform(0, 2 * np.pi))
+    bushes = _scatter(rng, network, style.bush_density)
+    for (x, y), z in zip(bushes, ground.height(bushes)):
         if grid.try_place(disk_samples(x, y, BUSH_CLEARANCE)):
-            _plant(builder, ground, bush_parts(rng), x, y, rng.uniform(0, 2 * np.pi))
+            _plant(builder, bush_parts(rng), x, y, z, rng.uniform(0, 2 * np.pi))

@@ -2,6 +2,7 @@
 
 Moving vehicles are not part of the static mesh: the ray caster places them at each frame's
 time, so the same car is seen at different places from frame to frame, as in a real drive.
+Dimension ranges in vehicle_mesh are real-world sizes in metres.
 """
 
 from __future__ import annotations
@@ -15,13 +16,15 @@ from ugp_core.data.world.layout import OccupancyGrid, rectangle_samples
 from ugp_core.data.world.materials import Material
 from ugp_core.data.world.mesh import MeshBuilder, TriangleMesh, place_local
 from ugp_core.data.world.primitives import box_local, frustum_local
-from ugp_core.data.world.roads import ROAD_SAMPLE_SPACING, RoadNetwork
+from ugp_core.data.world.roads import POINT_CHECK_REACH, ROAD_SAMPLE_SPACING, RoadNetwork
 from ugp_core.data.world.styles import StreetStyle
 from ugp_core.data.world.terrain import Ground
 
 WHEEL_RADIUS = 0.33
 BODY_CLEARANCE = 0.28          # underbody gap: wheels are visible below the body
 PARKING_GAP = (0.6, 2.5)
+PARKING_START = (0.0, 6.0)     # first slot's distance from a road's start
+DRIVEWAY_GAP = 0.8             # between a driveway car's nose and the building front
 KIND_WEIGHTS = {"sedan": 0.45, "hatchback": 0.2, "suv": 0.2, "van": 0.09, "truck": 0.04, "bus": 0.02}
 MOVING_SPEED = {"urban": (6.0, 13.0), "suburban": (7.0, 14.0), "rural": (10.0, 20.0),
                 "highway": (20.0, 32.0)}
@@ -121,14 +124,15 @@ def place_parked_vehicles(rng: np.random.Generator, network: RoadNetwork, ground
             continue
         tangents, normals = road.frames
         for side in (1.0, -1.0):
-            s = rng.uniform(0.0, 6.0)
+            s = rng.uniform(*PARKING_START)
             while s < road.length - 6.0:
                 mesh, length, width = vehicle_mesh(rng, random_kind(rng))
                 k = int((s + length / 2) / ROAD_SAMPLE_SPACING)
                 centre = road.centerline[k] + normals[k] * side * (road.half_width - road.parking_width / 2 + 0.1)
                 heading = np.arctan2(tangents[k, 1], tangents[k, 0]) + (0.0 if side < 0 else np.pi)
                 heading += rng.normal(0.0, 0.03)
-                clear = network.clearance(centre[None], exclude=road_id, sidewalks=False)[0] > 2.5
+                clear = network.clearance(centre[None], exclude=road_id, sidewalks=False,
+                                          max_distance=POINT_CHECK_REACH)[0] > 2.5
                 footprint = rectangle_samples(centre[0], centre[1], length, width, heading)
                 if rng.random() < style.parked_car_probability and clear and kerb_grid.try_place(footprint):
                     z = float(ground.road_height(centre[None])[0])
@@ -140,7 +144,8 @@ def place_parked_vehicles(rng: np.random.Generator, network: RoadNetwork, ground
         mesh, length, width = vehicle_mesh(rng, random_kind(rng))
         u = rng.uniform(-0.35, 0.35) * lot.frontage
         c, s = np.cos(lot.yaw), np.sin(lot.yaw)
-        centre = lot.origin + np.array([c * u + s * (length / 2 + 0.8), s * u - c * (length / 2 + 0.8)])
+        back = length / 2 + DRIVEWAY_GAP
+        centre = lot.origin + np.array([c * u + s * back, s * u - c * back])
         heading = lot.yaw + np.pi / 2 + rng.normal(0.0, 0.1)
         if grid.try_place(rectangle_samples(centre[0], centre[1], length, width, heading)):
             z = float(ground.height(centre[None])[0])
