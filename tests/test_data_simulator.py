@@ -98,3 +98,20 @@ def test_simulate_command_writes_a_readable_sequence(tmp_path):
     steps = np.linalg.norm(np.diff(sequence.lidar_poses()[:, :3, 3], axis=0), axis=1)
     assert np.all((steps > 0.8) & (steps < 2.2))  # 10 Hz at town and country speeds
     assert ugp_main(["simulate", str(tmp_path), "--style", "moon"]) == 2
+
+
+def test_dataset_builder_writes_splits_and_resumes(tmp_path):
+    from ugp_core.data import read_splits, split_sequences
+    from ugp_core.data.dataset_builder import generate_dataset
+    from ugp_core.data.splits import DatasetPreset, SequencePlan
+
+    preset = DatasetPreset("tiny", (SequencePlan("00", "train", "rural", 100_000, 2),
+                                    SequencePlan("01", "val", "urban", 200_000, 2),
+                                    SequencePlan("02", "test", "suburban", 300_000, 2)))
+    root = generate_dataset(tmp_path, preset, ("vlp16",), progress=False)["vlp16"]
+    assert read_splits(root) == {"train": ["00"], "val": ["01"], "test": ["02"]}
+    assert [s.num_frames for s in split_sequences(root, "test")] == [2]
+    scan = root / "sequences" / "02" / "velodyne" / "000001.bin"
+    stamp = scan.stat().st_mtime_ns
+    generate_dataset(tmp_path, preset, ("vlp16",), progress=False)
+    assert scan.stat().st_mtime_ns == stamp  # complete sequences are not simulated again
