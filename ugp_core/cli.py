@@ -15,7 +15,7 @@ import sys
 from ugp_core import __version__
 
 # Order is the order shown in `ugp --help`.
-COMMAND_MODULES: tuple[str, ...] = ("serve", "simulate", "dataset", "train", "eval", "batch", "view")
+COMMAND_MODULES: tuple[str, ...] = ("serve", "simulate", "dataset", "train", "eval", "batch", "view", "export", "register")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,146 @@
+"""`ugp export` of a (random-init, seeded) compact checkpoint: opset, dynamic axes, metadata, and
+the ONNX-vs-torch parity gate on real preprocessed clouds of two sizes."""
+
+from __future__ import annotations
+
+import importlib
+import json
+
+import onnx
+import pytest
+import torch
+
+from export import PARITY_TOLERANCE, ParityError, ParityReport, check_parity, random_init_model
+from export.checkpoint import file_sha256
+from export.export_model import confidence_path
+from export.metadata import read_metadata
+from export.parity import CloudParity
+from export.onnx_export import check_example_sizes, dynamic_axes, written_opset
+from export.sample_clouds import synthetic_scan_sample
+from ugp_core.cli import main
+from ugp_core.config import UGPConfig
+from ugp_core.pipeline.confidence import ConfidenceModel
+from ugp_core.pipeline.onnx_encoder import named_encoder_inputs
+from ugp_core.preprocess import preprocess_cloud
+from ugp_core.train.export_weights import WEIGHTS_FORMAT
+
+SEED = 0
+RANSAC_CALIBRATION = ConfidenceModel(-4.0, (1.0, 3.0, 2.0), 0.6, True, "test calibration")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def single_torch_thread():
+    """The CI machine's 2 cores are shared with other jobs; torch's OpenMP threads then wait on
+    each other (measured 6x slower than one thread). Speed is not under test here."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return random_init_model("compact", SEED)
+
+
+@pytest.fixture(scope="module")
+def exported(model, tmp_path_factory):
+    """(checkpoint path, onnx path, CLI stdout): a weights file + calibration JSON exported by
+    the CLI. Also the model the test_pipeline_* files reuse (same seed)."""
+    directory = tmp_path_factory.getbasetemp() / "ugp_random_compact"
+    directory.mkdir(exist_ok=True)
+    checkpoint = directory / "ugp_random.pt"
+    torch.save(
+        {"format": WEIGHTS_FORMAT, "state_dict": model.state_dict(), "ugp_config": model.config.to_dict(),
+         "summary": {"data": "none (random init)", "iteration": 0}},
+        checkpoint,
+    )
+    confidence_path(checkpoint).write_text(json.dumps({"ransac": RANSAC_CALIBRATION.to_dict()}))
+    out = directory / "model.onnx"
+    assert main(["export", str(checkpoint), "--out", str(out)]) == 0
+    return checkpoint, out
+
+
+@pytest.fixture(scope="module")
+def metadata(exported):
+    return read_metadata(onnx.load(str(exported[1])))
+
+
+def test_parity_gate_passed_on_two_sizes(metadata):
+    parity = metadata["parity"]
+    assert parity["passed"] and parity["max_abs"] <= PARITY_TOLERANCE
+    sizes = [tuple(c["num_points"]) for c in parity["clouds"]]
+    assert len(sizes) >= 2 and all(a != b for a, b in zip(sizes[0], sizes[1]))
+    for cloud in parity["clouds"]:
+        assert cloud["superpoint_max_abs"] <= PARITY_TOLERANCE and cloud["fine_max_abs"] <= PARITY_TOLERANCE
+    assert parity["pairs"] and all(p["identical"] and p["num_correspondences"] > 0 for p in parity["pairs"])
+
+
+def test_opset_17_and_dynamic_point_axes(model, exported):
+    proto = onnx.load(str(exported[1]))
+    onnx.checker.check_model(proto, full_check=True)
+    assert written_opset(proto) == 17
+    axes = dynamic_axes()
+    for value in list(proto.graph.input) + list(proto.graph.output):
+        dims = value.type.tensor_type.shape.dim
+        if value.name == "bev_image":  # H x W fixed by the BEV config
+            assert [d.dim_value for d in dims] == [model.config.preprocess.bev.image_size] * 2
+            continue
+        assert dims[0].dim_param == axes[value.name][0]
+        assert all(d.dim_value > 0 for d in dims[1:])  # K_s, 3, 2 and feature widths stay static
+    widths = {v.name: v.type.tensor_type.shape.dim[1].dim_value for v in proto.graph.output}
+    assert widths == {"superpoint_feats": model.config.model.coarse_dim, "fine_feats": model.config.model.fine_dim}
+
+
+def test_metadata_rebuilds_the_model_configuration(model, exported, metadata):
+    checkpoint, out = exported
+    assert UGPConfig.from_dict(metadata["ugp_config"]) == model.config
+    pyramid = model.config.preprocess.pyramid
+    assert metadata["voxel_size"] == pyramid.voxel_size
+    assert metadata["neighbor_limits"] == list(pyramid.neighbor_limits)
+    assert metadata["dustbin_score"] == pytest.approx(model.dustbin_score)
+    assert metadata["matching"] == model.config.matching.to_dict()
+    assert metadata["checkpoint_sha256"] == file_sha256(checkpoint)
+    assert metadata["model_version"].endswith(file_sha256(checkpoint)[:12])
+    assert metadata["training"]["data"] == "none (random init)"
+    assert metadata["opset"] == 17 and metadata["model_name"] == "ugp-compact"
+    graph_inputs = [v.name for v in onnx.load(str(out)).graph.input]
+    assert metadata["input_names"] == graph_inputs and "upsampling_0" not in graph_inputs
+    assert metadata["output_names"] == ["superpoint_feats", "fine_feats"]
+    # The calibration file next to the checkpoint travels into the export.
+    assert ConfidenceModel.from_dict(metadata["confidence"]["ransac"]) == RANSAC_CALIBRATION
+    assert "lgr" not in metadata["confidence"]
+
+
+def test_parity_check_detects_a_model_that_differs(model, exported):
+    """The gate must fail when torch and ONNX disagree: perturb one weight slightly."""
+    other = random_init_model("compact", SEED)
+    with torch.no_grad():
+        next(other.attention.parameters()).add_(1e-2)
+    clouds = [(f"az{a}", synthetic_scan_sample(11, a)) for a in (120, 160)]
+    report = check_parity(other, exported[1], clouds)
+    assert not report.passed and report.max_abs > PARITY_TOLERANCE
+    assert check_parity(model, exported[1], clouds).passed
+
+
+def test_export_refuses_example_inputs_with_repeated_or_unit_sizes(model):
+    inputs = preprocess_cloud(synthetic_scan_sample(11, 160), model.config.preprocess)
+    named = named_encoder_inputs(inputs)
+    check_example_sizes(named)
+    repeated = dict(named, points_3=named["points_4"])
+    with pytest.raises(ValueError, match="num_points_3"):
+        check_example_sizes(repeated)
+    unit = dict(named, points_4=named["points_4"][:1])
+    with pytest.raises(ValueError, match="num_points_4"):
+        check_example_sizes(unit)
+
+
+def test_failed_parity_writes_nothing(model, tmp_path, monkeypatch):
+    export_module = importlib.import_module("export.export_model")  # the package re-exports a same-named function
+
+    failing = ParityReport(clouds=[CloudParity("forced", [1, 1, 1, 1, 1], 1.0, 1.0)])
+    monkeypatch.setattr(export_module, "check_parity", lambda *args: failing)
+    clouds = [(f"az{a}", synthetic_scan_sample(11, a)) for a in (150, 120)]
+    with pytest.raises(ParityError):
+        export_module.export_model(model, tmp_path / "model.onnx", clouds=clouds)
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,106 @@
+"""ugp_core.pipeline.confidence: features, the logistic model, its fit and the threshold choice."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ugp_core.geometry import apply_transform, make_transform, random_rotation
+from ugp_core.pipeline.confidence import (
+    FEATURE_NAMES,
+    UNCALIBRATED_PRIOR,
+    ConfidenceModel,
+    choose_threshold,
+    confidence_features,
+    fit_logistic,
+    superpoint_consistency,
+)
+
+seeds = st.integers(0, 2**31 - 1)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seeds)
+def test_superpoint_consistency_counts_matches_within_radius(seed):
+    rng = np.random.default_rng(seed)
+    src = rng.uniform(-50, 50, (40, 3)).astype(np.float32)
+    transform = make_transform(random_rotation(rng), rng.uniform(-10, 10, 3))
+    tgt = apply_transform(src, transform).astype(np.float64)
+    moved = rng.random(40) < 0.4  # these matches are displaced far beyond the radius
+    tgt[moved] += 20.0
+    assert superpoint_consistency(src, tgt, transform, radius=4.8) == pytest.approx(1 - moved.mean())
+    assert superpoint_consistency(src[:0], tgt[:0], transform, 4.8) == 0.0
+
+
+def test_confidence_features_order_and_zero_correspondences():
+    np.testing.assert_allclose(confidence_features(9, 30, 0.5), [np.log(10), 0.3, 0.5])
+    np.testing.assert_allclose(confidence_features(0, 0, 0.0), [0.0, 0.0, 0.0])
+    assert len(FEATURE_NAMES) == 3
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-1e4, 1e4), st.lists(st.floats(-1e3, 1e3), min_size=3, max_size=3), seeds)
+def test_confidence_is_a_probability_even_for_extreme_logits(intercept, weights, seed):
+    model = ConfidenceModel(intercept, tuple(weights), 0.5, True, "test")
+    features = np.random.default_rng(seed).uniform(0, 10, 3)
+    assert 0.0 <= model.confidence(features) <= 1.0
+
+
+def test_prior_increases_with_every_feature():
+    base = np.array([np.log1p(30), 0.3, 0.3])
+    for i in range(3):
+        higher = base.copy()
+        higher[i] += 0.5
+        assert UNCALIBRATED_PRIOR.confidence(higher) > UNCALIBRATED_PRIOR.confidence(base)
+    assert not UNCALIBRATED_PRIOR.calibrated
+
+
+def test_confidence_model_round_trips_and_rejects_other_features():
+    model = ConfidenceModel(-3.0, (1.0, 2.0, 3.0), 0.7, True, "fit on 70 pairs")
+    assert ConfidenceModel.from_dict(model.to_dict()) == model
+    bad = model.to_dict() | {"features": ["inliers"]}
+    with pytest.raises(ValueError):
+        ConfidenceModel.from_dict(bad)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seeds)
+def test_fit_logistic_recovers_the_ranking_of_a_known_model(seed):
+    rng = np.random.default_rng(seed)
+    features = np.column_stack([rng.uniform(0, 6, 400), rng.uniform(0, 1, 400), rng.uniform(0, 1, 400)])
+    true_logit = -6 + 1.2 * features[:, 0] + 2 * features[:, 1] + 3 * features[:, 2]
+    labels = rng.random(400) < 1 / (1 + np.exp(-true_logit))
+    intercept, weights = fit_logistic(features, labels)
+    assert all(w > 0 for w in weights)
+    fitted = intercept + features @ np.array(weights)
+    # Same ordering as the true model on most pairs of samples.
+    i, j = rng.integers(0, 400, (2, 2000))
+    agree = np.sign(fitted[i] - fitted[j]) == np.sign(true_logit[i] - true_logit[j])
+    assert agree.mean() > 0.9
+
+
+def test_fit_logistic_stays_finite_on_separable_data_and_needs_both_classes():
+    features = np.array([[0.0, 0.0, 0.0], [1.0, 0.1, 0.1], [5.0, 0.8, 0.9], [6.0, 0.9, 0.95]])
+    labels = np.array([False, False, True, True])
+    intercept, weights = fit_logistic(features, labels)
+    model = ConfidenceModel(intercept, weights, 0.5, True, "")
+    assert np.isfinite(intercept) and np.isfinite(weights).all()
+    assert [model.confidence(f) > 0.5 for f in features] == labels.tolist()
+    with pytest.raises(ValueError):
+        fit_logistic(features, np.ones(4, bool))
+
+
+@settings(max_examples=50, deadline=None)
+@given(seeds, st.integers(1, 80), st.integers(0, 40))
+def test_threshold_keeps_target_recall_of_positives(seed, num_positive, num_negative):
+    rng = np.random.default_rng(seed)
+    confidences = np.concatenate([rng.beta(5, 2, num_positive), rng.beta(2, 5, num_negative)])
+    labels = np.arange(len(confidences)) < num_positive
+    threshold = choose_threshold(confidences, labels, target_recall=0.95)
+    assert np.mean(confidences[labels] >= threshold) >= 0.95
+    # No larger threshold satisfies the constraint while rejecting more negatives.
+    kept_positive = np.sort(confidences[labels])[int(np.floor(0.05 * num_positive))]
+    assert threshold <= kept_positive
+    assert np.all(confidences[~labels & (confidences >= kept_positive)] >= threshold)

@@ -1,0 +1,55 @@
+"""`ugp register SOURCE TARGET`: register two scan files with the ONNX pipeline (no torch).
+
+--json prints exactly the result object of Registration.to_dict(): transform, ok, confidence,
+inliers, num_correspondences, timings_ms. Exit status 2 for unreadable or unusable input.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "register",
+        help="register SOURCE onto TARGET (prints the 4x4 transform, target ~= T @ source)",
+        description="Register two scans (KITTI .bin, .npy, .pcd, .ply, .las/.laz: the format comes "
+        "from the extension) with the exported UGP model on the CPU.",
+    )
+    parser.add_argument("source", help="scan to move")
+    parser.add_argument("target", help="reference scan")
+    parser.add_argument("--model", default=None, help="ONNX model (default: the bundled models/ugp_compact.onnx)")
+    parser.add_argument("--estimator", choices=("lgr", "ransac"), default="lgr", help="transform estimator (default lgr)")
+    parser.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads (default: onnxruntime's choice)")
+    parser.add_argument("--json", action="store_true", help="print only the JSON result object")
+    parser.set_defaults(func=run)
+
+
+def _print_human(result) -> None:
+    import numpy as np
+
+    with np.printoptions(precision=6, suppress=True):
+        print(f"transform (target ~= T @ source):\n{np.asarray(result.transform)}")
+    print(f"ok: {result.ok}  confidence: {result.confidence:.3f}  inliers: {result.inliers} "
+          f"of {result.num_correspondences} correspondences  ({result.estimator})")
+    print("timings (ms): " + ", ".join(f"{stage} {ms:.0f}" for stage, ms in result.timings_ms.items()))
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from ugp_core.io import PointCloudFormatError
+    from ugp_core.pipeline import InvalidPointCloud, Registrar
+
+    try:
+        registrar = Registrar(args.model, num_threads=args.threads)
+        result = registrar.register(args.source, args.target, estimator=args.estimator)
+    except (FileNotFoundError, PointCloudFormatError, InvalidPointCloud) as exc:
+        print(f"ugp register: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result.to_dict()))
+    else:
+        _print_human(result)
+    return 0

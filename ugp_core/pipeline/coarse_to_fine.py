@@ -1,0 +1,85 @@
+"""Matching two encodings (numpy): coarse superpoint matches -> per-patch optimal transport ->
+point correspondences, then the rigid estimate (LGR or RANSAC).
+
+Same steps and parameters as ugp_core.model.register (the torch reference path):
+    superpoint_correspondences (Gaussian correlation, dual normalisation, top-k)
+    patch scores f_i . f_j / sqrt(df) on the fine features of each matched patch pair
+    log_optimal_transport with the model's learned dustbin, exp, dustbin row/column dropped
+    extract_point_correspondences (mutual top-k above the confidence threshold)
+    local_to_global_registration, or ransac_registration on the same correspondences
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ugp_core.config import MatchingConfig
+from ugp_core.matching import (
+    Correspondences,
+    extract_point_correspondences,
+    local_to_global_registration,
+    log_optimal_transport,
+    ransac_registration,
+    superpoint_correspondences,
+)
+from ugp_core.pipeline.encoding import Encoding
+
+ESTIMATORS = ("lgr", "ransac")
+RANSAC_SEED = 0  # fixed: the same request always gets the same answer
+
+
+@dataclass(frozen=True)
+class PairMatches:
+    correspondences: Correspondences  # C point pairs, patch_index into the superpoint matches
+    src_nodes: np.ndarray  # (P,) int64 superpoint indices of the source encoding
+    tgt_nodes: np.ndarray  # (P,) int64 superpoint indices of the target encoding
+
+
+def _patches(encoding: Encoding, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(P, K, 3) points, (P, K, df) features, (P, K) masks of the patches of `nodes` (P,);
+    padding entries read an appended zero row."""
+    indices = encoding.knn_indices[nodes]
+    points = np.concatenate([encoding.fine_points, np.zeros((1, 3), np.float32)])[indices]
+    feature_dim = encoding.fine_features.shape[1]
+    features = np.concatenate([encoding.fine_features, np.zeros((1, feature_dim), np.float32)])[indices]
+    return points, features, encoding.knn_masks[nodes]
+
+
+def match_encodings(src: Encoding, tgt: Encoding, matching: MatchingConfig, dustbin: float) -> PairMatches:
+    """Point correspondences between two encodings of the same model (dustbin: its learned
+    Sinkhorn dustbin score)."""
+    src_nodes, tgt_nodes, _ = superpoint_correspondences(
+        src.superpoint_features, tgt.superpoint_features, matching.num_superpoint_correspondences,
+        matching.dual_normalization, src_masks=src.node_masks, tgt_masks=tgt.node_masks,
+    )
+    src_points, src_features, src_masks = _patches(src, src_nodes)
+    tgt_points, tgt_features, tgt_masks = _patches(tgt, tgt_nodes)
+    scores = src_features @ tgt_features.transpose(0, 2, 1) / math.sqrt(src.fine_features.shape[1])
+    log_assignment = log_optimal_transport(scores, dustbin, matching.sinkhorn_iterations, src_masks, tgt_masks)
+    correspondences = extract_point_correspondences(
+        src_points, tgt_points, src_masks, tgt_masks, np.exp(log_assignment[:, :-1, :-1]),
+        k=matching.topk, threshold=matching.confidence_threshold, mutual=matching.mutual,
+    )
+    return PairMatches(correspondences, src_nodes, tgt_nodes)
+
+
+def estimate_transform(
+    correspondences: Correspondences, estimator: str, matching: MatchingConfig
+) -> tuple[np.ndarray, int]:
+    """(transform (4, 4) float64 with tgt ~= T @ src, inlier count at matching.acceptance_radius)."""
+    if estimator == "lgr":
+        result = local_to_global_registration(
+            correspondences, matching.acceptance_radius, matching.min_patch_correspondences,
+            matching.lgr_refinement_steps,
+        )
+        return result.transform, result.num_inliers
+    if estimator == "ransac":
+        transform, inlier_mask = ransac_registration(
+            correspondences.src_points, correspondences.tgt_points,
+            inlier_threshold=matching.acceptance_radius, seed=RANSAC_SEED,
+        )
+        return transform, int(np.count_nonzero(inlier_mask))
+    raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")

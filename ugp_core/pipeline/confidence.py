@@ -1,0 +1,148 @@
+"""What `Registration.confidence` and `Registration.ok` mean, and how they are calibrated.
+
+Three registration-quality features are computed after the transform is estimated:
+    log_inliers             log(1 + I): I = point correspondences within the acceptance radius
+                            (0.6 m) under the final transform
+    inlier_ratio            I / C, C = all point correspondences given to the estimator
+    superpoint_consistency  share of the coarse superpoint matches (top-k of coarse matching)
+                            whose superpoints land within one coarse voxel (4.8 m) of each other
+                            under the final transform: a check independent of the fine matches
+                            the estimator itself selected
+A wrong transform can gather inliers by chance inside one patch, but it rarely makes the global
+coarse matches agree too; a non-overlapping pair has few of either.
+
+confidence = sigmoid(intercept + weights . features) is a logistic model of
+P(registration is correct | features), "correct" being RRE < 5 deg and RTE < 2 m (the RR
+criterion). It is fitted by `bench/calibrate_confidence.py` on validation pairs (correct and
+wrong registrations) plus non-overlapping pairs (impossible by construction), and that script also
+picks `threshold`: ok = confidence >= threshold keeps >= 95 % of the correct registrations on the
+calibration set while rejecting as many wrong ones as possible. The fitted parameters are stored in
+the ONNX metadata (key "confidence", one entry per estimator).
+
+A model without calibration uses UNCALIBRATED_PRIOR (`calibrated: false` in the metadata): a
+monotone but untested guess, so neither confidence nor ok of such a model mean a probability.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+FEATURE_NAMES = ("log_inliers", "inlier_ratio", "superpoint_consistency")
+TARGET_RECALL = 0.95  # share of correct registrations that must come out ok on calibration data
+_L2_PENALTY = 1e-2  # ridge on standardised weights: keeps the fit finite on separable data
+_NEWTON_STEPS = 50
+
+
+def superpoint_consistency(
+    src_superpoints: np.ndarray, tgt_superpoints: np.ndarray, transform: np.ndarray, radius: float
+) -> float:
+    """Share of superpoint matches (src_superpoints[i] <-> tgt_superpoints[i], both (P, 3)) with
+    ||T src - tgt|| < radius under transform (4, 4); 0.0 when P == 0."""
+    if len(src_superpoints) == 0:
+        return 0.0
+    transform = np.asarray(transform, dtype=np.float64)
+    moved = np.asarray(src_superpoints, np.float64) @ transform[:3, :3].T + transform[:3, 3]
+    distances = np.linalg.norm(moved - np.asarray(tgt_superpoints, np.float64), axis=1)
+    return float(np.mean(distances < radius))
+
+
+def confidence_features(inliers: int, num_correspondences: int, consistency: float) -> np.ndarray:
+    """(3,) float64 feature vector in FEATURE_NAMES order."""
+    ratio = inliers / num_correspondences if num_correspondences > 0 else 0.0
+    return np.array([math.log1p(inliers), ratio, consistency], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class ConfidenceModel:
+    """confidence = sigmoid(intercept + weights . features); ok = confidence >= threshold."""
+
+    intercept: float
+    weights: tuple[float, float, float]
+    threshold: float
+    calibrated: bool
+    provenance: str  # how the parameters were obtained (data set, pair counts, separation)
+
+    def confidence(self, features: np.ndarray) -> float:
+        """features (3,) float -> confidence in [0, 1]."""
+        logit = self.intercept + float(np.dot(self.weights, features))
+        return float(0.5 * (1.0 + math.tanh(0.5 * logit)))  # sigmoid without exp overflow
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "features": list(FEATURE_NAMES),
+            "intercept": self.intercept,
+            "weights": list(self.weights),
+            "threshold": self.threshold,
+            "calibrated": self.calibrated,
+            "provenance": self.provenance,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ConfidenceModel:
+        if tuple(data.get("features", ())) != FEATURE_NAMES:
+            raise ValueError(f"confidence features {data.get('features')}, expected {list(FEATURE_NAMES)}")
+        return cls(
+            intercept=float(data["intercept"]),
+            weights=tuple(float(w) for w in data["weights"]),
+            threshold=float(data["threshold"]),
+            calibrated=bool(data["calibrated"]),
+            provenance=str(data["provenance"]),
+        )
+
+
+# Not fitted to anything: ~50 % at 30 inliers, a 30 % inlier ratio and 30 % consistent superpoint
+# matches, increasing in each feature. Replaced by calibrate_confidence.py for a trained model.
+UNCALIBRATED_PRIOR = ConfidenceModel(
+    intercept=-(math.log1p(30) + 2.0 * 0.3 + 4.0 * 0.3),
+    weights=(1.0, 2.0, 4.0),
+    threshold=0.5,
+    calibrated=False,
+    provenance="uncalibrated prior (run bench/calibrate_confidence.py on a trained model)",
+)
+
+
+def fit_logistic(features: np.ndarray, labels: np.ndarray) -> tuple[float, tuple[float, ...]]:
+    """Ridge-regularised logistic regression by Newton's method.
+
+    features: (P, F) float, labels: (P,) bool (True = correct registration), both classes present.
+    Features are standardised for the fit and the coefficients mapped back to raw units.
+    Returns (intercept, weights (F,)).
+    """
+    x = np.asarray(features, dtype=np.float64)
+    y = np.asarray(labels, dtype=np.float64)
+    if not (0 < y.sum() < len(y)):
+        raise ValueError("calibration needs both correct and wrong registrations")
+    mean, std = x.mean(axis=0), x.std(axis=0)
+    std = np.where(std > 0, std, 1.0)  # a constant feature gets weight 0 from the ridge
+    design = np.hstack([np.ones((len(x), 1)), (x - mean) / std])
+    penalty = np.diag([0.0] + [_L2_PENALTY * len(x)] * x.shape[1])  # intercept unpenalised
+    beta = np.zeros(design.shape[1])
+    for _ in range(_NEWTON_STEPS):
+        p = 0.5 * (1.0 + np.tanh(0.5 * design @ beta))
+        gradient = design.T @ (p - y) + penalty @ beta
+        hessian = (design * (p * (1 - p))[:, None]).T @ design + penalty
+        step = np.linalg.solve(hessian, gradient)
+        beta -= step
+        if np.abs(step).max() < 1e-10:
+            break
+    weights = beta[1:] / std
+    intercept = beta[0] - float(np.dot(weights, mean))
+    return float(intercept), tuple(float(w) for w in weights)
+
+
+def choose_threshold(confidences: np.ndarray, labels: np.ndarray, target_recall: float = TARGET_RECALL) -> float:
+    """Largest threshold keeping >= target_recall of the positives ok (ok = confidence >= t),
+    moved down to halfway towards the highest negative below it for margin on unseen pairs.
+
+    confidences: (P,) float, labels: (P,) bool with at least one positive."""
+    confidences = np.asarray(confidences, dtype=np.float64)
+    labels = np.asarray(labels, dtype=bool)
+    positives = np.sort(confidences[labels])
+    allowed_misses = int(math.floor((1.0 - target_recall) * len(positives)))
+    threshold = positives[allowed_misses]
+    below = confidences[~labels & (confidences < threshold)]
+    return float((threshold + below.max()) / 2.0) if below.size else float(threshold)

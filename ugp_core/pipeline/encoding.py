@@ -1,0 +1,101 @@
+"""One scan's encoding: what matching needs from a cloud, independent of its partner scan.
+
+The encoder sees one cloud at a time (no cross-attention), so an Encoding can be cached and matched
+against any number of other scans encoded by the SAME model. It is serialised with np.savez (no
+pickle), so bytes from an untrusted store cannot execute code when loaded.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ugp_core.preprocess import CloudInputs
+
+ENCODING_FORMAT = "ugp-encoding-v1"
+_FORMAT_KEY = "format"
+
+
+@dataclass(frozen=True)
+class Encoding:
+    """Arrays of one encoded scan (M superpoints, N1 fine points, K points per patch).
+
+    superpoints:          (M, 3) float32  coarsest pyramid stage (stage 4)
+    superpoint_features:  (M, d) float32  unit rows, for coarse matching
+    fine_points:          (N1, 3) float32 stage-1 points
+    fine_features:        (N1, df) float32 dense features, for point matching
+    node_masks:           (M,) bool       superpoint owns >= 1 fine point
+    knn_indices:          (M, K) int64    fine points of each superpoint's patch, pad = N1
+    knn_masks:            (M, K) bool     real (non-padding) patch entries
+    """
+
+    superpoints: np.ndarray
+    superpoint_features: np.ndarray
+    fine_points: np.ndarray
+    fine_features: np.ndarray
+    node_masks: np.ndarray
+    knn_indices: np.ndarray
+    knn_masks: np.ndarray
+
+    def __post_init__(self) -> None:
+        m, n1 = self.superpoints.shape[0], self.fine_points.shape[0]
+        expected = {
+            "superpoints": ((m, 3), np.float32),
+            "superpoint_features": ((m, self.superpoint_features.shape[-1]), np.float32),
+            "fine_points": ((n1, 3), np.float32),
+            "fine_features": ((n1, self.fine_features.shape[-1]), np.float32),
+            "node_masks": ((m,), np.bool_),
+            "knn_indices": ((m, self.knn_indices.shape[-1]), np.int64),
+            "knn_masks": (self.knn_indices.shape, np.bool_),
+        }
+        for name, (shape, dtype) in expected.items():
+            array = getattr(self, name)
+            if array.shape != shape or array.dtype != dtype:
+                raise ValueError(
+                    f"Encoding.{name}: got {array.shape} {array.dtype}, expected {shape} {np.dtype(dtype)}"
+                )
+
+    @classmethod
+    def from_cloud_inputs(
+        cls, inputs: CloudInputs, superpoint_features: np.ndarray, fine_features: np.ndarray
+    ) -> Encoding:
+        """Encoding of a preprocessed cloud and its encoder outputs ((M, d), (N1, df) float32)."""
+        partition = inputs.partition
+        return cls(
+            superpoints=np.ascontiguousarray(inputs.superpoints, dtype=np.float32),
+            superpoint_features=np.ascontiguousarray(superpoint_features, dtype=np.float32),
+            fine_points=np.ascontiguousarray(inputs.fine_points, dtype=np.float32),
+            fine_features=np.ascontiguousarray(fine_features, dtype=np.float32),
+            node_masks=np.ascontiguousarray(partition.node_masks, dtype=bool),
+            knn_indices=np.ascontiguousarray(partition.knn_indices, dtype=np.int64),
+            knn_masks=np.ascontiguousarray(partition.knn_masks, dtype=bool),
+        )
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the arrays (what an encoding cache accounts for)."""
+        return int(sum(getattr(self, f.name).nbytes for f in fields(self)))
+
+    def to_bytes(self) -> bytes:
+        """Uncompressed .npz bytes (feature arrays are float noise to a compressor)."""
+        buffer = io.BytesIO()
+        np.savez(buffer, **{_FORMAT_KEY: np.array(ENCODING_FORMAT)}, **{f.name: getattr(self, f.name) for f in fields(self)})
+        return buffer.getvalue()
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> Encoding:
+        """Inverse of to_bytes. Raises ValueError for bytes that are not an encoding of this format."""
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+                arrays = {name: archive[name] for name in archive.files}
+        except (OSError, ValueError, EOFError) as exc:
+            raise ValueError(f"not a serialised Encoding: {exc}") from exc
+        found = str(arrays.pop(_FORMAT_KEY, "<missing>"))
+        if found != ENCODING_FORMAT:
+            raise ValueError(f"encoding format {found!r}, expected {ENCODING_FORMAT!r}")
+        names = {f.name for f in fields(cls)}
+        if set(arrays) != names:
+            raise ValueError(f"encoding arrays {sorted(arrays)}, expected {sorted(names)}")
+        return cls(**arrays)

@@ -1,0 +1,65 @@
+"""The exported per-cloud encoder in an onnxruntime CPU session, fed from ugp_core.preprocess."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+from ugp_core.pipeline.model_metadata import ModelMetadata
+from ugp_core.preprocess import CloudInputs
+
+
+def named_encoder_inputs(inputs: CloudInputs) -> dict[str, np.ndarray]:
+    """Every encoder input by its ONNX name (ugp_core.model.ENCODER_INPUT_NAMES; export/ checks
+    that this torch-free twin of ugp_core.model.encoder_arrays agrees with it):
+    points_s (N_s, 3) float32, neighbors_s (N_s, K_s) int64, subsampling_s (N_{s+1}, K_s) int64,
+    upsampling_s (N_s,) int64, bev_image (H, W) float32, superpoint_bev_index (M, 2) int64."""
+    pyramid = inputs.pyramid
+    named: dict[str, np.ndarray] = {}
+    for prefix, arrays, dtype in (
+        ("points", pyramid.points, np.float32),
+        ("neighbors", pyramid.neighbors, np.int64),
+        ("subsampling", pyramid.subsampling, np.int64),
+        ("upsampling", pyramid.upsampling, np.int64),
+    ):
+        for stage, array in enumerate(arrays):
+            named[f"{prefix}_{stage}"] = np.ascontiguousarray(array, dtype=dtype)
+    named["bev_image"] = np.ascontiguousarray(inputs.bev_image, dtype=np.float32)
+    named["superpoint_bev_index"] = np.ascontiguousarray(inputs.superpoint_bev_index, dtype=np.int64)
+    return named
+
+
+class OnnxEncoder:
+    """onnxruntime session of a UGP encoder export plus its parsed metadata. Thread-safe: one
+    session serves concurrent `run` calls."""
+
+    def __init__(self, path: str | os.PathLike, num_threads: int | None = None):
+        """path: .onnx file written by export/; num_threads: onnxruntime intra-op threads
+        (None = onnxruntime's default, one per physical core)."""
+        if num_threads is not None and num_threads < 1:
+            raise ValueError(f"num_threads must be >= 1 or None, got {num_threads}")
+        options = ort.SessionOptions()
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        options.intra_op_num_threads = num_threads or 0
+        # One graph runs at a time per call; parallelism comes from intra-op threads (and the
+        # service's own worker pool), so inter-op threads would only oversubscribe the cores.
+        options.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        self.metadata = ModelMetadata.from_props(
+            dict(self.session.get_modelmeta().custom_metadata_map), str(path)
+        )
+        graph_inputs = tuple(node.name for node in self.session.get_inputs())
+        if graph_inputs != self.metadata.input_names:
+            raise ValueError(f"{path}: graph inputs {graph_inputs} differ from metadata {self.metadata.input_names}")
+        self._output_names = list(self.metadata.output_names)
+
+    def run(self, inputs: CloudInputs) -> tuple[np.ndarray, np.ndarray]:
+        """Preprocessed cloud -> (superpoint_features (M, d), fine_features (N1, df)) float32."""
+        named = named_encoder_inputs(inputs)
+        feed = {name: named[name] for name in self.metadata.input_names}
+        superpoint_features, fine_features = self.session.run(self._output_names, feed)
+        return superpoint_features, fine_features

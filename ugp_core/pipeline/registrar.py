@@ -1,0 +1,161 @@
+"""Registrar: the inference pipeline shared by the service, the CLI and batch jobs.
+
+    read (ugp_core.io, paths only) -> validate -> preprocess_cloud (numpy) -> encode (onnxruntime)
+    -> match (numpy coarse-to-fine, ugp_core.pipeline.coarse_to_fine) -> estimate (LGR / RANSAC)
+    -> confidence (ugp_core.pipeline.confidence)
+
+`encode` and `match` are separate so that encodings can be cached: a scan's encoding does not
+depend on the scan it is matched against. No torch anywhere on this path.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ugp_core.io import read_points
+from ugp_core.pipeline.coarse_to_fine import ESTIMATORS, estimate_transform, match_encodings
+from ugp_core.pipeline.confidence import confidence_features, superpoint_consistency
+from ugp_core.pipeline.encoding import Encoding
+from ugp_core.pipeline.errors import InvalidPointCloud
+from ugp_core.pipeline.onnx_encoder import OnnxEncoder
+from ugp_core.pipeline.registration import Registration
+from ugp_core.pipeline.validation import validate_points
+from ugp_core.preprocess import preprocess_cloud
+
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[2] / "models" / "ugp_compact.onnx"
+
+PointSource = np.ndarray | str | os.PathLike
+
+
+@contextmanager
+def _timed(timings: dict[str, float], stage: str) -> Iterator[None]:
+    """Add the wall time of the block to timings[stage] (ms)."""
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[stage] = timings.get(stage, 0.0) + 1e3 * (time.perf_counter() - start)
+
+
+class Registrar:
+    """Registers LiDAR scans with an exported UGP encoder (onnxruntime, CPU).
+
+    model_path: .onnx file from `ugp export` (None: the bundled models/ugp_compact.onnx);
+    num_threads: onnxruntime intra-op threads (None: onnxruntime's default).
+    Attributes: metadata (dict, every decoded ONNX metadata key), config (UGPConfig),
+    min_points (smallest point count that can form the superpoint level), model_path.
+    """
+
+    def __init__(self, model_path: str | os.PathLike | None = None, num_threads: int | None = None):
+        path = Path(model_path) if model_path is not None else DEFAULT_MODEL_PATH
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no model file (write one with `ugp export CHECKPOINT --out {path}`)")
+        self.model_path = path
+        self._encoder = OnnxEncoder(path, num_threads)
+        self._model = self._encoder.metadata
+        self.config = self._model.config
+        self.metadata: dict[str, Any] = self._model.values
+        # The attention's triplet angles need angle_k + 1 superpoints, and every superpoint is a
+        # distinct coarse voxel, so fewer points can never work; a cloud with enough points but
+        # too small an extent is refused after voxelisation (see encode).
+        self.min_superpoints = self.config.model.angle_k + 1
+        self.min_points = self.min_superpoints
+        pyramid = self.config.preprocess.pyramid
+        self._coarse_voxel = pyramid.voxel(pyramid.num_stages - 1)
+
+    @property
+    def model_name(self) -> str:
+        return self._model.name
+
+    @property
+    def model_version(self) -> str:
+        return self._model.version
+
+    def encode(self, points: np.ndarray, field: str = "points") -> Encoding:
+        """points (N, 3) float32 (any real dtype accepted) -> Encoding.
+        Raises InvalidPointCloud naming `field` for unusable input."""
+        return self._encode(points, field, {})
+
+    def _encode(self, points: np.ndarray, field: str, timings: dict[str, float]) -> Encoding:
+        points = validate_points(points, field, self.min_points)
+        with _timed(timings, "preprocess"):
+            inputs = preprocess_cloud(points, self.config.preprocess)
+        num_superpoints = inputs.superpoints.shape[0]
+        if num_superpoints < self.min_superpoints:
+            raise InvalidPointCloud.build(
+                field,
+                f"the cloud spans only {num_superpoints} coarse voxels of {self._coarse_voxel:g} m",
+                f"a cloud covering at least {self.min_superpoints} coarse voxels",
+            )
+        with _timed(timings, "encode"):
+            superpoint_features, fine_features = self._encoder.run(inputs)
+        return Encoding.from_cloud_inputs(inputs, superpoint_features, fine_features)
+
+    def match(
+        self,
+        source: Encoding,
+        target: Encoding,
+        estimator: str = "lgr",
+        return_correspondences: bool = False,
+    ) -> Registration:
+        """Register two encodings of this model; the transform maps source into target."""
+        return self._match(source, target, estimator, return_correspondences, {})
+
+    def _match(self, source, target, estimator, return_correspondences, timings) -> Registration:
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")
+        matching = self.config.matching
+        with _timed(timings, "match"):
+            matches = match_encodings(source, target, matching, self._model.dustbin_score)
+        correspondences = matches.correspondences
+        with _timed(timings, "estimate"):
+            transform, inliers = estimate_transform(correspondences, estimator, matching)
+            consistency = superpoint_consistency(
+                source.superpoints[matches.src_nodes], target.superpoints[matches.tgt_nodes],
+                transform, self._coarse_voxel,
+            )
+            confidence_model = self._model.confidence_model(estimator)
+            confidence = confidence_model.confidence(
+                confidence_features(inliers, len(correspondences), consistency)
+            )
+        pairs = None
+        if return_correspondences:
+            pairs = np.hstack([correspondences.src_points, correspondences.tgt_points]).astype(np.float32)
+        return Registration(
+            transform=np.asarray(transform, dtype=np.float64),
+            ok=confidence >= confidence_model.threshold,
+            confidence=confidence,
+            inliers=int(inliers),
+            num_correspondences=len(correspondences),
+            timings_ms=timings,
+            estimator=estimator,
+            correspondences=pairs,
+        )
+
+    def register(
+        self,
+        source: PointSource,
+        target: PointSource,
+        estimator: str = "lgr",
+        return_correspondences: bool = False,
+    ) -> Registration:
+        """Register two clouds: (N, 3) arrays, or paths of any format ugp_core.io reads.
+        timings_ms: read, preprocess, encode (both clouds), match, estimate, total."""
+        start = time.perf_counter()
+        timings = {"read": 0.0, "preprocess": 0.0, "encode": 0.0}
+        encodings = []
+        for field, cloud in (("source", source), ("target", target)):
+            if isinstance(cloud, (str, os.PathLike)):
+                with _timed(timings, "read"):
+                    cloud = read_points(cloud)
+            encodings.append(self._encode(cloud, field, timings))
+        registration = self._match(*encodings, estimator, return_correspondences, timings)
+        timings["total"] = 1e3 * (time.perf_counter() - start)
+        return registration

@@ -1,0 +1,44 @@
+"""The result of registering one source scan against one target scan."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Registration:
+    """transform: (4, 4) float64, maps source points into the target frame (target ~= T @ source).
+    ok: confidence >= the model's calibrated threshold (see ugp_core.pipeline.confidence).
+    confidence: float in [0, 1]. inliers: correspondences within the acceptance radius under
+    `transform`. num_correspondences: point correspondences fed to the estimator.
+    timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr" or "ransac".
+    correspondences: (C, 6) float32 [source xyz, target xyz] when requested, else None.
+    """
+
+    transform: np.ndarray
+    ok: bool
+    confidence: float
+    inliers: int
+    num_correspondences: int
+    timings_ms: dict[str, float]
+    estimator: str
+    correspondences: np.ndarray | None = None
+
+    def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
+        """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
+        num_correspondences, timings_ms; plus "correspondences" ((C, 6) nested lists) when asked
+        and available."""
+        result: dict[str, Any] = {
+            "transform": np.asarray(self.transform, dtype=np.float64).tolist(),
+            "ok": bool(self.ok),
+            "confidence": float(self.confidence),
+            "inliers": int(self.inliers),
+            "num_correspondences": int(self.num_correspondences),
+            "timings_ms": {stage: float(ms) for stage, ms in self.timings_ms.items()},
+        }
+        if include_correspondences and self.correspondences is not None:
+            result["correspondences"] = self.correspondences.astype(np.float64).tolist()
+        return result
