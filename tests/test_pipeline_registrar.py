@@ -1,0 +1,220 @@
+"""ugp_core.pipeline.Registrar on a random-init (seeded) compact export: agreement with the torch
+path, encode/match caching, Encoding serialisation, input validation, result fields.
+
+A random-init model says nothing about accuracy (that needs the trained model); what must hold
+is that the onnxruntime pipeline computes what the torch model + the same numpy matching compute.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from export import export_model, random_init_model
+from export.sample_clouds import synthetic_scan_sample
+from ugp_core.geometry import apply_transform, inverse_transform, make_transform, rotation_about_z
+from ugp_core.model import register_pair_torch_detailed
+from ugp_core.pipeline import Encoding, InvalidPointCloud, Registrar, Registration
+
+SEED = 0  # same weights as tests/test_export_parity.py, so its export is reused when present
+SCENE = 21
+TRANSFORM = make_transform(rotation_about_z(np.deg2rad(20.0)), np.array([3.0, -2.0, 0.2]))
+RESULT_KEYS = {"transform", "ok", "confidence", "inliers", "num_correspondences", "timings_ms"}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def single_torch_thread():
+    """Shared 2-core CI machine: one torch thread avoids OpenMP threads waiting on each other."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return random_init_model("compact", SEED)
+
+
+@pytest.fixture(scope="module")
+def model_path(model, tmp_path_factory):
+    path = tmp_path_factory.getbasetemp() / "ugp_random_compact" / "model.onnx"
+    if not path.exists():
+        export_model(model, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def registrar(model_path):
+    return Registrar(model_path, num_threads=1)
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """(source, target): one scene sampled at two azimuth resolutions, the source moved so that
+    target ~= TRANSFORM @ source."""
+    target = synthetic_scan_sample(SCENE, 420)
+    source = apply_transform(synthetic_scan_sample(SCENE, 330), inverse_transform(TRANSFORM)).astype(np.float32)
+    return source, target
+
+
+@pytest.fixture(scope="module")
+def registration(registrar, pair):
+    return registrar.register(*pair, return_correspondences=True)
+
+
+def test_onnx_pipeline_agrees_with_the_torch_path(model, registration, pair):
+    reference = register_pair_torch_detailed(model, *pair)
+    assert registration.num_correspondences > 0
+    assert abs(registration.num_correspondences - len(reference.correspondences)) <= 0.02 * len(reference.correspondences)
+    np.testing.assert_allclose(registration.transform, reference.transform, rtol=0, atol=1e-3)
+
+
+def test_matching_cached_encodings_reproduces_register(registrar, registration, pair):
+    source, target = (registrar.encode(points) for points in pair)
+    restored = [Encoding.from_bytes(e.to_bytes()) for e in (source, target)]
+    for result in (registrar.match(source, target), registrar.match(*restored)):
+        np.testing.assert_array_equal(result.transform, registration.transform)
+        assert (result.inliers, result.confidence) == (registration.inliers, registration.confidence)
+        assert set(result.timings_ms) == {"match", "estimate"}
+
+
+def test_registration_fields(registrar, registration):
+    assert registration.transform.shape == (4, 4) and registration.transform.dtype == np.float64
+    rotation = registration.transform[:3, :3]
+    np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-9)
+    assert 0.0 <= registration.confidence <= 1.0
+    threshold = registrar._model.confidence_model("lgr").threshold
+    assert registration.ok == (registration.confidence >= threshold)
+    assert 0 <= registration.inliers <= registration.num_correspondences
+    assert set(registration.timings_ms) == {"read", "preprocess", "encode", "match", "estimate", "total"}
+    stages = sum(ms for stage, ms in registration.timings_ms.items() if stage != "total")
+    assert 0 < stages <= registration.timings_ms["total"]
+    assert registration.correspondences.shape == (registration.num_correspondences, 6)
+    assert registration.correspondences.dtype == np.float32
+
+
+def test_to_dict_is_the_json_result_object(registration):
+    result = json.loads(json.dumps(registration.to_dict()))
+    assert set(result) == RESULT_KEYS
+    np.testing.assert_array_equal(np.array(result["transform"]), registration.transform)
+    with_pairs = registration.to_dict(include_correspondences=True)
+    assert set(with_pairs) == RESULT_KEYS | {"correspondences"}
+    assert np.array(with_pairs["correspondences"]).shape == (registration.num_correspondences, 6)
+
+
+def test_ransac_estimator(registrar, pair):
+    result = registrar.register(*pair, estimator="ransac")
+    assert isinstance(result, Registration) and result.estimator == "ransac"
+    rotation = result.transform[:3, :3]
+    np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-9)
+    assert np.linalg.det(rotation) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="estimator"):
+        registrar.register(*pair, estimator="icp")
+
+
+def test_encoding_round_trip_and_size(registrar, pair):
+    encoding = registrar.encode(pair[0])
+    restored = Encoding.from_bytes(encoding.to_bytes())
+    for name in Encoding.__dataclass_fields__:
+        original, copy = getattr(encoding, name), getattr(restored, name)
+        assert copy.dtype == original.dtype
+        np.testing.assert_array_equal(copy, original)
+    assert restored.nbytes == encoding.nbytes == sum(getattr(encoding, n).nbytes for n in Encoding.__dataclass_fields__)
+    assert len(encoding.to_bytes()) < 1.01 * encoding.nbytes + 4096  # uncompressed npz + headers
+
+
+def test_encoding_from_bytes_rejects_foreign_data(registrar, pair):
+    import io
+
+    encoding = registrar.encode(pair[0])
+    with pytest.raises(ValueError):
+        Encoding.from_bytes(b"not an npz archive")
+    buffer = io.BytesIO()
+    np.savez(buffer, format=np.array("other-format-v9"), superpoints=encoding.superpoints)
+    with pytest.raises(ValueError, match="format"):
+        Encoding.from_bytes(buffer.getvalue())
+    buffer = io.BytesIO()
+    np.savez(buffer, format=np.array("ugp-encoding-v1"), superpoints=encoding.superpoints)
+    with pytest.raises(ValueError, match="arrays"):
+        Encoding.from_bytes(buffer.getvalue())
+    buffer = io.BytesIO()  # an object array needs pickle, which from_bytes never allows
+    np.savez(buffer, format=np.array("ugp-encoding-v1"), superpoints=np.array([{"x": 1}], dtype=object))
+    with pytest.raises(ValueError):
+        Encoding.from_bytes(buffer.getvalue())
+
+
+def _nan_row(points):
+    bad = points.copy()
+    bad[17, 1] = np.nan
+    return bad
+
+
+@pytest.mark.parametrize(
+    ("make_bad", "problem"),
+    [
+        (_nan_row, "NaN/inf"),
+        (lambda p: p[:, :2], "shape"),
+        (lambda p: p[:, :, None], "shape"),
+        (lambda p: p[:3], "3 points"),
+        (lambda p: p.astype(str), "dtype"),
+        (lambda p: np.full_like(p, 1e39, dtype=np.float64), "NaN/inf"),  # beyond float32 range
+        (lambda p: (p[:500] % 0.5).astype(np.float32), "coarse voxels"),  # 0.5 m cube: one superpoint
+    ],
+)
+def test_bad_input_raises_invalid_point_cloud_naming_the_field(registrar, pair, make_bad, problem):
+    source, target = pair
+    with pytest.raises(InvalidPointCloud) as info:
+        registrar.register(source, make_bad(target))
+    error = info.value
+    assert isinstance(error, ValueError)
+    assert error.field == "target" and problem in error.problem and error.allowed
+    assert str(error).startswith("target: ")
+    copy = pickle.loads(pickle.dumps(error))  # crosses worker-process boundaries intact
+    assert (copy.field, copy.problem, copy.allowed) == (error.field, error.problem, error.allowed)
+
+
+def test_min_points_wide_apart_is_enough_to_encode(registrar):
+    spacing = 3 * registrar.config.preprocess.pyramid.voxel(4)
+    points = np.array([[i * spacing, (i % 2) * spacing, 0.0] for i in range(registrar.min_points)], np.float32)
+    encoding = registrar.encode(points)
+    assert encoding.superpoints.shape[0] == registrar.min_points
+    with pytest.raises(InvalidPointCloud, match="points"):
+        registrar.encode(points[:-1])
+
+
+def test_model_file_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="ugp export"):
+        Registrar(tmp_path / "missing.onnx")
+    import onnx
+    from onnx import TensorProto, helper
+
+    graph = helper.make_graph(
+        [helper.make_node("Identity", ["x"], ["y"])], "plain",
+        [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])],
+    )
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), tmp_path / "plain.onnx")
+    with pytest.raises(ValueError, match="not a UGP encoder export"):
+        Registrar(tmp_path / "plain.onnx")
+
+
+def test_pipeline_imports_no_torch(model_path, pair, tmp_path):
+    np.save(tmp_path / "source.npy", pair[0])
+    np.save(tmp_path / "target.npy", pair[1])
+    script = (
+        "import sys\n"
+        "from ugp_core.pipeline import Registrar\n"
+        f"result = Registrar({str(model_path)!r}, num_threads=1).register({str(tmp_path / 'source.npy')!r}, "
+        f"{str(tmp_path / 'target.npy')!r})\n"
+        "assert result.timings_ms['read'] > 0\n"
+        "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
