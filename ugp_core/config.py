@@ -50,6 +50,9 @@ class PreprocessConfig:
     pyramid: PyramidConfig = field(default_factory=PyramidConfig)
     bev: BEVConfig = field(default_factory=BEVConfig)
     max_points_per_node: int = 128  # fine (stage-1) points kept per superpoint patch
+    # Horizontal crop radius (m) around the cloud's x/y median (~ the sensor of a LiDAR scan, in any
+    # frame); None keeps everything. Far returns are few points but many sparse superpoints.
+    max_range: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return _to_plain(self)
@@ -60,6 +63,7 @@ class PreprocessConfig:
             pyramid=_from_plain(PyramidConfig, data["pyramid"]),
             bev=_from_plain(BEVConfig, data["bev"]),
             max_points_per_node=int(data["max_points_per_node"]),
+            max_range=data.get("max_range"),
         )
 
 
@@ -234,7 +238,7 @@ COMPACT = UGPConfig(
         "attention 64 wide / 4 heads / 128 out, BEV CNN 8-16-16-32, patches of 64 points, "
         "64 sampled GT superpoint pairs per training step). Speed: to be measured."
     ),
-    preprocess=PreprocessConfig(max_points_per_node=64),
+    preprocess=PreprocessConfig(max_points_per_node=64, max_range=60.0),
     model=ModelConfig(
         init_dim=16,
         group_norm=8,

@@ -3,7 +3,7 @@
 Training (ugp_core.model / ugp_core.train), the torch registration helper and the onnxruntime
 pipeline all call `preprocess_cloud`, so there is exactly one implementation of preprocessing.
 
-Per cloud:
+Per cloud (after an optional horizontal range crop, PreprocessConfig.max_range):
     pyramid               5-stage voxel pyramid (ugp_core.geometry.build_pyramid)
     bev_grid, bev_image   (H, W) float32 binary occupancy of the stage-0 points (fixed metric grid)
     superpoint_bev_index  (M, 2) int64 (u, v) BEV patch of each superpoint (pixel >> beta)
@@ -50,9 +50,22 @@ class CloudInputs:
         return self.pyramid.points[FINE_STAGE]
 
 
+def crop_to_range(points: np.ndarray, max_range: float | None) -> np.ndarray:
+    """Points (N, 3) within max_range m (horizontally) of the x/y median of the cloud.
+
+    The median, not the origin, so that the crop also works for clouds given in a map frame; for a
+    LiDAR scan it sits next to the sensor (returns are densest there). Keeps >= 1 point."""
+    if max_range is None or len(points) == 0:
+        return points
+    centre = np.median(points[:, :2], axis=0)
+    offsets = points[:, :2] - centre
+    keep = np.einsum("ij,ij->i", offsets, offsets) <= max_range**2
+    return points[keep] if keep.any() else points
+
+
 def preprocess_cloud(points: np.ndarray, config: PreprocessConfig) -> CloudInputs:
     """points (N, 3) float32 raw cloud (N >= 1) -> CloudInputs (see module docstring)."""
-    points = np.ascontiguousarray(points, dtype=np.float32)
+    points = crop_to_range(np.ascontiguousarray(points, dtype=np.float32), config.max_range)
     pyramid = build_pyramid(points, config.pyramid)
     grid = bev_grid(pyramid.points[0], config.bev)
     superpoints = pyramid.points[-1]

@@ -50,7 +50,8 @@ class _MultiHead(nn.Module):
         super().__init__()
         self.num_heads, self.head_dim = num_heads, dim // num_heads
         self.proj_q = nn.Linear(dim, dim)
-        self.proj_k = nn.Linear(dim, dim)
+        # No key bias: q_i . b is constant over the keys j and cancels in the softmax.
+        self.proj_k = nn.Linear(dim, dim, bias=False)
         self.proj_v = nn.Linear(dim, dim)
         self.out = nn.Linear(dim, dim)
         self.norm = nn.LayerNorm(dim)

@@ -74,18 +74,16 @@ class KernelGeometry(nn.Module):
         (M, K, H) float32 influences max(0, 1 - ||(x_h - q) - p_k|| / sigma) / n_q."""
         num_supports = s_points.shape[0]
         neighbors = gather_rows(pad_with_shadow(s_points, SHADOW_DISTANCE), neighbor_indices)
-        offsets = neighbors - q_points.unsqueeze(1)
-        # ||o - p||^2 = ||o||^2 - 2 o.p + ||p||^2 without the (M, H, K, 3) difference tensor.
-        sq_dist = (
-            offsets.pow(2).sum(-1, keepdim=True)
-            - 2.0 * offsets @ self.kernel.T
-            + self.kernel.pow(2).sum(-1)
-        )  # (M, H, K)
-        distance = torch.sqrt(torch.clamp(sq_dist, min=0.0))
+        offsets = neighbors - q_points.unsqueeze(1)  # (M, H, 3)
+        num_queries, num_neighbors = neighbor_indices.shape
+        # ||o - p||^2 = ||o||^2 - 2 o.p + ||p||^2, as one flat product and in-place updates: these
+        # (M, H, K) tensors are the encoder's largest and carry no gradient (points are data).
+        sq_dist = (offsets.reshape(-1, 3) @ (-2.0 * self.kernel.T)).reshape(num_queries, num_neighbors, -1)
+        sq_dist.add_(offsets.pow(2).sum(-1, keepdim=True)).add_(self.kernel.pow(2).sum(-1))
+        influence = sq_dist.clamp_(min=0.0).sqrt_().mul_(-1.0 / self.sigma).add_(1.0).clamp_(min=0.0)
         # Dividing the influences by n_q divides the (linear) convolution output by n_q.
-        num_real = (neighbor_indices < num_supports).sum(dim=1).clamp(min=1).to(distance.dtype)
-        scale = (1.0 / num_real).view(-1, 1, 1)
-        influence = torch.relu(scale - distance * (scale / self.sigma))  # = max(0, 1 - d/sigma) / n_q
+        num_real = (neighbor_indices < num_supports).sum(dim=1).clamp(min=1).to(influence.dtype)
+        influence.mul_((1.0 / num_real).view(-1, 1, 1))
         return influence.transpose(1, 2)
 
     def extra_repr(self) -> str:
