@@ -12,6 +12,7 @@ and checkpoints; a second Ctrl-C aborts at once.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -50,12 +51,20 @@ OVERRIDES = ("max_iterations", "val_every", "val_pairs", "log_every", "checkpoin
 
 
 def _export(checkpoint: str, out: str) -> int:
+    from pathlib import Path
+
     from ugp_core.train.export_weights import export_weights
 
     summary = export_weights(checkpoint, out)
-    best = summary.get("best_validation") or {}
-    print(f"wrote {out}: {summary['num_parameters']:,} parameters, iteration {summary['iteration']}, "
-          f"best val RR {100 * best.get('RR', float('nan')):.1f} %")
+    size_mb = Path(out).stat().st_size / 2**20
+    print(f"wrote {out} ({size_mb:.1f} MiB, {summary['num_parameters']:,} parameters)")
+    print(f"iterations {summary['iteration']}, wall time {summary['wall_time_s'] / 3600:.2f} h "
+          f"({summary['mean_s_per_iteration']:.2f} s/it incl. validation)")
+    best = summary.get("best_validation")
+    if best:
+        print(f"best validation (it {best['iteration']}, {best['num_pairs']} pairs): "
+              f"RR {100 * best['RR']:.1f} %, RRE {best['RRE']:.2f} deg, RTE {best['RTE']:.2f} m, "
+              f"PIR {best['PIR']:.3f}, IR {best['IR']:.3f}")
     return 0
 
 
@@ -66,6 +75,10 @@ def run(args: argparse.Namespace) -> int:
         print("ugp train: need --out RUN_DIR and, for a new run, --config and --data "
               "(or --export-weights CHECKPOINT OUT)", file=sys.stderr)
         return 2
+    # Set before torch (and its OpenMP runtime) loads: spinning OpenMP threads collapse when the
+    # 2 cores are shared with the DataLoader worker or other jobs (measured on a loaded machine:
+    # 43 s/it spinning vs 5 s/it passive for compact with 2 threads).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from ugp_core.train.launch import launch_training
 
     result = launch_training(

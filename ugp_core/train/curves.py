@@ -51,6 +51,8 @@ def plot_training_curves(records: list[dict[str, Any]], path: str | os.PathLike)
         its = [r["iteration"] for r in val]
         ax_rr.plot(its, [100.0 * r["RR"] for r in val], "o-", color="tab:green", label="val RR")
         ax_rr.legend(loc="lower right")
+    if train:  # same iteration axis on both panels
+        ax_rr.set_xlim(ax_loss.get_xlim())
     ax_rr.set_ylim(-2, 102)
     ax_rr.set_xlabel("iteration")
     ax_rr.set_ylabel("validation RR (%)")

@@ -40,6 +40,8 @@ def export_weights(
         "source_checkpoint": str(Path(checkpoint_path).name),
         "iteration": int(checkpoint["iteration"]),
         "wall_time_s": float(progress.get("wall_time_s", 0.0)),
+        # Wall time per iteration including validation and checkpoint overheads.
+        "mean_s_per_iteration": float(progress.get("wall_time_s", 0.0)) / max(1, int(checkpoint["iteration"])),
         "data": progress.get("data", {}),
         "train_config": checkpoint["train_config"],
         "validation": progress.get("last_validation"),

@@ -33,6 +33,10 @@ class TrainConfig:
     val_every: int = 500  # iterations between validations
     log_every: int = 10  # iterations between JSONL train records
     checkpoint_minutes: float = 5.0  # wall-clock minutes between last.pt writes
+    # Measured for compact on simulated hdl64 pairs at 10 m (~125k points a scan), 2 shared cores,
+    # OMP_WAIT_POLICY=PASSIVE (set by `ugp train`): 1 worker + 2 threads 3.4 s/it with 0.02 s of
+    # data wait; 0 workers 4.2 s/it (0.5 s/it of preprocessing in the loop); 1 worker + 1 thread
+    # 4.4 s/it. Without PASSIVE, 2 threads on a loaded machine took 43 s/it.
     num_workers: int = 1  # DataLoader worker processes (preprocessing overlaps the step)
     torch_threads: int = 2  # intra-op threads of the training process
     seed: int = 0
@@ -64,7 +68,8 @@ class TrainConfig:
 
 # One pair per iteration for both: the model is per-pair (GeoTransformer batch size 1).
 TRAIN_CONFIGS: dict[str, TrainConfig] = {
-    "compact": TrainConfig(),
+    # ~3.5 s/it: a validation of 20 pairs (~2.5 s each) every 300 its costs ~5 % of the run.
+    "compact": TrainConfig(val_every=300),
     "paper": TrainConfig(val_every=1000),
 }
 
