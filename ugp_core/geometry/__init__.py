@@ -38,7 +38,7 @@ from .se3 import (
     rotation_from_axis_angle,
     transform_from_euler,
 )
-from .voxel import grid_subsample, voxel_keys
+from .voxel import grid_subsample
 
 __all__ = [
     "DEFAULT_NEIGHBOR_LIMITS",
@@ -72,5 +72,4 @@ __all__ = [
     "rotation_angle_deg",
     "rotation_from_axis_angle",
     "transform_from_euler",
-    "voxel_keys",
 ]

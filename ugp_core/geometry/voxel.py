@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 # Packed keys use three fields in one int64; beyond this many cells the product would overflow and
-# the (slower) row-wise unique is used instead.
+# the (slower) three-column lexsort is used instead.
 _MAX_PACKED_CELLS = 2**62
 
 
@@ -25,36 +25,39 @@ def _as_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     return points
 
 
-def voxel_keys(points: np.ndarray, voxel_size: float) -> np.ndarray:
-    """Integer voxel coordinates of each point.
+def _voxel_key_columns(points: np.ndarray, voxel_size: float) -> list[np.ndarray]:
+    """floor(points / voxel_size) per axis (float64 division), shifted to start at 0.
 
-    points: (N, 3) float; returns (N, 3) int64 = floor(points / voxel_size) (computed in float64).
+    points: (N >= 1, 3) float -> three (N,) int64 columns. Works column by column because numpy
+    reductions along axis 0 of an (N, 3) array are ~5x slower than over a contiguous column.
     """
-    if not voxel_size > 0:
-        raise ValueError(f"voxel_size must be > 0, got {voxel_size}")
-    points = _as_points(points)
-    return np.floor(points.astype(np.float64) / voxel_size).astype(np.int64)
+    columns = []
+    for axis in range(3):
+        column = np.floor(points[:, axis].astype(np.float64) / voxel_size).astype(np.int64)
+        column -= column.min()
+        columns.append(column)
+    return columns
 
 
-def _group_order(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _group_order(columns: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Permutation sorting points by voxel key, and the start of each voxel's run in it.
 
-    keys: (N, 3) int64, N >= 1 -> (order (N,) int64, starts (M,) int64).
+    columns: three (N,) int64 non-negative key columns, N >= 1 -> (order (N,), starts (M,)) int64.
     """
-    low = keys.min(axis=0)
-    shifted = keys - low
-    extent = shifted.max(axis=0) + 1
-    if float(extent[0]) * float(extent[1]) * float(extent[2]) < _MAX_PACKED_CELLS:
-        packed = (shifted[:, 0] * extent[1] + shifted[:, 1]) * extent[2] + shifted[:, 2]
+    extent = [int(column.max()) + 1 for column in columns]
+    if extent[0] * extent[1] * extent[2] < _MAX_PACKED_CELLS:
+        packed = (columns[0] * extent[1] + columns[1]) * extent[2] + columns[2]
         # Unstable quicksort (SIMD in numpy >= 2) is ~1.3x faster than a stable sort; order
         # within a voxel only changes the float64 summation order.
         order = np.argsort(packed)
         sorted_packed = packed[order]
         changes = sorted_packed[1:] != sorted_packed[:-1]
     else:
-        order = np.lexsort((shifted[:, 2], shifted[:, 1], shifted[:, 0]))
-        sorted_keys = shifted[order]
-        changes = np.any(sorted_keys[1:] != sorted_keys[:-1], axis=1)
+        order = np.lexsort(columns[::-1])
+        changes = np.zeros(len(order) - 1, dtype=bool)
+        for column in columns:
+            sorted_column = column[order]
+            changes |= sorted_column[1:] != sorted_column[:-1]
     starts = np.concatenate(([0], np.flatnonzero(changes) + 1))
     return order, starts
 
@@ -65,11 +68,12 @@ def grid_subsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
     points: (N, 3) float32 (any float accepted); voxel_size: metres, > 0.
     Returns (M, 3) float32, M = number of occupied voxels (0 for an empty input).
     """
+    if not voxel_size > 0:
+        raise ValueError(f"voxel_size must be > 0, got {voxel_size}")
     points = _as_points(points)
-    keys = voxel_keys(points, voxel_size)
     if len(points) == 0:
         return np.zeros((0, 3), dtype=np.float32)
-    order, starts = _group_order(keys)
+    order, starts = _group_order(_voxel_key_columns(points, voxel_size))
     sums = np.add.reduceat(points[order].astype(np.float64), starts, axis=0)
     counts = np.diff(np.append(starts, len(points)))
     return (sums / counts[:, None]).astype(np.float32)
