@@ -90,7 +90,7 @@ def test_registration_fields(registrar, registration):
     rotation = registration.transform[:3, :3]
     np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-9)
     assert 0.0 <= registration.confidence <= 1.0
-    threshold = registrar._model.confidence_model("lgr").threshold
+    threshold = registrar.confidence_model("lgr").threshold
     assert registration.ok == (registration.confidence >= threshold)
     assert 0 <= registration.inliers <= registration.num_correspondences
     assert set(registration.timings_ms) == {"read", "preprocess", "encode", "match", "estimate", "total"}

@@ -48,6 +48,10 @@ class OnnxEncoder:
         # One graph runs at a time per call; parallelism comes from intra-op threads (and the
         # service's own worker pool), so inter-op threads would only oversubscribe the cores.
         options.inter_op_num_threads = 1
+        # Idle intra-op threads would spin-wait between kernels: CPU taken from the numpy stages
+        # and from concurrent requests on a 2-core host (measured on a shared 2-core machine:
+        # 2 threads 784 ms spinning vs 515 ms not spinning for one 13k-point scan).
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         self.metadata = ModelMetadata.from_props(
             dict(self.session.get_modelmeta().custom_metadata_map), str(path)

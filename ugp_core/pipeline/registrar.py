@@ -21,7 +21,7 @@ import numpy as np
 
 from ugp_core.io import read_points
 from ugp_core.pipeline.coarse_to_fine import ESTIMATORS, estimate_transform, match_encodings
-from ugp_core.pipeline.confidence import confidence_features, superpoint_consistency
+from ugp_core.pipeline.confidence import ConfidenceModel, confidence_features, superpoint_consistency
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.onnx_encoder import OnnxEncoder
@@ -78,6 +78,10 @@ class Registrar:
     def model_version(self) -> str:
         return self._model.version
 
+    def confidence_model(self, estimator: str = "lgr") -> ConfidenceModel:
+        """The calibrated confidence model of `estimator` (UNCALIBRATED_PRIOR if none is stored)."""
+        return self._model.confidence_model(estimator)
+
     def encode(self, points: np.ndarray, field: str = "points") -> Encoding:
         """points (N, 3) float32 (any real dtype accepted) -> Encoding.
         Raises InvalidPointCloud naming `field` for unusable input."""
@@ -105,12 +109,24 @@ class Registrar:
         estimator: str = "lgr",
         return_correspondences: bool = False,
     ) -> Registration:
-        """Register two encodings of this model; the transform maps source into target."""
-        return self._match(source, target, estimator, return_correspondences, {})
+        """Register two encodings of this model; the transform maps source into target.
+        timings_ms: match, estimate."""
+        return self.match_with_features(source, target, estimator, return_correspondences)[0]
 
-    def _match(self, source, target, estimator, return_correspondences, timings) -> Registration:
+    def match_with_features(
+        self,
+        source: Encoding,
+        target: Encoding,
+        estimator: str = "lgr",
+        return_correspondences: bool = False,
+        timings: dict[str, float] | None = None,
+    ) -> tuple[Registration, np.ndarray]:
+        """`match`, plus the (3,) float64 confidence features of the result (FEATURE_NAMES of
+        ugp_core.pipeline.confidence) that bench/calibrate_confidence.py fits on. `timings` is
+        extended in place when given."""
         if estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")
+        timings = {} if timings is None else timings
         matching = self.config.matching
         with _timed(timings, "match"):
             matches = match_encodings(source, target, matching, self._model.dustbin_score)
@@ -121,14 +137,13 @@ class Registrar:
                 source.superpoints[matches.src_nodes], target.superpoints[matches.tgt_nodes],
                 transform, self._coarse_voxel,
             )
-            confidence_model = self._model.confidence_model(estimator)
-            confidence = confidence_model.confidence(
-                confidence_features(inliers, len(correspondences), consistency)
-            )
+            features = confidence_features(inliers, len(correspondences), consistency)
+            confidence_model = self.confidence_model(estimator)
+            confidence = confidence_model.confidence(features)
         pairs = None
         if return_correspondences:
             pairs = np.hstack([correspondences.src_points, correspondences.tgt_points]).astype(np.float32)
-        return Registration(
+        registration = Registration(
             transform=np.asarray(transform, dtype=np.float64),
             ok=confidence >= confidence_model.threshold,
             confidence=confidence,
@@ -138,6 +153,7 @@ class Registrar:
             estimator=estimator,
             correspondences=pairs,
         )
+        return registration, features
 
     def register(
         self,
@@ -156,6 +172,6 @@ class Registrar:
                 with _timed(timings, "read"):
                     cloud = read_points(cloud)
             encodings.append(self._encode(cloud, field, timings))
-        registration = self._match(*encodings, estimator, return_correspondences, timings)
+        registration, _ = self.match_with_features(*encodings, estimator, return_correspondences, timings)
         timings["total"] = 1e3 * (time.perf_counter() - start)
         return registration
