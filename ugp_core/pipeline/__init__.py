@@ -8,9 +8,22 @@ coarse-to-fine matching -> LGR / RANSAC -> calibrated confidence.
     result = registrar.match(enc_source, enc_target)
 """
 
+from typing import Any
+
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
-from ugp_core.pipeline.registrar import DEFAULT_MODEL_PATH, Registrar
 from ugp_core.pipeline.registration import Registration
 
 __all__ = ["DEFAULT_MODEL_PATH", "Encoding", "InvalidPointCloud", "Registrar", "Registration"]
+_NEEDS_ONNXRUNTIME = ("DEFAULT_MODEL_PATH", "Registrar")
+
+
+def __getattr__(name: str) -> Any:
+    # The Registrar needs onnxruntime (serve extra). Loading it on first use lets code without
+    # onnxruntime (training's torch reference path, ugp_core.pipeline.cache users) import the
+    # package for Encoding, errors and the numpy matching.
+    if name in _NEEDS_ONNXRUNTIME:
+        from ugp_core.pipeline import registrar
+
+        return getattr(registrar, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
