@@ -12,6 +12,7 @@ from test_train_support import PAIR_DISTANCE, tiny_config, write_tiny_dataset
 
 from ugp_core.train import PairSubset, Trainer, TrainConfig, load_checkpoint, open_split_pairs
 from ugp_core.train.run_log import read_run_log
+from ugp_core.train.samples import TrainingSteps
 
 # One thread and no workers: deterministic, and robust on a shared 2-core machine.
 BASE = TrainConfig(torch_threads=1, num_workers=0, val_pairs=1, log_every=1, val_every=1000,
@@ -98,3 +99,27 @@ def test_sigint_stops_after_the_step_and_checkpoints(tmp_path, data):
     finish = read_run_log(tmp_path / "log.jsonl")[-1]
     assert finish["message"] == "finish" and finish["stopped_by"] == "SIGINT"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_non_finite_gradient_skips_the_update(tmp_path, data):
+    train, val = data
+    trainer = Trainer(tiny_config(), BASE, tmp_path, train, val, show_progress=False)
+    batch = TrainingSteps(train, trainer.config, None, 0)[0].batch
+    criterion = trainer.criterion
+
+    def poisoned(output, batch):
+        # Finite loss value, NaN gradient: d sqrt(u)/du = inf at u = 0, times 0.
+        losses = criterion(output, batch)
+        weight = next(trainer.model.parameters())
+        losses["loss"] = losses["loss"] + 0.0 * torch.sqrt(weight.sum() - weight.sum().detach())
+        return losses
+
+    before = {k: v.clone() for k, v in trainer.model.state_dict().items()}
+    trainer.criterion = poisoned
+    values = trainer.train_step(batch)
+    assert np.isfinite(values["loss"]) and not np.isfinite(values["grad_norm"])
+    assert trainer.progress.skipped_steps == 1 and trainer.iteration == 1
+    assert all(torch.equal(before[k], v) for k, v in trainer.model.state_dict().items())
+    trainer.criterion = criterion
+    assert np.isfinite(trainer.train_step(batch)["grad_norm"])
+    assert not all(torch.equal(before[k], v) for k, v in trainer.model.state_dict().items())

@@ -51,7 +51,7 @@ class Progress:
     wall_time_s: float = 0.0  # training wall time over all sessions of the run
     best_validation: dict[str, Any] | None = None
     last_validation: dict[str, Any] | None = None
-    skipped_steps: int = 0  # steps whose loss was not finite (no update applied)
+    skipped_steps: int = 0  # steps with a non-finite loss or gradient (no update applied)
     data: dict[str, Any] = field(default_factory=dict)  # where the pairs came from
 
     def is_better(self, validation: dict[str, Any]) -> bool:
@@ -67,6 +67,11 @@ class TrainingResult:
     progress: Progress
     stopped_by: str  # "max_iterations", "max_minutes" or the signal name
     run_dir: Path
+
+
+def _finite_mean(values: list[float]) -> float:
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.mean(finite)) if finite else float("nan")
 
 
 def _seed_everything(seed: int) -> None:
@@ -167,23 +172,30 @@ class Trainer:
 
     # -- one step ----------------------------------------------------------------------------
     def train_step(self, batch) -> dict[str, float]:
-        """Forward, backward and update on one PairBatch; returns the loss terms as floats.
+        """Forward, backward and update on one PairBatch; returns the loss terms and the gradient
+        norm as floats.
 
-        A non-finite loss skips the update (counted in progress.skipped_steps) so one degenerate
-        pair cannot poison the Adam moments; the schedule still advances so that iteration
-        numbers keep meaning the same LR everywhere.
+        A non-finite loss or gradient skips the update (counted in progress.skipped_steps) so one
+        degenerate pair or numerical blow-up cannot poison the weights and Adam moments; the
+        schedule still advances so that iteration numbers keep meaning the same LR everywhere.
         """
         self.model.train()
         losses = self.criterion(self.model(batch), batch)
         self.optimizer.zero_grad(set_to_none=True)
+        grad_norm = torch.tensor(float("nan"))
         if torch.isfinite(losses["loss"]):
             losses["loss"].backward()
+            grads = [p.grad for p in self.model.parameters() if p.grad is not None]
+            grad_norm = torch.nn.utils.get_total_norm(grads)
+        if torch.isfinite(grad_norm):
             self.optimizer.step()
         else:
             self.progress.skipped_steps += 1
         self.scheduler.step()
         self.iteration += 1
-        return {name: float(value.detach()) for name, value in losses.items()}
+        values = {name: float(value.detach()) for name, value in losses.items()}
+        values["grad_norm"] = float(grad_norm)
+        return values
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, max_minutes: float | None = None) -> TrainingResult:
@@ -260,7 +272,8 @@ class Trainer:
 
     def _log_window(self, log: RunLog, window: list[dict[str, float]]) -> dict:
         """One "train" record: means of the loss terms and timings over the window's steps."""
-        means = {name: float(np.mean([w[name] for w in window])) for name in window[0]}
+        # Skipped (non-finite) steps are left out of the means; skipped_steps counts them.
+        means = {name: _finite_mean([w[name] for w in window]) for name in window[0]}
         sec_per_it = means["data_wait_s"] + means["step_s"]
         return log.write("train", self.iteration, lr=self.scheduler.get_last_lr()[0],
                          sec_per_it=sec_per_it, skipped_steps=self.progress.skipped_steps, **means)
