@@ -4,7 +4,12 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ugp_core.geometry import nearest_neighbor, radius_neighbors
+from ugp_core.geometry import (
+    build_kdtree,
+    nearest_neighbor,
+    nearest_neighbor_in_tree,
+    radius_neighbors,
+)
 
 SETTINGS = settings(derandomize=True, max_examples=40, deadline=None)
 
@@ -78,3 +83,14 @@ def test_nearest_neighbor_is_the_true_nearest(seed, num_queries, num_supports):
     dists = np.linalg.norm(queries[:, None].astype(np.float64) - supports[None], axis=2)
     assert result.dtype == np.int64
     np.testing.assert_allclose(dists[np.arange(num_queries), result], dists.min(axis=1), atol=1e-9)
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31), search_radius=st.sampled_from([1e-3, 0.3, 1.0, 10.0]))
+def test_bounded_nearest_neighbor_is_still_exact(seed, search_radius):
+    # Queries with no support within the hint fall back to an unbounded search.
+    rng = np.random.default_rng(seed)
+    supports = rng.normal(size=(50, 3)).astype(np.float32)
+    queries = rng.normal(scale=2.0, size=(80, 3)).astype(np.float32)
+    result = nearest_neighbor_in_tree(build_kdtree(supports), queries, search_radius)
+    np.testing.assert_array_equal(result, nearest_neighbor(queries, supports))

@@ -36,6 +36,9 @@ from .voxel import grid_subsample
 # 61/62/65/67/79). A stand-in until calibration on simulator / KITTI training data.
 DEFAULT_NEIGHBOR_LIMITS: tuple[int, ...] = (52, 52, 54, 58, 70)
 
+# Relative margin on the voxel-diagonal bound of the upsampling search (float32 rounding of means).
+_UPSAMPLING_SLACK = 1.01
+
 
 @dataclass(frozen=True)
 class PyramidConfig:
@@ -102,8 +105,15 @@ def build_pyramid(points: np.ndarray, config: PyramidConfig) -> Pyramid:
         neighbors.append(found[: len(stages[s])])
         if s < config.num_stages - 1:
             subsampling.append(found[len(stages[s]) :])
+    # A stage-s point lies in the stage-(s+1) voxel whose mean is a coarse point, so its nearest
+    # coarse point is within that voxel's diagonal: a tight, always-sufficient search bound.
     upsampling = tuple(
-        nearest_neighbor_in_tree(trees[s + 1], stages[s]) for s in range(config.num_stages - 1)
+        nearest_neighbor_in_tree(
+            trees[s + 1],
+            stages[s],
+            search_radius=_UPSAMPLING_SLACK * np.sqrt(3.0) * config.voxel(s + 1),
+        )
+        for s in range(config.num_stages - 1)
     )
     return Pyramid(
         points=stages,
