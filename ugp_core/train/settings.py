@@ -36,7 +36,8 @@ class TrainConfig:
     # Measured for compact on simulated hdl64 pairs at 10 m (~125k points a scan), 2 shared cores,
     # OMP_WAIT_POLICY=PASSIVE (set by `ugp train`): 1 worker + 2 threads 3.4 s/it with 0.02 s of
     # data wait; 0 workers 4.2 s/it (0.5 s/it of preprocessing in the loop); 1 worker + 1 thread
-    # 4.4 s/it. Without PASSIVE, 2 threads on a loaded machine took 43 s/it.
+    # 4.4 s/it. Without PASSIVE, 2 threads on a loaded machine took 43 s/it. On the `standard`
+    # set (data/sim/hdl64, 181 train pairs) with other jobs running (load ~3): median 4.3 s/it.
     num_workers: int = 1  # DataLoader worker processes (preprocessing overlaps the step)
     torch_threads: int = 2  # intra-op threads of the training process
     seed: int = 0
