@@ -84,7 +84,8 @@ def _model_path(requested: str | None, directory: Path) -> tuple[Path, str]:
     path = directory / "ugp_random_compact.onnx"
     subprocess.run(
         [sys.executable, "-m", "ugp_core.cli", "export", "--random-init", "compact", "--out", str(path)],
-        check=True, stdout=subprocess.DEVNULL,
+        check=True,
+        stdout=subprocess.DEVNULL,
     )
     return path, "untrained compact (random init, seed 0)"
 
@@ -103,11 +104,14 @@ def _torch_vs_onnx(registrar, points: np.ndarray, threads: int, repeats: int) ->
     import torch
 
     from ugp_core.model import UGP, CloudEncoder, encoder_arrays
+    from ugp_core.pipeline.onnx_encoder import OnnxEncoder
     from ugp_core.preprocess import preprocess_cloud
 
     torch.set_num_threads(threads)
     inputs = preprocess_cloud(points, registrar.config.preprocess)
-    onnx_ms = _median_ms(lambda: registrar._encoder.run(inputs), repeats)
+    session = OnnxEncoder(registrar.model_path, threads)
+    session.run(inputs)  # warm-up
+    onnx_ms = _median_ms(lambda: session.run(inputs), repeats)
     torch.manual_seed(0)
     encoder = CloudEncoder(UGP(registrar.config).eval())
     tensors = [torch.from_numpy(a) for a in encoder_arrays(inputs)]
@@ -120,8 +124,14 @@ def _torch_vs_onnx(registrar, points: np.ndarray, threads: int, repeats: int) ->
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", help="ONNX model (default: bundled, else an untrained compact export)")
-    parser.add_argument("--data", default=str(DEFAULT_DATA), help="KITTI-layout root with splits.json (default data/sim/hdl64)")
-    parser.add_argument("--threads", type=int, default=2, help="onnxruntime (and torch) intra-op threads (default 2)")
+    parser.add_argument(
+        "--data",
+        default=str(DEFAULT_DATA),
+        help="KITTI-layout root with splits.json (default data/sim/hdl64)",
+    )
+    parser.add_argument(
+        "--threads", type=int, default=2, help="onnxruntime (and torch) intra-op threads (default 2)"
+    )
     parser.add_argument("--repeats", type=int, default=5, help="runs per measurement (median reported)")
     args = parser.parse_args(argv)
 
@@ -136,7 +146,9 @@ def main(argv: list[str] | None = None) -> int:
         points = [read_points(p) for p in pair]
         print(f"model: {model_path} ({model_kind}, {registrar.model_name} {registrar.model_version})")
         print(f"pair: {pair[0]} ({len(points[0])} points) -> {pair[1]} ({len(points[1])} points)")
-        print(f"threads: {args.threads}, repeats: {args.repeats}, load average before: {os.getloadavg()[0]:.2f}")
+        print(
+            f"threads: {args.threads}, repeats: {args.repeats}, load average before: {os.getloadavg()[0]:.2f}"
+        )
 
         registrar.register(*pair)  # warm-up: onnxruntime allocations, page cache
         runs = [registrar.register(*pair).timings_ms for _ in range(args.repeats)]
@@ -151,12 +163,22 @@ def main(argv: list[str] | None = None) -> int:
         note = " (both clouds)" if stage in ("read", "preprocess", "encode") else ""
         print(f"  {stage:<10} {medians[stage]:8.1f}{note}")
     verdict = lambda value, target: "ok" if value <= target else "OVER TARGET"  # noqa: E731
-    print(f"  -> end-to-end {medians['total']:.0f} ms (target <= {TARGET_END_TO_END_MS:.0f}): {verdict(medians['total'], TARGET_END_TO_END_MS)}")
-    print(f"cached match (two stored encodings): {cached_match_ms:.1f} ms (target <= {TARGET_CACHED_MATCH_MS:.0f}): "
-          f"{verdict(cached_match_ms, TARGET_CACHED_MATCH_MS)}")
-    print(f"peak RSS, pipeline only: {pipeline_rss_mb:.0f} MB (target <= {TARGET_PEAK_RSS_MB:.0f}): "
-          f"{verdict(pipeline_rss_mb, TARGET_PEAK_RSS_MB)}; after the torch comparison: {_peak_rss_mb():.0f} MB")
-    print(f"encode one cloud: onnxruntime {onnx_ms:.0f} ms, torch {torch_ms:.0f} ms -> torch/onnxruntime = {torch_ms / onnx_ms:.2f}x")
+    print(
+        f"  -> end-to-end {medians['total']:.0f} ms (target <= {TARGET_END_TO_END_MS:.0f}): "
+        f"{verdict(medians['total'], TARGET_END_TO_END_MS)}"
+    )
+    print(
+        f"cached match (two stored encodings): {cached_match_ms:.1f} ms (target <= {TARGET_CACHED_MATCH_MS:.0f}): "
+        f"{verdict(cached_match_ms, TARGET_CACHED_MATCH_MS)}"
+    )
+    print(
+        f"peak RSS, pipeline only: {pipeline_rss_mb:.0f} MB (target <= {TARGET_PEAK_RSS_MB:.0f}): "
+        f"{verdict(pipeline_rss_mb, TARGET_PEAK_RSS_MB)}; after the torch comparison: {_peak_rss_mb():.0f} MB"
+    )
+    print(
+        f"encode one cloud: onnxruntime {onnx_ms:.0f} ms, torch {torch_ms:.0f} ms "
+        f"-> torch/onnxruntime = {torch_ms / onnx_ms:.2f}x"
+    )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 

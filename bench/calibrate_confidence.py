@@ -58,8 +58,15 @@ def _evenly_spaced(count: int, total: int) -> list[int]:
     return sorted(set(np.linspace(0, total - 1, min(count, total)).round().astype(int).tolist()))
 
 
-def collect(registrar: Registrar, root: Path, split: str, distance: float, num_pairs: int,
-            num_negative: int, estimator: str) -> Samples:
+def collect(
+    registrar: Registrar,
+    root: Path,
+    split: str,
+    distance: float,
+    num_pairs: int,
+    num_negative: int,
+    estimator: str,
+) -> Samples:
     sequences = split_sequences(root, split)
     dataset = PairDataset(sequences, distance)
     if len(dataset) == 0:
@@ -87,7 +94,9 @@ def collect(registrar: Registrar, root: Path, split: str, distance: float, num_p
             b = (a + 1 + (i // len(sequences)) % (len(sequences) - 1)) % len(sequences)
             frame_a = int(np.linspace(0, sequences[a].num_frames - 1, num_negative)[i])
             frame_b = int(np.linspace(0, sequences[b].num_frames - 1, num_negative)[-1 - i])
-            result, features = registrar.match_with_features(encode(a, frame_a), encode(b, frame_b), estimator)
+            result, features = registrar.match_with_features(
+                encode(a, frame_a), encode(b, frame_b), estimator
+            )
             label = "impossible"
         samples.features.append(features)
         samples.kinds.append(label)
@@ -108,8 +117,11 @@ def auc(scores: np.ndarray, labels: np.ndarray) -> float:
 def rates(confidences: np.ndarray, kinds: list[str], threshold: float) -> dict[str, float]:
     """Share of each kind that comes out ok (ok = confidence >= threshold)."""
     kinds_array = np.array(kinds)
-    return {k: float(np.mean(confidences[kinds_array == k] >= threshold)) for k in ("correct", "wrong", "impossible")
-            if np.any(kinds_array == k)}
+    return {
+        k: float(np.mean(confidences[kinds_array == k] >= threshold))
+        for k in ("correct", "wrong", "impossible")
+        if np.any(kinds_array == k)
+    }
 
 
 def fit(features: np.ndarray, labels: np.ndarray) -> tuple[float, tuple[float, ...], float]:
@@ -172,37 +184,54 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--estimator", choices=("lgr", "ransac"), default="lgr")
     parser.add_argument("--threads", type=int, default=None, help="onnxruntime threads")
     parser.add_argument("--evaluate", action="store_true", help="only evaluate the model's stored parameters")
-    parser.add_argument("--no-write-model", action="store_true", help="write only the JSON, leave the ONNX file as is")
+    parser.add_argument(
+        "--no-write-model", action="store_true", help="write only the JSON, leave the ONNX file as is"
+    )
     args = parser.parse_args(argv)
 
     model_path = Path(args.model)
     registrar = Registrar(model_path, num_threads=args.threads)
-    samples = collect(registrar, Path(args.data), args.split, args.distance, args.num_pairs,
-                      args.num_negative, args.estimator)
+    samples = collect(
+        registrar,
+        Path(args.data),
+        args.split,
+        args.distance,
+        args.num_pairs,
+        args.num_negative,
+        args.estimator,
+    )
     features, labels = np.array(samples.features), samples.labels
     counts = {k: samples.kinds.count(k) for k in ("correct", "wrong", "impossible")}
     num_overlapping = counts["correct"] + counts["wrong"]
-    print(f"{args.split}: {num_overlapping} pairs at {args.distance:g} m, RR {100 * counts['correct'] / num_overlapping:.1f} %; "
-          f"{counts['impossible']} non-overlapping pairs")
+    print(
+        f"{args.split}: {num_overlapping} pairs at {args.distance:g} m, "
+        f"RR {100 * counts['correct'] / num_overlapping:.1f} %; "
+        f"{counts['impossible']} non-overlapping pairs"
+    )
     for kind in counts:
         rows = features[np.array(samples.kinds) == kind]
         if len(rows):
-            means = ", ".join(f"{n} {v:.3f}" for n, v in zip(FEATURE_NAMES, rows.mean(axis=0)))
+            means = ", ".join(f"{n} {v:.3f}" for n, v in zip(FEATURE_NAMES, rows.mean(axis=0), strict=True))
             print(f"  {kind:<10} mean features: {means}")
 
     if args.evaluate:
         stored = registrar.confidence_model(args.estimator)
         confidences = np.array(samples.confidences)
-        print(f"stored parameters ({'calibrated' if stored.calibrated else 'UNCALIBRATED prior'}): {stored.provenance}")
+        print(
+            f"stored parameters ({'calibrated' if stored.calibrated else 'UNCALIBRATED prior'}): {stored.provenance}"
+        )
         print(f"AUC {auc(confidences, labels):.3f}")
         shares = rates(confidences, samples.kinds, stored.threshold)
         _print_rates(f"at threshold {stored.threshold:.3f}", shares, counts)
         rejected = 1 - np.mean(confidences[~labels] >= stored.threshold) if (~labels).any() else float("nan")
         accepted = shares.get("correct", float("nan"))
         passed = accepted >= TARGET_RECALL and rejected >= TARGET_REJECTION
-        print(f"acceptance (>= {100 * TARGET_RECALL:.0f} % correct ok, >= {100 * TARGET_REJECTION:.0f} % wrong/impossible "
-              f"not ok): correct ok {100 * accepted:.0f} %, wrong/impossible not ok {100 * rejected:.0f} % -> "
-              f"{'PASS' if passed else 'FAIL'}")
+        print(
+            f"acceptance (>= {100 * TARGET_RECALL:.0f} % correct ok, "
+            f">= {100 * TARGET_REJECTION:.0f} % wrong/impossible not ok): correct ok {100 * accepted:.0f} %, "
+            f"wrong/impossible not ok {100 * rejected:.0f} % -> "
+            f"{'PASS' if passed else 'FAIL'}"
+        )
         return 0 if passed else 1
 
     if not (0 < labels.sum() < len(labels)):
@@ -226,7 +255,11 @@ def main(argv: list[str] | None = None) -> int:
     model = ConfidenceModel(intercept, weights, threshold, calibrated=True, provenance=provenance)
     json_path = write_parameters(model_path, args.estimator, model, not args.no_write_model)
     print(f"wrote {json_path}" + ("" if args.no_write_model else f" and the metadata of {model_path}"))
-    print("weights: " + ", ".join(f"{n} {w:+.3f}" for n, w in zip(FEATURE_NAMES, weights)) + f", intercept {intercept:+.3f}")
+    print(
+        "weights: "
+        + ", ".join(f"{n} {w:+.3f}" for n, w in zip(FEATURE_NAMES, weights, strict=True))
+        + f", intercept {intercept:+.3f}"
+    )
     return 0
 
 

@@ -51,9 +51,11 @@ def main(argv: list[str] | None = None) -> int:
             registered[name] += bool(is_registered(*registration_errors(transform, pair.transform)))
     differences = np.array(differences)
     agreeing = int(np.sum(differences <= TRANSFORM_TOLERANCE))
-    print(f"{len(differences)} pairs ({args.split}, {args.distance:g} m): {agreeing} agree within "
-          f"{TRANSFORM_TOLERANCE:g} (max |dT| {differences.max():.2e}, median {np.median(differences):.2e}); "
-          f"registered: onnx {registered['onnx']}, torch {registered['torch']}")
+    print(
+        f"{len(differences)} pairs ({args.split}, {args.distance:g} m): {agreeing} agree within "
+        f"{TRANSFORM_TOLERANCE:g} (max |dT| {differences.max():.2e}, median {np.median(differences):.2e}); "
+        f"registered: onnx {registered['onnx']}, torch {registered['torch']}"
+    )
     return 0 if agreeing == len(differences) else 1
 
 

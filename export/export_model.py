@@ -104,7 +104,9 @@ def export_model(
         onnx.save(proto, staging)
         report = check_parity(model, staging, clouds)
         if not report.passed:
-            raise ParityError(f"ONNX export does not reproduce torch (tolerance {report.tolerance:g}):\n{report.summary()}")
+            raise ParityError(
+                f"ONNX export does not reproduce torch (tolerance {report.tolerance:g}):\n{report.summary()}"
+            )
         set_metadata(proto, {KEY_PARITY: report.to_dict()})
         onnx.save(proto, staging)
         os.replace(staging, out)
@@ -126,6 +128,11 @@ def export_checkpoint(
     calibration = Path(confidence_file) if confidence_file is not None else confidence_path(checkpoint)
     confidence = read_confidence(calibration) if calibration.is_file() else None
     return export_model(
-        loaded.model, out, checkpoint_sha256=loaded.sha256, training=loaded.training,
-        confidence=confidence, clouds=clouds, opset=opset,
+        loaded.model,
+        out,
+        checkpoint_sha256=loaded.sha256,
+        training=loaded.training,
+        confidence=confidence,
+        clouds=clouds,
+        opset=opset,
     )

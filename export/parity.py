@@ -79,7 +79,9 @@ def _torch_features(model: UGP, inputs: CloudInputs) -> tuple[np.ndarray, np.nda
     return superpoint.numpy(), fine.numpy()
 
 
-def check_parity(model: UGP, onnx_path: str | os.PathLike, clouds: list[tuple[str, np.ndarray]]) -> ParityReport:
+def check_parity(
+    model: UGP, onnx_path: str | os.PathLike, clouds: list[tuple[str, np.ndarray]]
+) -> ParityReport:
     """model: the torch model that was exported (eval mode); onnx_path: its export (with
     metadata); clouds: >= 2 (name, (N, 3) float32) raw clouds of different sizes."""
     if len(clouds) < 2:
@@ -105,20 +107,28 @@ def check_parity(model: UGP, onnx_path: str | os.PathLike, clouds: list[tuple[st
     if len({tuple(c.num_points) for c in report.clouds}) < 2:
         raise ValueError("parity clouds must differ in size")
     matching = config.matching
-    for (src_name, src, src_onnx, src_torch), (tgt_name, tgt, tgt_onnx, tgt_torch) in zip(results, results[1:]):
-        def top_k(src_features, tgt_features):
-            return superpoint_correspondences(
-                src_features, tgt_features, matching.num_superpoint_correspondences,
-                matching.dual_normalization, src.partition.node_masks, tgt.partition.node_masks,
-            )[:2]
 
-        onnx_pairs, torch_pairs = top_k(src_onnx[0], tgt_onnx[0]), top_k(src_torch[0], tgt_torch[0])
+    def top_k(src: CloudInputs, tgt: CloudInputs, src_features: np.ndarray, tgt_features: np.ndarray):
+        return superpoint_correspondences(
+            src_features,
+            tgt_features,
+            matching.num_superpoint_correspondences,
+            matching.dual_normalization,
+            src.partition.node_masks,
+            tgt.partition.node_masks,
+        )[:2]
+
+    for (src_name, src, src_onnx, src_torch), (tgt_name, tgt, tgt_onnx, tgt_torch) in zip(
+        results, results[1:], strict=False
+    ):
+        onnx_pairs = top_k(src, tgt, src_onnx[0], tgt_onnx[0])
+        torch_pairs = top_k(src, tgt, src_torch[0], tgt_torch[0])
         report.pairs.append(
             PairParity(
                 source=src_name,
                 target=tgt_name,
                 num_correspondences=int(torch_pairs[0].shape[0]),
-                identical=all(np.array_equal(a, b) for a, b in zip(onnx_pairs, torch_pairs)),
+                identical=all(np.array_equal(a, b) for a, b in zip(onnx_pairs, torch_pairs, strict=True)),
             )
         )
     return report

@@ -54,7 +54,10 @@ def synthetic_scan_sample(seed: int, num_azimuths: int) -> np.ndarray:
 
 def parity_clouds() -> list[tuple[str, np.ndarray]]:
     """[(name, (N, 3) float32)] x 2: one scene, two densities."""
-    return [(f"scan{PARITY_SCENE_SEED}-az{a}", synthetic_scan_sample(PARITY_SCENE_SEED, a)) for a in PARITY_AZIMUTHS]
+    return [
+        (f"scan{PARITY_SCENE_SEED}-az{a}", synthetic_scan_sample(PARITY_SCENE_SEED, a))
+        for a in PARITY_AZIMUTHS
+    ]
 
 
 def trace_cloud() -> np.ndarray:

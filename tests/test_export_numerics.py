@@ -21,9 +21,16 @@ def _run_onnx(module: nn.Module, inputs: dict[str, torch.Tensor], opset: int = 1
     buffer = io.BytesIO()
     names = list(inputs)
     with exact_atan2_symbolic(opset), warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # "legacy TorchScript exporter": chosen on purpose
+        warnings.simplefilter(
+            "ignore", DeprecationWarning
+        )  # "legacy TorchScript exporter": chosen on purpose
         torch.onnx.export(
-            module, tuple(inputs.values()), buffer, input_names=names, opset_version=opset, dynamo=False,
+            module,
+            tuple(inputs.values()),
+            buffer,
+            input_names=names,
+            opset_version=opset,
+            dynamo=False,
             dynamic_axes={name: {0: f"n_{name}"} for name in names},
         )
     session = ort.InferenceSession(buffer.getvalue(), providers=["CPUExecutionProvider"])
@@ -37,7 +44,9 @@ class _Atan2(nn.Module):
 
 def test_exact_atan2_matches_torch_on_signed_zeros_and_axes():
     values = [0.0, -0.0, 1.0, -1.0, 1e-30, -1e-30, 3.5, -2.0, 1e30, -1e30]
-    y, x = (torch.tensor(v, dtype=torch.float32) for v in zip(*itertools.product(values, values)))
+    y, x = (
+        torch.tensor(v, dtype=torch.float32) for v in zip(*itertools.product(values, values), strict=True)
+    )
     (onnx_angles,) = _run_onnx(_Atan2(), {"y": y, "x": x})
     torch_angles = torch.atan2(y, x).numpy()
     assert np.isfinite(onnx_angles).all()
@@ -82,7 +91,9 @@ def test_two_pass_instance_norm_equals_torch_instance_norm():
 
 def test_onnx_compatible_copy_replaces_norms_and_keeps_the_original():
     torch.manual_seed(0)
-    model = nn.Sequential(nn.Conv2d(1, 4, 3), nn.InstanceNorm2d(4, affine=True), nn.Sequential(nn.GroupNorm(2, 4)))
+    model = nn.Sequential(
+        nn.Conv2d(1, 4, 3), nn.InstanceNorm2d(4, affine=True), nn.Sequential(nn.GroupNorm(2, 4))
+    )
     clone = onnx_compatible_copy(model)
     assert not any(isinstance(m, (nn.GroupNorm, nn.InstanceNorm2d)) for m in clone.modules())
     assert sum(isinstance(m, TwoPassGroupNorm) for m in clone.modules()) == 2
@@ -102,4 +113,3 @@ def test_two_pass_norm_is_accurate_in_onnxruntime_on_a_sparse_bev_image():
     stem = stem.float()
     (onnx_out,) = _run_onnx(onnx_compatible_copy(stem), {"image": image})
     assert np.abs(onnx_out - exact).max() < 2e-5
-

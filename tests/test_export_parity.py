@@ -14,8 +14,8 @@ from export import PARITY_TOLERANCE, ParityError, ParityReport, check_parity, ra
 from export.checkpoint import file_sha256
 from export.export_model import confidence_path
 from export.metadata import read_metadata
-from export.parity import CloudParity
 from export.onnx_export import check_example_sizes, dynamic_axes, written_opset
+from export.parity import CloudParity
 from export.sample_clouds import synthetic_scan_sample
 from ugp_core.cli import main
 from ugp_core.config import UGPConfig
@@ -51,8 +51,12 @@ def exported(model, tmp_path_factory):
     directory.mkdir(exist_ok=True)
     checkpoint = directory / "ugp_random.pt"
     torch.save(
-        {"format": WEIGHTS_FORMAT, "state_dict": model.state_dict(), "ugp_config": model.config.to_dict(),
-         "summary": {"data": "none (random init)", "iteration": 0}},
+        {
+            "format": WEIGHTS_FORMAT,
+            "state_dict": model.state_dict(),
+            "ugp_config": model.config.to_dict(),
+            "summary": {"data": "none (random init)", "iteration": 0},
+        },
         checkpoint,
     )
     confidence_path(checkpoint).write_text(json.dumps({"ransac": RANSAC_CALIBRATION.to_dict()}))
@@ -70,7 +74,7 @@ def test_parity_gate_passed_on_two_sizes(metadata):
     parity = metadata["parity"]
     assert parity["passed"] and parity["max_abs"] <= PARITY_TOLERANCE
     sizes = [tuple(c["num_points"]) for c in parity["clouds"]]
-    assert len(sizes) >= 2 and all(a != b for a, b in zip(sizes[0], sizes[1]))
+    assert len(sizes) >= 2 and all(a != b for a, b in zip(sizes[0], sizes[1], strict=True))
     for cloud in parity["clouds"]:
         assert cloud["superpoint_max_abs"] <= PARITY_TOLERANCE and cloud["fine_max_abs"] <= PARITY_TOLERANCE
     assert parity["pairs"] and all(p["identical"] and p["num_correspondences"] > 0 for p in parity["pairs"])
@@ -89,7 +93,10 @@ def test_opset_17_and_dynamic_point_axes(model, exported):
         assert dims[0].dim_param == axes[value.name][0]
         assert all(d.dim_value > 0 for d in dims[1:])  # K_s, 3, 2 and feature widths stay static
     widths = {v.name: v.type.tensor_type.shape.dim[1].dim_value for v in proto.graph.output}
-    assert widths == {"superpoint_feats": model.config.model.coarse_dim, "fine_feats": model.config.model.fine_dim}
+    assert widths == {
+        "superpoint_feats": model.config.model.coarse_dim,
+        "fine_feats": model.config.model.fine_dim,
+    }
 
 
 def test_metadata_rebuilds_the_model_configuration(model, exported, metadata):
@@ -136,7 +143,9 @@ def test_export_refuses_example_inputs_with_repeated_or_unit_sizes(model):
 
 
 def test_failed_parity_writes_nothing(model, tmp_path, monkeypatch):
-    export_module = importlib.import_module("export.export_model")  # the package re-exports a same-named function
+    export_module = importlib.import_module(
+        "export.export_model"
+    )  # the package re-exports a same-named function
 
     failing = ParityReport(clouds=[CloudParity("forced", [1, 1, 1, 1, 1], 1.0, 1.0)])
     monkeypatch.setattr(export_module, "check_parity", lambda *args: failing)

@@ -32,7 +32,9 @@ def scan_files(tmp_path_factory):
     """A .ply source and a KITTI .bin target of one scene (the target rotated by 10 deg)."""
     directory = tmp_path_factory.mktemp("scans")
     source = synthetic_scan_sample(5, 300)
-    target = apply_transform(synthetic_scan_sample(5, 380), make_transform(rotation_about_z(0.17), np.zeros(3)))
+    target = apply_transform(
+        synthetic_scan_sample(5, 380), make_transform(rotation_about_z(0.17), np.zeros(3))
+    )
     write_points(directory / "source.ply", source)
     write_points(directory / "target.bin", target.astype(np.float32))
     return directory / "source.ply", directory / "target.bin"
@@ -40,7 +42,10 @@ def scan_files(tmp_path_factory):
 
 def test_json_output_is_exactly_the_result_object(model_path, scan_files, capsys):
     source, target = scan_files
-    assert main(["register", str(source), str(target), "--model", str(model_path), "--json", "--threads", "1"]) == 0
+    assert (
+        main(["register", str(source), str(target), "--model", str(model_path), "--json", "--threads", "1"])
+        == 0
+    )
     result = json.loads(capsys.readouterr().out)
     assert set(result) == RESULT_KEYS
     transform = np.array(result["transform"])
@@ -56,7 +61,9 @@ def test_json_output_is_exactly_the_result_object(model_path, scan_files, capsys
 
 def test_human_output_and_ransac(model_path, scan_files, capsys):
     source, target = scan_files
-    assert main(["register", str(source), str(target), "--model", str(model_path), "--estimator", "ransac"]) == 0
+    assert (
+        main(["register", str(source), str(target), "--model", str(model_path), "--estimator", "ransac"]) == 0
+    )
     out = capsys.readouterr().out
     assert "transform (target ~= T @ source)" in out and "(ransac)" in out
 

@@ -60,7 +60,9 @@ def pair():
     """(source, target): one scene sampled at two azimuth resolutions, the source moved so that
     target ~= TRANSFORM @ source."""
     target = synthetic_scan_sample(SCENE, 420)
-    source = apply_transform(synthetic_scan_sample(SCENE, 330), inverse_transform(TRANSFORM)).astype(np.float32)
+    source = apply_transform(synthetic_scan_sample(SCENE, 330), inverse_transform(TRANSFORM)).astype(
+        np.float32
+    )
     return source, target
 
 
@@ -72,7 +74,9 @@ def registration(registrar, pair):
 def test_onnx_pipeline_agrees_with_the_torch_path(model, registration, pair):
     reference = register_pair_torch_detailed(model, *pair)
     assert registration.num_correspondences > 0
-    assert abs(registration.num_correspondences - len(reference.correspondences)) <= 0.02 * len(reference.correspondences)
+    assert abs(registration.num_correspondences - len(reference.correspondences)) <= 0.02 * len(
+        reference.correspondences
+    )
     np.testing.assert_allclose(registration.transform, reference.transform, rtol=0, atol=1e-3)
 
 
@@ -126,7 +130,11 @@ def test_encoding_round_trip_and_size(registrar, pair):
         original, copy = getattr(encoding, name), getattr(restored, name)
         assert copy.dtype == original.dtype
         np.testing.assert_array_equal(copy, original)
-    assert restored.nbytes == encoding.nbytes == sum(getattr(encoding, n).nbytes for n in Encoding.__dataclass_fields__)
+    assert (
+        restored.nbytes
+        == encoding.nbytes
+        == sum(getattr(encoding, n).nbytes for n in Encoding.__dataclass_fields__)
+    )
     assert len(encoding.to_bytes()) < 1.01 * encoding.nbytes + 4096  # uncompressed npz + headers
 
 
@@ -182,7 +190,9 @@ def test_bad_input_raises_invalid_point_cloud_naming_the_field(registrar, pair, 
 
 def test_min_points_wide_apart_is_enough_to_encode(registrar):
     spacing = 3 * registrar.config.preprocess.pyramid.voxel(4)
-    points = np.array([[i * spacing, (i % 2) * spacing, 0.0] for i in range(registrar.min_points)], np.float32)
+    points = np.array(
+        [[i * spacing, (i % 2) * spacing, 0.0] for i in range(registrar.min_points)], np.float32
+    )
     encoding = registrar.encode(points)
     assert encoding.superpoints.shape[0] == registrar.min_points
     with pytest.raises(InvalidPointCloud, match="points"):
@@ -196,7 +206,8 @@ def test_model_file_errors(tmp_path):
     from onnx import TensorProto, helper
 
     graph = helper.make_graph(
-        [helper.make_node("Identity", ["x"], ["y"])], "plain",
+        [helper.make_node("Identity", ["x"], ["y"])],
+        "plain",
         [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
         [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])],
     )

@@ -20,13 +20,26 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "as metadata, run onnx.checker and the parity check, then write --out.",
     )
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("checkpoint", nargs="?", help="models/*.pt weights file or a training last.pt/best.pt")
-    source.add_argument("--random-init", metavar="CONFIG", help="export an UNTRAINED model of this config (compact/paper)")
+    source.add_argument(
+        "checkpoint", nargs="?", help="models/*.pt weights file or a training last.pt/best.pt"
+    )
+    source.add_argument(
+        "--random-init", metavar="CONFIG", help="export an UNTRAINED model of this config (compact/paper)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="torch seed of --random-init weights (default 0)")
     parser.add_argument("--out", required=True, help="output .onnx path")
     parser.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
-    parser.add_argument("--confidence", metavar="JSON", help="calibration file (default: <checkpoint stem>.confidence.json if present)")
-    parser.add_argument("--parity-clouds", nargs="+", metavar="FILE", help="scans (any ugp_core.io format, >= 2 sizes) for the parity check instead of the built-in synthetic scans")
+    parser.add_argument(
+        "--confidence",
+        metavar="JSON",
+        help="calibration file (default: <checkpoint stem>.confidence.json if present)",
+    )
+    parser.add_argument(
+        "--parity-clouds",
+        nargs="+",
+        metavar="FILE",
+        help="scans (any ugp_core.io format, >= 2 sizes) for the parity check instead of the built-in synthetic scans",
+    )
     parser.set_defaults(func=run)
 
 
@@ -42,17 +55,23 @@ def run(args: argparse.Namespace) -> int:
         clouds = [(Path(path).name, read_points(path)) for path in args.parity_clouds]
     try:
         if args.random_init:
-            result = export_model(random_init_model(args.random_init, args.seed), args.out, clouds=clouds, opset=args.opset)
+            result = export_model(
+                random_init_model(args.random_init, args.seed), args.out, clouds=clouds, opset=args.opset
+            )
         else:
-            result = export_checkpoint(args.checkpoint, args.out, confidence_file=args.confidence, clouds=clouds, opset=args.opset)
+            result = export_checkpoint(
+                args.checkpoint, args.out, confidence_file=args.confidence, clouds=clouds, opset=args.opset
+            )
     except ParityError as exc:
         print(f"ugp export: {exc}", file=sys.stderr)
         return 1
     metadata = result.metadata
     calibrated = sorted(e for e, c in metadata["confidence"].items() if c["calibrated"])
     print(f"wrote {result.path} ({result.path.stat().st_size / 2**20:.1f} MiB) in {result.seconds:.1f} s")
-    print(f"model {metadata['model_name']} {metadata['model_version']}, opset {metadata['opset']}, "
-          f"dustbin {metadata['dustbin_score']:.4f}, confidence calibrated for: {calibrated or 'none'}")
+    print(
+        f"model {metadata['model_name']} {metadata['model_version']}, opset {metadata['opset']}, "
+        f"dustbin {metadata['dustbin_score']:.4f}, confidence calibrated for: {calibrated or 'none'}"
+    )
     print(f"parity (tolerance {result.parity.tolerance:g}): max |onnx - torch| = {result.parity.max_abs:.2e}")
     print(result.parity.summary())
     return 0

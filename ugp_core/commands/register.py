@@ -18,9 +18,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("source", help="scan to move")
     parser.add_argument("target", help="reference scan")
-    parser.add_argument("--model", default=None, help="ONNX model (default: the bundled models/ugp_compact.onnx)")
-    parser.add_argument("--estimator", choices=("lgr", "ransac"), default="lgr", help="transform estimator (default lgr)")
-    parser.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads (default: onnxruntime's choice)")
+    parser.add_argument(
+        "--model", default=None, help="ONNX model (default: the bundled models/ugp_compact.onnx)"
+    )
+    parser.add_argument(
+        "--estimator", choices=("lgr", "ransac"), default="lgr", help="transform estimator (default lgr)"
+    )
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="onnxruntime intra-op threads (default: onnxruntime's choice)",
+    )
     parser.add_argument("--json", action="store_true", help="print only the JSON result object")
     parser.set_defaults(func=run)
 
@@ -30,8 +39,10 @@ def _print_human(result) -> None:
 
     with np.printoptions(precision=6, suppress=True):
         print(f"transform (target ~= T @ source):\n{np.asarray(result.transform)}")
-    print(f"ok: {result.ok}  confidence: {result.confidence:.3f}  inliers: {result.inliers} "
-          f"of {result.num_correspondences} correspondences  ({result.estimator})")
+    print(
+        f"ok: {result.ok}  confidence: {result.confidence:.3f}  inliers: {result.inliers} "
+        f"of {result.num_correspondences} correspondences  ({result.estimator})"
+    )
     print("timings (ms): " + ", ".join(f"{stage} {ms:.0f}" for stage, ms in result.timings_ms.items()))
 
 

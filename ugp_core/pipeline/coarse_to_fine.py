@@ -52,16 +52,28 @@ def match_encodings(src: Encoding, tgt: Encoding, matching: MatchingConfig, dust
     """Point correspondences between two encodings of the same model (dustbin: its learned
     Sinkhorn dustbin score)."""
     src_nodes, tgt_nodes, _ = superpoint_correspondences(
-        src.superpoint_features, tgt.superpoint_features, matching.num_superpoint_correspondences,
-        matching.dual_normalization, src_masks=src.node_masks, tgt_masks=tgt.node_masks,
+        src.superpoint_features,
+        tgt.superpoint_features,
+        matching.num_superpoint_correspondences,
+        matching.dual_normalization,
+        src_masks=src.node_masks,
+        tgt_masks=tgt.node_masks,
     )
     src_points, src_features, src_masks = _patches(src, src_nodes)
     tgt_points, tgt_features, tgt_masks = _patches(tgt, tgt_nodes)
     scores = src_features @ tgt_features.transpose(0, 2, 1) / math.sqrt(src.fine_features.shape[1])
-    log_assignment = log_optimal_transport(scores, dustbin, matching.sinkhorn_iterations, src_masks, tgt_masks)
+    log_assignment = log_optimal_transport(
+        scores, dustbin, matching.sinkhorn_iterations, src_masks, tgt_masks
+    )
     correspondences = extract_point_correspondences(
-        src_points, tgt_points, src_masks, tgt_masks, np.exp(log_assignment[:, :-1, :-1]),
-        k=matching.topk, threshold=matching.confidence_threshold, mutual=matching.mutual,
+        src_points,
+        tgt_points,
+        src_masks,
+        tgt_masks,
+        np.exp(log_assignment[:, :-1, :-1]),
+        k=matching.topk,
+        threshold=matching.confidence_threshold,
+        mutual=matching.mutual,
     )
     return PairMatches(correspondences, src_nodes, tgt_nodes)
 
@@ -72,14 +84,18 @@ def estimate_transform(
     """(transform (4, 4) float64 with tgt ~= T @ src, inlier count at matching.acceptance_radius)."""
     if estimator == "lgr":
         result = local_to_global_registration(
-            correspondences, matching.acceptance_radius, matching.min_patch_correspondences,
+            correspondences,
+            matching.acceptance_radius,
+            matching.min_patch_correspondences,
             matching.lgr_refinement_steps,
         )
         return result.transform, result.num_inliers
     if estimator == "ransac":
         transform, inlier_mask = ransac_registration(
-            correspondences.src_points, correspondences.tgt_points,
-            inlier_threshold=matching.acceptance_radius, seed=RANSAC_SEED,
+            correspondences.src_points,
+            correspondences.tgt_points,
+            inlier_threshold=matching.acceptance_radius,
+            seed=RANSAC_SEED,
         )
         return transform, int(np.count_nonzero(inlier_mask))
     raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")

@@ -134,7 +134,9 @@ def fit_logistic(features: np.ndarray, labels: np.ndarray) -> tuple[float, tuple
     return float(intercept), tuple(float(w) for w in weights)
 
 
-def choose_threshold(confidences: np.ndarray, labels: np.ndarray, target_recall: float = TARGET_RECALL) -> float:
+def choose_threshold(
+    confidences: np.ndarray, labels: np.ndarray, target_recall: float = TARGET_RECALL
+) -> float:
     """Largest threshold keeping >= target_recall of the positives ok (ok = confidence >= t),
     moved down to halfway towards the highest negative below it for margin on unseen pairs.
 

@@ -81,7 +81,11 @@ class Encoding:
     def to_bytes(self) -> bytes:
         """Uncompressed .npz bytes (feature arrays are float noise to a compressor)."""
         buffer = io.BytesIO()
-        np.savez(buffer, **{_FORMAT_KEY: np.array(ENCODING_FORMAT)}, **{f.name: getattr(self, f.name) for f in fields(self)})
+        np.savez(
+            buffer,
+            **{_FORMAT_KEY: np.array(ENCODING_FORMAT)},
+            **{f.name: getattr(self, f.name) for f in fields(self)},
+        )
         return buffer.getvalue()
 
     @classmethod

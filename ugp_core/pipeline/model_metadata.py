@@ -33,7 +33,13 @@ KEY_PARITY = "parity"  # ONNX-vs-torch figures measured at export time
 KEY_EXPORTER = "exporter"  # torch / onnx versions and exporter kind
 
 REQUIRED_KEYS = (
-    KEY_FORMAT, KEY_CONFIG, KEY_DUSTBIN, KEY_INPUT_NAMES, KEY_OUTPUT_NAMES, KEY_MODEL_NAME, KEY_MODEL_VERSION,
+    KEY_FORMAT,
+    KEY_CONFIG,
+    KEY_DUSTBIN,
+    KEY_INPUT_NAMES,
+    KEY_OUTPUT_NAMES,
+    KEY_MODEL_NAME,
+    KEY_MODEL_VERSION,
 )
 
 

@@ -56,7 +56,9 @@ class Registrar:
     def __init__(self, model_path: str | os.PathLike | None = None, num_threads: int | None = None):
         path = Path(model_path) if model_path is not None else DEFAULT_MODEL_PATH
         if not path.is_file():
-            raise FileNotFoundError(f"{path}: no model file (write one with `ugp export CHECKPOINT --out {path}`)")
+            raise FileNotFoundError(
+                f"{path}: no model file (write one with `ugp export CHECKPOINT --out {path}`)"
+            )
         self.model_path = path
         self._encoder = OnnxEncoder(path, num_threads)
         self._model = self._encoder.metadata
@@ -134,8 +136,10 @@ class Registrar:
         with _timed(timings, "estimate"):
             transform, inliers = estimate_transform(correspondences, estimator, matching)
             consistency = superpoint_consistency(
-                source.superpoints[matches.src_nodes], target.superpoints[matches.tgt_nodes],
-                transform, self._coarse_voxel,
+                source.superpoints[matches.src_nodes],
+                target.superpoints[matches.tgt_nodes],
+                transform,
+                self._coarse_voxel,
             )
             features = confidence_features(inliers, len(correspondences), consistency)
             confidence_model = self.confidence_model(estimator)

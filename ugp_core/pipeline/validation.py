@@ -18,8 +18,12 @@ def validate_points(points: object, field: str, min_points: int) -> np.ndarray:
         array = np.asarray(points)
     except (TypeError, ValueError) as exc:  # ragged nested lists
         raise InvalidPointCloud.build(field, f"not an array ({exc})", "an (N, 3) array of numbers") from exc
-    if array.dtype == object or not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
-        raise InvalidPointCloud.build(field, f"dtype {array.dtype} is not a real number type", "float or int coordinates")
+    if array.dtype == object or not (
+        np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)
+    ):
+        raise InvalidPointCloud.build(
+            field, f"dtype {array.dtype} is not a real number type", "float or int coordinates"
+        )
     if array.ndim != 2 or array.shape[1] != 3:
         raise InvalidPointCloud.build(field, f"shape {array.shape}", "(N, 3): one x, y, z row per point")
     if array.shape[0] < min_points:
