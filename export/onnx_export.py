@@ -63,8 +63,10 @@ def check_input_names(inputs: CloudInputs) -> None:
     named = named_encoder_inputs(inputs)
     arrays = encoder_arrays(inputs)
     if tuple(named) != tuple(ENCODER_INPUT_NAMES):
-        raise RuntimeError(f"pipeline input names {tuple(named)} differ from the model's {ENCODER_INPUT_NAMES}")
-    for name, array in zip(ENCODER_INPUT_NAMES, arrays):
+        raise RuntimeError(
+            f"pipeline input names {tuple(named)} differ from the model's {ENCODER_INPUT_NAMES}"
+        )
+    for name, array in zip(ENCODER_INPUT_NAMES, arrays, strict=True):
         if named[name].dtype != array.dtype or not np.array_equal(named[name], array):
             raise RuntimeError(f"pipeline input {name!r} differs from ugp_core.model.encoder_arrays")
 

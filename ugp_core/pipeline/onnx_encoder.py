@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
@@ -58,7 +57,9 @@ class OnnxEncoder:
         )
         graph_inputs = tuple(node.name for node in self.session.get_inputs())
         if graph_inputs != self.metadata.input_names:
-            raise ValueError(f"{path}: graph inputs {graph_inputs} differ from metadata {self.metadata.input_names}")
+            raise ValueError(
+                f"{path}: graph inputs {graph_inputs} differ from metadata {self.metadata.input_names}"
+            )
         self._output_names = list(self.metadata.output_names)
 
     def run(self, inputs: CloudInputs) -> tuple[np.ndarray, np.ndarray]:
