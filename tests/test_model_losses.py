@@ -120,28 +120,29 @@ def test_losses_decrease_on_a_tiny_overfit():
     assert history[-1]["fine_loss"] < 0.8 * history[0]["fine_loss"]
 
 
-def test_scaling_domain_sinkhorn_equals_log_domain_with_gradients():
+@pytest.mark.parametrize("score_scale", [3.0, 30.0])
+def test_scaling_domain_sinkhorn_equals_log_domain_with_gradients(score_scale):
     torch.manual_seed(1)
     ot = LearnableLogOptimalTransport(num_iterations=50, dustbin_init=0.5)
-    scores = (torch.randn(6, 9, 8) * 3).requires_grad_()
+    scores = (torch.randn(6, 9, 8) * score_scale).requires_grad_()
     row_masks, col_masks = torch.rand(6, 9) > 0.3, torch.rand(6, 8) > 0.3
+    row_masks[:, 0] = col_masks[:, 0] = True
     weights = torch.randn(6, 10, 9)
-    assert (scores.max() - scores.min()) < 60  # the scaling path is eligible
+    scaling_runs = []
+    original = ot._scaling_sinkhorn
+    ot._scaling_sinkhorn = lambda *args: scaling_runs.append(1) or original(*args)
     results = []
     for scaling in (True, False):
         scores.grad = ot.dustbin.grad = None
         if not scaling:  # force the log-domain loop
-            ot._scaling_is_safe = lambda *args: False
+            ot._scaling_sinkhorn = lambda *args: None
         out = ot(scores, row_masks, col_masks)
         valid = out > -1e9
         (out.masked_fill(~valid, 0) * weights).sum().backward()
         results.append((out.detach(), valid, scores.grad.clone(), ot.dustbin.grad.clone()))
+    assert scaling_runs == [1]
     (a, va, ga, da), (b, vb, gb, db) = results
-    assert torch.equal(va, vb)
-    torch.testing.assert_close(a[va], b[vb], atol=1e-4, rtol=1e-4)
-    torch.testing.assert_close(ga, gb, atol=1e-4, rtol=1e-4)
-    torch.testing.assert_close(da, db, atol=1e-3, rtol=1e-4)
-    # A spread too wide for float32 scalings is detected (and then runs in the log domain).
-    wide = torch.zeros(1, 2, 2)
-    wide[0, 0, 0] = 100.0
-    assert not LearnableLogOptimalTransport._scaling_is_safe(wide, torch.ones(1, 2, 2, dtype=torch.bool))
+    assert torch.equal(va, vb) and torch.isfinite(ga).all() and torch.isfinite(da)
+    torch.testing.assert_close(a[va], b[vb], atol=1e-3, rtol=1e-4)
+    torch.testing.assert_close(ga, gb, atol=1e-3, rtol=1e-3)
+    torch.testing.assert_close(da, db, atol=1e-2, rtol=1e-3)

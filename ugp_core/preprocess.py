@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ugp_core.config import NUM_ENCODER_STAGES as NUM_STAGES
 from ugp_core.config import PreprocessConfig
 from ugp_core.geometry import (
     BEVGrid,
@@ -29,6 +30,17 @@ from ugp_core.geometry import (
 )
 
 FINE_STAGE = 1  # dense matching level (spec)
+
+# The per-cloud encoder's inputs, in order (torch's CloudEncoder, the ONNX graph, onnxruntime).
+ENCODER_INPUT_NAMES: tuple[str, ...] = (
+    *(f"points_{s}" for s in range(NUM_STAGES)),
+    *(f"neighbors_{s}" for s in range(NUM_STAGES)),
+    *(f"subsampling_{s}" for s in range(NUM_STAGES - 1)),
+    *(f"upsampling_{s}" for s in range(NUM_STAGES - 1)),
+    "bev_image",
+    "superpoint_bev_index",
+)
+ENCODER_OUTPUT_NAMES: tuple[str, ...] = ("superpoint_feats", "fine_feats")
 
 
 @dataclass(frozen=True)
@@ -78,3 +90,19 @@ def preprocess_cloud(points: np.ndarray, config: PreprocessConfig) -> CloudInput
             pyramid.points[FINE_STAGE], superpoints, config.max_points_per_node
         ),
     )
+
+
+def encoder_arrays(inputs: CloudInputs) -> tuple[np.ndarray, ...]:
+    """Encoder inputs in ENCODER_INPUT_NAMES order: points_s (N_s, 3) float32, neighbors_s
+    (N_s, K_s) int64, subsampling_s (N_{s+1}, K_s) int64, upsampling_s (N_s,) int64, bev_image
+    (H, W) float32, superpoint_bev_index (M, 2) int64; all C-contiguous."""
+    p = inputs.pyramid
+    arrays = (
+        *(x.astype(np.float32, copy=False) for x in p.points),
+        *p.neighbors,
+        *p.subsampling,
+        *p.upsampling,
+        inputs.bev_image.astype(np.float32, copy=False),
+        inputs.superpoint_bev_index,
+    )
+    return tuple(np.ascontiguousarray(a) for a in arrays)

@@ -1,47 +1,24 @@
 """Per-cloud encoder with flat positional tensors: the module export/ traces to ONNX.
 
-Input order (ENCODER_INPUT_NAMES): points_0..4 (N_s, 3) float32, neighbors_0..4 (N_s, K_s) int64,
-subsampling_0..3 (N_{s+1}, K_s) int64, upsampling_0..3 (N_s,) int64, bev_image (H, W) float32,
-superpoint_bev_index (M, 2) int64. Outputs (ENCODER_OUTPUT_NAMES): superpoint_feats (M, coarse_dim)
-unit rows, fine_feats (N_1, fine_dim). `encoder_arrays(inputs)` gives the matching numpy tuple
-from ugp_core.preprocess.CloudInputs (use it for onnxruntime too).
+Inputs in ugp_core.preprocess.ENCODER_INPUT_NAMES order (points_0..4, neighbors_0..4,
+subsampling_0..3, upsampling_0..3, bev_image, superpoint_bev_index; `encoder_arrays(inputs)` gives
+them as numpy arrays, also for onnxruntime). Outputs (ENCODER_OUTPUT_NAMES): superpoint_feats
+(M, coarse_dim) unit rows, fine_feats (N_1, fine_dim). upsampling_0 is accepted but unused (the
+decoder stops at stage 1), so exporters may prune it.
 """
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from torch import nn
 
-from ugp_core.config import NUM_ENCODER_STAGES
-from ugp_core.preprocess import CloudInputs
+from ugp_core.preprocess import ENCODER_INPUT_NAMES, ENCODER_OUTPUT_NAMES, NUM_STAGES, encoder_arrays
 
 from .ugp import UGP
 
-S = NUM_ENCODER_STAGES
-ENCODER_INPUT_NAMES: tuple[str, ...] = (
-    *(f"points_{s}" for s in range(S)),
-    *(f"neighbors_{s}" for s in range(S)),
-    *(f"subsampling_{s}" for s in range(S - 1)),
-    *(f"upsampling_{s}" for s in range(S - 1)),
-    "bev_image",
-    "superpoint_bev_index",
-)
-ENCODER_OUTPUT_NAMES: tuple[str, ...] = ("superpoint_feats", "fine_feats")
+__all__ = ["CloudEncoder", "ENCODER_INPUT_NAMES", "ENCODER_OUTPUT_NAMES", "encoder_arrays"]
 
-
-def encoder_arrays(inputs: CloudInputs) -> tuple[np.ndarray, ...]:
-    """Numpy arrays in ENCODER_INPUT_NAMES order (float32 / int64, C-contiguous)."""
-    p = inputs.pyramid
-    arrays = (
-        *(x.astype(np.float32, copy=False) for x in p.points),
-        *p.neighbors,
-        *p.subsampling,
-        *p.upsampling,
-        inputs.bev_image.astype(np.float32, copy=False),
-        inputs.superpoint_bev_index,
-    )
-    return tuple(np.ascontiguousarray(a) for a in arrays)
+S = NUM_STAGES
 
 
 class CloudEncoder(nn.Module):

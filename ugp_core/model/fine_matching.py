@@ -9,13 +9,16 @@ same convention as ugp_core.matching.log_optimal_transport.
 
 Two evaluations of the same iteration. Log domain (GeoTransformer):
     u = log mu - logsumexp_j(S_ij + v_j),  v = log nu - logsumexp_i(S_ij + u_i).
-Scaling domain, with K = exp(S - c) (c = the item's largest valid score), a = exp(u + c), b = exp(v):
-    a = mu / (K b),  b = nu / (K^T a)
-which is the same sequence of potentials (log a = u + c, log b = v) but costs two batched
-matrix-vector products per iteration instead of two logsumexps, ~10x cheaper forward and backward
-through 100 unrolled iterations. It needs every valid K entry representable in float32, so it is
-used only when each item's valid scores span less than MAX_SCALING_SPREAD; otherwise (and always
-under export, which sees no gradient) the log-domain loop runs.
+Scaling domain (training): after the first log-domain iteration (u0, v0), the potentials are
+absorbed into the kernel K = exp(S + u0 + v0), i.e. the current transport plan, and the remaining
+iterations update scalings a = exp(u - u0), b = exp(v - v0):
+    a = mu / (K b),  b = nu / (K^T a).
+That is the same sequence of potentials, but costs two batched matrix-vector products per
+iteration instead of two logsumexps: ~6x cheaper forward and backward through 100 unrolled
+iterations. Because K is already a plan, its row/column sums stay near the marginals and a, b near
+1 for any score magnitude; as a guard, if a denominator (whose gradient goes as
+1 / denominator^2) ever falls below DENOMINATOR_FLOOR, the result is discarded for the log-domain
+loop. Without gradients (evaluation, export) the log-domain loop always runs.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from torch import nn
 from .kpconv import gather_rows, pad_with_shadow
 
 MASK_SCORE = 1e12  # finite "-inf": keeps logsumexp of fully masked rows free of NaNs
-MAX_SCALING_SPREAD = 60.0  # exp(-60) ~ 1e-26 stays a normal float32 after products with a, b
+DENOMINATOR_FLOOR = 1e-20  # below this, 1 / denominator^2 in the backward nears float32 overflow
 
 
 def patch_scores(
@@ -72,9 +75,10 @@ class LearnableLogOptimalTransport(nn.Module):
         log_mu = log_mu.masked_fill(~rows, -MASK_SCORE)
         log_nu = log_nu.masked_fill(~cols, -MASK_SCORE)
 
-        if torch.is_grad_enabled() and self._scaling_is_safe(padded, valid):
+        log_plan = None
+        if torch.is_grad_enabled() and self.num_iterations > 1:
             log_plan = self._scaling_sinkhorn(padded, valid, rows, cols, log_mu, log_nu)
-        else:
+        if log_plan is None:
             log_plan = self._log_sinkhorn(padded, log_mu, log_nu)
         return log_plan - norm.view(-1, 1, 1)
 
@@ -85,24 +89,28 @@ class LearnableLogOptimalTransport(nn.Module):
             v = log_nu - torch.logsumexp(padded + u.unsqueeze(2), dim=1)
         return padded + u.unsqueeze(2) + v.unsqueeze(1)
 
-    @staticmethod
-    def _scaling_is_safe(padded: torch.Tensor, valid: torch.Tensor) -> bool:
-        high = padded.detach().amax(dim=(1, 2))
-        low = padded.detach().masked_fill(~valid, float("inf")).amin(dim=(1, 2))
-        return bool(((high - low) < MAX_SCALING_SPREAD).all())
-
-    def _scaling_sinkhorn(self, padded, valid, rows, cols, log_mu, log_nu):
-        shift = padded.detach().amax(dim=(1, 2), keepdim=True)
-        kernel = torch.exp(padded - shift) * valid  # masked entries exactly 0
+    def _scaling_sinkhorn(self, padded, valid, rows, cols, log_mu, log_nu) -> torch.Tensor | None:
+        """Absorbed scaling-domain iteration (module docstring); None if it left float32 range."""
+        u = log_mu - torch.logsumexp(padded, dim=2)
+        v = log_nu - torch.logsumexp(padded + u.unsqueeze(2), dim=1)
+        log_kernel = padded + u.unsqueeze(2) + v.unsqueeze(1)
+        kernel = torch.exp(log_kernel) * valid  # masked entries exactly 0
         mu = torch.exp(log_mu) * rows
         nu = torch.exp(log_nu) * cols
         # Masked rows / columns get denominator 1 and mass 0, hence scaling 0 and no NaN.
         row_pad, col_pad = (~rows).to(padded.dtype), (~cols).to(padded.dtype)
         b = cols.to(padded.dtype)
-        for _ in range(self.num_iterations):
-            a = mu / ((kernel @ b.unsqueeze(2)).squeeze(2) + row_pad)
-            b = nu / ((a.unsqueeze(1) @ kernel).squeeze(1) + col_pad)
+        a = rows.to(padded.dtype)
+        smallest = torch.ones((), dtype=padded.dtype)
+        for _ in range(self.num_iterations - 1):
+            row_denominator = (kernel @ b.unsqueeze(2)).squeeze(2) + row_pad
+            a = mu / row_denominator
+            col_denominator = (a.unsqueeze(1) @ kernel).squeeze(1) + col_pad
+            b = nu / col_denominator
+            smallest = torch.minimum(smallest, torch.minimum(row_denominator.min(), col_denominator.min()).detach())
+        if not (bool(torch.isfinite(a).all() and torch.isfinite(b).all()) and smallest > DENOMINATOR_FLOOR):
+            return None
         log_a = torch.log(torch.where(rows, a, torch.ones_like(a)))
         log_b = torch.log(torch.where(cols, b, torch.ones_like(b)))
-        log_plan = (padded - shift) + log_a.unsqueeze(2) + log_b.unsqueeze(1)  # log(a K b)
+        log_plan = log_kernel + log_a.unsqueeze(2) + log_b.unsqueeze(1)
         return log_plan.masked_fill(~valid, -MASK_SCORE)

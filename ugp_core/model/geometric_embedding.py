@@ -14,8 +14,9 @@ gradients of what is computed, and the lookup is an ONNX Gather.
 The projections carry no bias: r_ij only enters attention as q_i . r_ij W_R, and a bias constant
 over j cancels in the softmax (GeoTransformer's biases there receive zero gradient).
 
-Export notes: the angle is atan2(||a x b||, a . b); for j = i the second vector is zero and
-atan2(0, 0) is undefined in ONNX's decomposition, so the cosine is replaced by 1 there (angle 0).
+Export notes: the angle is |atan2(||a x b||, a . b)|; for j = i the second vector is zero and
+atan2(0, 0) is undefined in ONNX's decomposition, so the cosine is replaced by 1 there (angle 0);
+the abs() removes the -pi that decomposition gives for collinear triplets (sin = +0, cos < 0).
 The angle_k neighbours are a static-size topk (needs M >= angle_k + 1 superpoints).
 """
 
@@ -80,7 +81,9 @@ def triplet_angles(points: torch.Tensor, distances: torch.Tensor, k: int) -> tor
     # |a x b|^2 = |a|^2 |b|^2 - (a.b)^2 (no (M, M, k, 3) cross-product tensor).
     sin = torch.sqrt(torch.clamp(sq_norms - cos.pow(2), min=0.0))
     cos = torch.where((sin == 0) & (cos == 0), torch.ones_like(cos), cos)
-    return torch.atan2(sin, cos)
+    # abs(): an identity in torch (sin >= 0), but ONNX's atan2 decomposition returns -pi for
+    # (+0, cos < 0), which happens for collinear triplets of real scans.
+    return torch.atan2(sin, cos).abs()
 
 
 class GeometricStructureEmbedding(nn.Module):
@@ -100,7 +103,8 @@ class GeometricStructureEmbedding(nn.Module):
         max_bin = self.distance_projection.grid.shape[0] - 1
         distance_bins = torch.clamp(torch.round(distances / DISTANCE_BIN), max=max_bin).long()
         embedding = self.distance_projection(distance_bins)
-        angle_bins = torch.round(triplet_angles(points, distances, self.angle_k) / self.angle_bin).long()
+        angle_bins = torch.round(triplet_angles(points, distances, self.angle_k) / self.angle_bin)
+        angle_bins = torch.clamp(angle_bins, max=ANGLE_BINS - 1).long()
         # Max over the k reference neighbours, one at a time to keep the peak at (M, M, dim).
         for x in range(self.angle_k):
             angle = self.angle_projection(angle_bins[:, :, x])

@@ -1,29 +1,26 @@
 """End-to-end registration through the torch model (the reference for the ONNX pipeline).
 
-    preprocess_cloud (numpy) -> UGP.encode per cloud (torch, no grad) -> ugp_core.matching (numpy):
-    superpoint_correspondences -> patch scores f_i . f_j / sqrt(d) -> log_optimal_transport with the
-    learned dustbin -> extract_point_correspondences (mutual top-k) -> local_to_global_registration
-Cross-attention models (ablation) encode the pair jointly; everything else is identical.
+    preprocess_cloud (numpy) -> UGP.encode_pair (torch, eval, no grad) -> the pipeline's numpy
+    matching (ugp_core.pipeline.coarse_to_fine: superpoint_correspondences -> patch scores ->
+    log_optimal_transport with the learned dustbin -> mutual top-k) -> LGR (or RANSAC)
+Only the encoder differs from the served path (torch here, onnxruntime there), so comparing the
+two checks the export. Cross-attention models (ablation) encode the pair jointly.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from ugp_core.config import UGPConfig
-from ugp_core.matching import (
-    Correspondences,
-    LGRResult,
-    extract_point_correspondences,
-    local_to_global_registration,
-    log_optimal_transport,
-    superpoint_correspondences,
-)
+from ugp_core.matching import Correspondences
 from ugp_core.preprocess import CloudInputs, preprocess_cloud
+
+if TYPE_CHECKING:
+    from ugp_core.pipeline.encoding import Encoding
 
 from .batch import cloud_tensors
 from .ugp import UGP
@@ -32,64 +29,55 @@ from .ugp import UGP
 @dataclass(frozen=True)
 class TorchRegistration:
     transform: np.ndarray  # (4, 4) float64, tgt ~= T @ src
-    lgr: LGRResult
+    num_inliers: int  # correspondences within matching.acceptance_radius under `transform`
     correspondences: Correspondences
     superpoint_pairs: np.ndarray  # (P, 2) int64 [src, tgt] superpoint correspondences used
-
-
-def _patches(inputs: CloudInputs, fine_feats: np.ndarray, nodes: np.ndarray):
-    """(P, K, 3) points, (P, K, d) features, (P, K) masks of the patches of `nodes` (P,)."""
-    indices = inputs.partition.knn_indices[nodes]
-    points = np.concatenate([inputs.fine_points, np.zeros((1, 3), np.float32)])[indices]
-    feats = np.concatenate([fine_feats, np.zeros((1, fine_feats.shape[1]), np.float32)])[indices]
-    return points, feats, inputs.partition.knn_masks[nodes]
+    src_inputs: CloudInputs  # the preprocessed clouds (for metrics such as PIR)
+    tgt_inputs: CloudInputs
 
 
 @torch.no_grad()
-def encode_inputs(model: UGP, src: CloudInputs, tgt: CloudInputs):
-    """Superpoint and fine features (numpy float32) of both clouds: ((M,c), (N1,f)), ((N,c), (M1,f))."""
-    (src_sp, src_fine), (tgt_sp, tgt_fine) = model.encode_pair(cloud_tensors(src), cloud_tensors(tgt))
-    return (src_sp.numpy(), src_fine.numpy()), (tgt_sp.numpy(), tgt_fine.numpy())
-
-
-def register_pair_torch_detailed(
-    model: UGP, src_points: np.ndarray, tgt_points: np.ndarray, config: UGPConfig | None = None
-) -> TorchRegistration:
-    """src_points (N, 3), tgt_points (M, 3) float32 raw clouds; config defaults to model.config
-    (its preprocess must match the one the model was trained with)."""
-    config = model.config if config is None else config
+def encode_inputs(model: UGP, src: CloudInputs, tgt: CloudInputs) -> tuple[Encoding, Encoding]:
+    """Both clouds' encodings (model switched to eval for the call)."""
+    # ugp_core.pipeline's package imports onnxruntime; importing here keeps `import ugp_core.model`
+    # working with the train extra alone.
+    from ugp_core.pipeline.encoding import Encoding
     was_training = model.training
     model.eval()
     try:
-        src = preprocess_cloud(src_points, config.preprocess)
-        tgt = preprocess_cloud(tgt_points, config.preprocess)
-        (src_sp, src_fine), (tgt_sp, tgt_fine) = encode_inputs(model, src, tgt)
+        (src_sp, src_fine), (tgt_sp, tgt_fine) = model.encode_pair(cloud_tensors(src), cloud_tensors(tgt))
     finally:
         model.train(was_training)
-    m = config.matching
-    src_nodes, tgt_nodes, _ = superpoint_correspondences(
-        src_sp, tgt_sp, m.num_superpoint_correspondences, m.dual_normalization,
-        src_masks=src.partition.node_masks, tgt_masks=tgt.partition.node_masks,
+    return (
+        Encoding.from_cloud_inputs(src, src_sp.numpy(), src_fine.numpy()),
+        Encoding.from_cloud_inputs(tgt, tgt_sp.numpy(), tgt_fine.numpy()),
     )
-    src_knn_points, src_knn_feats, src_knn_masks = _patches(src, src_fine, src_nodes)
-    tgt_knn_points, tgt_knn_feats, tgt_knn_masks = _patches(tgt, tgt_fine, tgt_nodes)
-    scores = src_knn_feats @ tgt_knn_feats.transpose(0, 2, 1) / math.sqrt(src_fine.shape[1])
-    log_assignment = log_optimal_transport(
-        scores, model.dustbin_score, m.sinkhorn_iterations, src_knn_masks, tgt_knn_masks
-    )
-    correspondences = extract_point_correspondences(
-        src_knn_points, tgt_knn_points, src_knn_masks, tgt_knn_masks,
-        np.exp(log_assignment[:, :-1, :-1]), k=m.topk, threshold=m.confidence_threshold,
-        mutual=m.mutual,
-    )
-    lgr = local_to_global_registration(
-        correspondences, m.acceptance_radius, m.min_patch_correspondences, m.lgr_refinement_steps
-    )
+
+
+def register_pair_torch_detailed(
+    model: UGP,
+    src_points: np.ndarray,
+    tgt_points: np.ndarray,
+    config: UGPConfig | None = None,
+    estimator: str = "lgr",
+) -> TorchRegistration:
+    """src_points (N, 3), tgt_points (M, 3) float32 raw clouds; config defaults to model.config
+    (its preprocess must be the one the model was trained with); estimator "lgr" or "ransac"."""
+    from ugp_core.pipeline.coarse_to_fine import estimate_transform, match_encodings
+
+    config = model.config if config is None else config
+    src = preprocess_cloud(src_points, config.preprocess)
+    tgt = preprocess_cloud(tgt_points, config.preprocess)
+    src_encoding, tgt_encoding = encode_inputs(model, src, tgt)
+    matches = match_encodings(src_encoding, tgt_encoding, config.matching, model.dustbin_score)
+    transform, num_inliers = estimate_transform(matches.correspondences, estimator, config.matching)
     return TorchRegistration(
-        transform=lgr.transform,
-        lgr=lgr,
-        correspondences=correspondences,
-        superpoint_pairs=np.stack([src_nodes, tgt_nodes], axis=1),
+        transform=transform,
+        num_inliers=num_inliers,
+        correspondences=matches.correspondences,
+        superpoint_pairs=np.stack([matches.src_nodes, matches.tgt_nodes], axis=1),
+        src_inputs=src,
+        tgt_inputs=tgt,
     )
 
 
