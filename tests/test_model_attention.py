@@ -92,3 +92,20 @@ def test_triplet_angles_are_finite_and_zero_on_the_diagonal():
     assert torch.all(angles[torch.arange(5), torch.arange(5)] == 0)
     # p0's neighbours are p1, p2, p3 (distance 1): angle to p4 = (1,1,0) is 45 deg from p1 and p2.
     np.testing.assert_allclose(sorted(angles[0, 4].tolist()), [math.pi / 4, math.pi / 4, math.pi / 2], atol=1e-6)
+
+
+def test_max_of_rows_gradient_equals_autograd_of_maximum():
+    from ugp_core.model.geometric_embedding import _MaxOfRows
+
+    torch.manual_seed(0)
+    table = torch.randn(50, 6, requires_grad=True)
+    bins = torch.randint(0, 50, (3, 7, 5))
+    weights = torch.randn(7, 5, 6)
+    (_MaxOfRows.apply(table, bins) * weights).sum().backward()
+    fused = table.grad.clone()
+    table.grad = None
+    reference = torch.maximum(torch.maximum(table[bins[0]], table[bins[1]]), table[bins[2]])
+    (reference * weights).sum().backward()
+    torch.testing.assert_close(fused, table.grad)
+    with torch.no_grad():
+        torch.testing.assert_close(_MaxOfRows.apply(table, bins), reference)

@@ -2,7 +2,6 @@
 
 import json
 
-import numpy as np
 import pytest
 import torch
 from model_scenes import single_torch_thread, pair_inputs, tiny_config

@@ -187,8 +187,11 @@ class UGPConfig:
     def __post_init__(self) -> None:
         if self.preprocess.pyramid.num_stages != NUM_ENCODER_STAGES:
             raise ValueError(f"the encoder needs a {NUM_ENCODER_STAGES}-stage pyramid")
-        if self.preprocess.bev.num_poolings != len(self.model.bev_dims) and self.model.use_bev:
+        bev = self.preprocess.bev
+        if self.model.use_bev and bev.num_poolings != len(self.model.bev_dims):
             raise ValueError("BEV num_poolings (beta) must equal the number of BEV CNN stages")
+        if bev.image_size % 2**bev.num_poolings:
+            raise ValueError("BEV image_size must be divisible by 2**num_poolings (patch grid)")
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -222,23 +225,40 @@ class UGPConfig:
         return dataclasses.replace(self, **kwargs)
 
 
+# Neighbour limits: calibrate_neighbor_limits(percentile=80) on 32 simulated hdl64 training scans
+# (data/sim/hdl64, 4 per train sequence), uncropped for "paper", cropped to 60 m for "compact".
+PAPER_NEIGHBOR_LIMITS = (54, 58, 59, 57, 60)
+COMPACT_NEIGHBOR_LIMITS = (57, 61, 63, 61, 64)
+
 PAPER = UGPConfig(
     name="paper",
     description=(
         "Reference widths: GeoTransformer KITTI KPConv-FPN (init_dim 64, stage widths 128..2048, "
-        "fine 256), attention 128 wide / 4 heads / 256 out, BEV CNN 32-64-128-256; "
-        "~27 M parameters. Trained on a GPU in the paper; too slow for 2 CPU cores."
+        "fine 256), 3 progressive self-attention layers 128 wide / 4 heads / 256 out, BEV CNN "
+        "32-64-128-256, no range crop: 24.5 M parameters (the paper quotes ~27 M; its BEV CNN "
+        "widths are not published). Trained on a GPU in the paper; too slow for 2 CPU cores."
     ),
+    preprocess=PreprocessConfig(pyramid=PyramidConfig(neighbor_limits=PAPER_NEIGHBOR_LIMITS)),
 )
 
 COMPACT = UGPConfig(
     name="compact",
     description=(
-        "Widths for training on 2 CPU cores (init_dim 16 -> stage widths 32..512, fine 64, "
-        "attention 64 wide / 4 heads / 128 out, BEV CNN 8-16-16-32, patches of 64 points, "
-        "64 sampled GT superpoint pairs per training step). Speed: to be measured."
+        "Same architecture, widths for 2 CPU cores: init_dim 16 (stage widths 32..512), fine 64, "
+        "attention 64 wide / 4 heads / 128 out, BEV CNN 8-16-16-32; 64-point patches, 64 sampled "
+        "GT superpoint pairs per step; clouds cropped to 60 m around their x/y median. "
+        "1.62 M parameters (6.5 MB float32). Measured with bench/bench_model_step.py --threads 1 "
+        "on 6 simulated hdl64 training pairs at 10 m (stage-0 points 9.7k-25k, superpoints "
+        "210-451): forward + loss + backward + Adam step 2.1-7.2 s, median 4.0 s of CPU per "
+        "iteration on one core of the shared 2-core machine (wall ~= CPU at 1 thread). Cost grows "
+        "with the point and superpoint counts (KPConv neighbourhoods, M^2 attention); halving "
+        "every width (0.4 M parameters) measured 36-45 % less, e.g. 2.7 vs 4.9 s."
     ),
-    preprocess=PreprocessConfig(max_points_per_node=64, max_range=60.0),
+    preprocess=PreprocessConfig(
+        pyramid=PyramidConfig(neighbor_limits=COMPACT_NEIGHBOR_LIMITS),
+        max_points_per_node=64,
+        max_range=60.0,
+    ),
     model=ModelConfig(
         init_dim=16,
         group_norm=8,

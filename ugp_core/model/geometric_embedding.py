@@ -49,6 +49,48 @@ class SinusoidalEmbedding(nn.Module):
         return torch.stack([torch.sin(omegas), torch.cos(omegas)], dim=-1).flatten(-2)
 
 
+class _MaxOfRows(torch.autograd.Function):
+    """out[i, j] = max_x table[bins[x, i, j]] (per channel), with a lean backward.
+
+    Autograd of a chain of torch.maximum + index_select keeps k (M, M, dim) tensors and spends
+    ~10 passes over them in the backward; here only the winning x (uint8) is kept and each
+    table row receives the gradient of the entries it won, by one index_add per x."""
+
+    @staticmethod
+    def forward(ctx, table: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
+        out = gather_rows(table, bins[0])
+        winner = torch.zeros(out.shape, dtype=torch.uint8)
+        for x in range(1, bins.shape[0]):
+            candidate = gather_rows(table, bins[x])
+            better = candidate > out
+            out = torch.where(better, candidate, out)
+            winner.masked_fill_(better, x)
+        ctx.save_for_backward(bins, winner)
+        ctx.table_rows = table.shape[0]
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        bins, winner = ctx.saved_tensors
+        dim = grad.shape[-1]
+        flat_grad = grad.reshape(-1, dim)
+        flat_winner = winner.reshape(-1, dim)
+        grad_table = grad.new_zeros(ctx.table_rows, dim)
+        for x in range(bins.shape[0]):
+            grad_table.index_add_(0, bins[x].reshape(-1), flat_grad * (flat_winner == x))
+        return grad_table, None
+
+
+def max_of_rows(table: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
+    """table (G, dim), bins (k, ...) int64 -> (..., dim): max over x of table[bins[x]]."""
+    if torch.is_grad_enabled() and table.requires_grad:
+        return _MaxOfRows.apply(table, bins)
+    out = gather_rows(table, bins[0])
+    for x in range(1, bins.shape[0]):
+        out = torch.maximum(out, gather_rows(table, bins[x]))
+    return out
+
+
 class TabulatedProjection(nn.Module):
     """Bin b -> W g(b * bin_size / scale) (bias-free linear of the sinusoidal embedding) from a
     table over all bins."""
@@ -59,9 +101,13 @@ class TabulatedProjection(nn.Module):
         self.proj = nn.Linear(dim, dim, bias=False)
         self.register_buffer("grid", torch.arange(num_bins, dtype=torch.float32) * (bin_size / scale))
 
+    def table(self) -> torch.Tensor:
+        """(num_bins, dim) float32: W g(.) at every bin."""
+        return self.proj(self.embedding(self.grid))
+
     def forward(self, bins: torch.Tensor) -> torch.Tensor:
         """bins (...) int64 in [0, num_bins) -> (..., dim) float32."""
-        return gather_rows(self.proj(self.embedding(self.grid)), bins)
+        return gather_rows(self.table(), bins)
 
 
 def pairwise_distances(points: torch.Tensor) -> torch.Tensor:
@@ -104,9 +150,6 @@ class GeometricStructureEmbedding(nn.Module):
         distance_bins = torch.clamp(torch.round(distances / DISTANCE_BIN), max=max_bin).long()
         embedding = self.distance_projection(distance_bins)
         angle_bins = torch.round(triplet_angles(points, distances, self.angle_k) / self.angle_bin)
-        angle_bins = torch.clamp(angle_bins, max=ANGLE_BINS - 1).long()
+        angle_bins = torch.clamp(angle_bins, max=ANGLE_BINS - 1).long().permute(2, 0, 1).contiguous()
         # Max over the k reference neighbours, one at a time to keep the peak at (M, M, dim).
-        for x in range(self.angle_k):
-            angle = self.angle_projection(angle_bins[:, :, x])
-            reduced = angle if x == 0 else torch.maximum(reduced, angle)
-        return embedding + reduced
+        return embedding + max_of_rows(self.angle_projection.table(), angle_bins)
