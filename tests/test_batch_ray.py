@@ -9,7 +9,8 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from test_batch_support import FACTORY, TESTS_DIR, FakeRegistrar, chain_manifest, write_synthetic_drive  # noqa: E402
+from fake_registrar import FACTORY, TESTS_DIR, FakeRegistrar  # noqa: E402
+from test_batch_support import chain_manifest, write_synthetic_drive  # noqa: E402
 from ugp_core.batch.in_process import InProcessBackend  # noqa: E402
 from ugp_core.batch.manifest import read_manifest  # noqa: E402
 from ugp_core.batch.ray_runner import RayBackend, RayConfig, contiguous_chunks  # noqa: E402

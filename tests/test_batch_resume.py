@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_batch_support import ENCODE_DELAY_ENV, FACTORY, TESTS_DIR, FakeRegistrar, chain_manifest, write_synthetic_drive
+from fake_registrar import ENCODE_DELAY_ENV, FACTORY, TESTS_DIR, FakeRegistrar
+from test_batch_support import chain_manifest, write_synthetic_drive
 from ugp_core.batch.in_process import InProcessBackend
 from ugp_core.batch.manifest import read_manifest
 from ugp_core.batch.results import ResultsFile, comparable_records

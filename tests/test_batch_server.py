@@ -8,7 +8,8 @@ import pytest
 
 pytest.importorskip("fastapi")
 
-from test_batch_support import FakeRegistrar, chain_manifest, write_manifest, write_synthetic_drive  # noqa: E402
+from fake_registrar import FakeRegistrar  # noqa: E402
+from test_batch_support import chain_manifest, write_manifest, write_synthetic_drive  # noqa: E402
 from test_service_support import live_server  # noqa: E402
 from ugp_core.batch.in_process import InProcessBackend  # noqa: E402
 from ugp_core.batch.manifest import read_manifest  # noqa: E402

@@ -1,20 +1,13 @@
-"""Shared pieces of the batch / eval / view tests: a deterministic fake registrar, synthetic
-KITTI-layout drives and manifests. Holds no tests itself.
+"""Shared pieces of the batch / eval / view tests: synthetic KITTI-layout drives and manifests.
+Holds no tests itself; the fake registrar they run is tests/fake_registrar.py.
 
-The fake registers index-aligned clouds with a Kabsch fit (target row i ~= T @ source row i),
-so on the synthetic drives below (every scan = the same world points seen from the frame's pose)
-it recovers the ground truth exactly. It counts its encode calls; UGP_TEST_ENCODE_DELAY_S slows
-each encode (for the kill-and-resume test, which runs `ugp batch` in a subprocess with
---registrar-factory test_batch_support:make_fake_registrar).
+On these drives every scan is the same world points seen from the frame's pose (row i of every
+scan is world point i), so the fake's index-aligned Kabsch fit recovers the ground truth exactly.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import threading
-import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,83 +15,6 @@ import numpy as np
 
 from ugp_core.data.kitti import KITTI_TR_VELO_TO_CAM, lidar_to_cam_poses, orthonormalized, write_calib, write_poses, write_scan
 from ugp_core.geometry import apply_transform, inverse_transform, make_transform, rotation_about_z
-
-TESTS_DIR = Path(__file__).resolve().parent
-FACTORY = "test_batch_support:make_fake_registrar"
-ENCODE_DELAY_ENV = "UGP_TEST_ENCODE_DELAY_S"
-INLIER_RADIUS_M = 0.1
-
-
-@dataclass(frozen=True)
-class FakeEncoding:
-    points: np.ndarray  # (N, 3) float32
-
-    @property
-    def nbytes(self) -> int:
-        return int(self.points.nbytes)
-
-
-@dataclass(frozen=True)
-class FakeRegistration:
-    transform: np.ndarray
-    ok: bool
-    confidence: float
-    inliers: int
-    num_correspondences: int
-    timings_ms: dict[str, float]
-    estimator: str
-    correspondences: np.ndarray | None
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"transform": self.transform.tolist(), "ok": self.ok, "confidence": self.confidence}
-
-
-def kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """(4, 4) float64 T minimising sum ||T @ source_i - target_i||^2; source, target (n, 3)."""
-    src, tgt = source.astype(np.float64), target.astype(np.float64)
-    src_mean, tgt_mean = src.mean(axis=0), tgt.mean(axis=0)
-    u, _, vt = np.linalg.svd((src - src_mean).T @ (tgt - tgt_mean))
-    sign = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    rotation = vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
-    return make_transform(rotation, tgt_mean - rotation @ src_mean)
-
-
-class FakeRegistrar:
-    """Registerer with Kabsch on index-aligned points; counts encodes (thread-safe)."""
-
-    min_points = 16
-
-    def __init__(self, encode_delay_s: float = 0.0) -> None:
-        self.encode_delay_s = encode_delay_s
-        self.metadata = {"name": "fake-kabsch", "version": "test"}
-        self.encode_calls = 0
-        self._lock = threading.Lock()
-
-    def encode(self, points: np.ndarray) -> FakeEncoding:
-        if len(points) < self.min_points:
-            raise ValueError(f"too few points: {len(points)} < {self.min_points}")
-        with self._lock:
-            self.encode_calls += 1
-        time.sleep(self.encode_delay_s)
-        return FakeEncoding(np.asarray(points, np.float32).copy())
-
-    def match(self, source: FakeEncoding, target: FakeEncoding, estimator: str = "lgr",
-              return_correspondences: bool = False) -> FakeRegistration:
-        count = min(len(source.points), len(target.points))
-        src, tgt = source.points[:count], target.points[:count]
-        transform = kabsch(src, tgt)
-        residuals = np.linalg.norm(apply_transform(src.astype(np.float64), transform) - tgt, axis=1)
-        inliers = int((residuals < INLIER_RADIUS_M).sum())
-        return FakeRegistration(
-            transform=transform, ok=inliers > count // 2, confidence=inliers / count, inliers=inliers,
-            num_correspondences=count, timings_ms={"match": 0.01 * count}, estimator=estimator,
-            correspondences=np.hstack([src, tgt]).astype(np.float32) if return_correspondences else None,
-        )
-
-
-def make_fake_registrar() -> FakeRegistrar:
-    """The --registrar-factory entry point (subprocesses, Ray actors)."""
-    return FakeRegistrar(encode_delay_s=float(os.environ.get(ENCODE_DELAY_ENV, "0")))
 
 
 def synthetic_drive_poses(num_frames: int, step_m: float = 1.5, seed: int = 0) -> np.ndarray:

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_batch_support import FACTORY, FakeRegistrar, write_synthetic_drive
+from fake_registrar import FACTORY, FakeRegistrar
+from test_batch_support import write_synthetic_drive
 from ugp_core.cli import main
 from ugp_core.evaluation.datasets import open_test_data
 from ugp_core.evaluation.protocols import PROTOCOLS

@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from test_batch_support import FakeRegistration
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.evaluation.plots import recall_curve
 from ugp_core.evaluation.protocols import Condition
 from ugp_core.evaluation.runner import evaluation_record, evenly_spaced
 from ugp_core.evaluation.tables import build_table, render_markdown, split_result
 from ugp_core.geometry import make_transform, rotation_from_axis_angle
+from ugp_core.pipeline import Registration
 
 # Hand-built split: registered = RRE < 5 and RTE < 2 -> pairs 0 and 3.
 RRE = [1.0, 3.0, 6.0, 0.5]
@@ -89,7 +89,7 @@ def test_record_errors_of_a_known_perturbation(angle_deg):
     moved = source @ gt[:3, :3].T + gt[:3, 3]
     target = moved.copy()
     target[:5] += [1.5, 0.0, 0.0]  # 5 of 20 correspondences off by 1.5 m under the ground truth
-    registration = FakeRegistration(
+    registration = Registration(
         transform=estimate, ok=True, confidence=1.0, inliers=15, num_correspondences=20, timings_ms={},
         estimator="lgr", correspondences=np.hstack([source, target]).astype(np.float32),
     )

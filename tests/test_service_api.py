@@ -10,10 +10,10 @@ import pytest
 from fastapi.testclient import TestClient
 from pydantic import SecretStr
 
+from fake_registrar import FakeRegistrar
 from service.app import create_app
 from service.settings import Settings
 from test_service_support import (
-    FakeRegistrar,
     bin_files,
     json_body,
     make_pair,

@@ -14,11 +14,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from fake_registrar import FAKE_MIN_POINTS, FakeRegistrar
 from service.app import create_app
 from service.settings import Settings
 from test_service_support import (
-    FAKE_MIN_POINTS,
-    FakeRegistrar,
     kitti_bin,
     live_server,
     make_pair,

@@ -8,9 +8,9 @@ from concurrent.futures import ThreadPoolExecutor
 import httpx
 import numpy as np
 
+from fake_registrar import FakeRegistrar
 from service.settings import Settings
 from test_service_support import (
-    FakeRegistrar,
     bin_files,
     json_body,
     live_server,

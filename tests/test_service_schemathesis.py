@@ -17,9 +17,10 @@ from schemathesis.specs.openapi.checks import (
     status_code_conformance,
 )
 
+from fake_registrar import FakeRegistrar
 from service.app import create_app
 from service.settings import Settings
-from test_service_support import FakeRegistrar, live_server, metric, metric_values
+from test_service_support import live_server, metric, metric_values
 
 MAX_EXAMPLES = 40
 # Small enough that generated point lists can be valid (and answered 200), not only refused.

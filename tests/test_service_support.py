@@ -1,7 +1,8 @@
-"""Shared pieces of the service tests: a deterministic fake Registrar, scan pairs, a live uvicorn.
+"""Shared pieces of the service tests: scan pairs, request bodies, metrics, a live uvicorn.
 
-The fake registers index-aligned clouds with a Kabsch fit (target row i ~= T @ source row i), so
-every HTTP answer can be checked against the true transform. Holds no tests itself.
+The service runs tests/fake_registrar.py, whose Kabsch fit on index-aligned clouds (target row
+i ~= T @ source row i, as make_pair builds them) lets every HTTP answer be checked against the
+true transform. Holds no tests itself.
 """
 
 from __future__ import annotations
@@ -20,111 +21,11 @@ import numpy as np
 import uvicorn
 from prometheus_client.parser import text_string_to_metric_families
 
+from fake_registrar import FakeRegistrar
 from service.app import create_app
 from service.settings import Settings
 
-FAKE_MIN_POINTS = 16
-INLIER_RADIUS_M = 0.1
 READY_TIMEOUT_S = 10.0
-
-
-@dataclass(frozen=True)
-class FakeEncoding:
-    points: np.ndarray  # (N, 3) float32
-
-    @property
-    def nbytes(self) -> int:
-        return int(self.points.nbytes)
-
-
-@dataclass(frozen=True)
-class FakeRegistration:
-    transform: np.ndarray
-    ok: bool
-    confidence: float
-    inliers: int
-    num_correspondences: int
-    timings_ms: dict[str, float]
-    estimator: str
-    correspondences: np.ndarray | None
-
-    def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
-        out = {
-            "transform": self.transform.tolist(),
-            "ok": self.ok,
-            "confidence": self.confidence,
-            "inliers": self.inliers,
-            "num_correspondences": self.num_correspondences,
-            "timings_ms": self.timings_ms,
-            "estimator": self.estimator,
-        }
-        if include_correspondences and self.correspondences is not None:
-            out["correspondences"] = self.correspondences.tolist()
-        return out
-
-
-def kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """(4, 4) float64 T minimising sum ||T @ source_i - target_i||^2; source, target (n, 3)."""
-    src = source.astype(np.float64)
-    tgt = target.astype(np.float64)
-    src_mean, tgt_mean = src.mean(axis=0), tgt.mean(axis=0)
-    u, _, vt = np.linalg.svd((src - src_mean).T @ (tgt - tgt_mean))
-    sign = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    rotation = vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
-    transform = np.eye(4)
-    transform[:3, :3] = rotation
-    transform[:3, 3] = tgt_mean - rotation @ src_mean
-    return transform
-
-
-class FakeRegistrar:
-    """Implements service.protocols.RegistrarLike with a Kabsch fit on index-aligned points.
-
-    encode_delay_s makes every encode slow (overload tests); `release` (if given) must be set
-    before any encode proceeds (readiness tests). Encodes are counted.
-    """
-
-    def __init__(
-        self, encode_delay_s: float = 0.0, min_points: int = FAKE_MIN_POINTS, release: threading.Event | None = None
-    ) -> None:
-        self.encode_delay_s = encode_delay_s
-        self.min_points = min_points
-        self.release = release
-        self.metadata = {"name": "fake-kabsch", "version": "test", "voxel_size": np.float32(0.3), "limits": np.arange(3)}
-        self.encode_calls = 0
-        self._lock = threading.Lock()
-
-    def encode(self, points: np.ndarray) -> FakeEncoding:
-        if self.release is not None:
-            self.release.wait()
-        with self._lock:
-            self.encode_calls += 1
-        time.sleep(self.encode_delay_s)
-        if np.ptp(points, axis=0).max() == 0.0:
-            raise ValueError("all points coincide")
-        return FakeEncoding(points.copy())
-
-    def match(
-        self, source: FakeEncoding, target: FakeEncoding, estimator: str = "lgr", return_correspondences: bool = False
-    ) -> FakeRegistration:
-        start = time.perf_counter()
-        count = min(len(source.points), len(target.points))
-        src, tgt = source.points[:count], target.points[:count]
-        transform = kabsch(src, tgt)
-        moved = src.astype(np.float64) @ transform[:3, :3].T + transform[:3, 3]
-        inlier_mask = np.linalg.norm(moved - tgt, axis=1) < INLIER_RADIUS_M
-        inliers = int(inlier_mask.sum())
-        confidence = inliers / count
-        return FakeRegistration(
-            transform=transform,
-            ok=confidence > 0.5,
-            confidence=confidence,
-            inliers=inliers,
-            num_correspondences=count,
-            timings_ms={"estimate": (time.perf_counter() - start) * 1000.0},
-            estimator=estimator,
-            correspondences=np.hstack([src, tgt]).astype(np.float32) if return_correspondences else None,
-        )
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from test_batch_support import FACTORY, write_manifest, write_synthetic_drive
+from fake_registrar import FACTORY
+from test_batch_support import write_manifest, write_synthetic_drive
 from ugp_core.cli import main
 from ugp_core.geometry import inverse_transform, make_transform, rotation_about_z
 
