@@ -14,9 +14,11 @@ Bench-only: open3d and kiss_matcher come from the `bench` extra and are imported
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+
+from ugp_core.pipeline import Registration
 
 VOXEL_SIZE_M = 0.3
 NORMAL_RADIUS_VOXELS = 2.0
@@ -27,20 +29,6 @@ RANSAC_DISTANCE_M = 0.6
 RANSAC_EDGE_LENGTH_RATIO = 0.9
 RANSAC_CONFIDENCE = 0.999
 MIN_INLIERS_OK = 3  # a rigid fit needs 3 consistent correspondences
-
-
-@dataclass(frozen=True)
-class PeerRegistration:
-    """The fields of ugp_core.pipeline.Registration that the evaluation reads."""
-
-    transform: np.ndarray  # (4, 4) float64, target ~= T @ source
-    ok: bool
-    confidence: float
-    inliers: int
-    num_correspondences: int
-    estimator: str
-    timings_ms: dict[str, float] = field(default_factory=dict)
-    correspondences: np.ndarray | None = None  # (C, 6) float32 when available
 
 
 @dataclass(frozen=True)
@@ -80,7 +68,7 @@ class FPFHRansacPeer:
         return FPFHEncoding(cloud, features, len(cloud.points))
 
     def match(self, source: FPFHEncoding, target: FPFHEncoding, estimator: str = "ransac",
-              return_correspondences: bool = False) -> PeerRegistration:
+              return_correspondences: bool = False) -> Registration:
         registration = self.o3d.pipelines.registration
         self.o3d.utility.random.seed(self.seed)
         start = time.perf_counter()
@@ -97,7 +85,7 @@ class FPFHRansacPeer:
             src = np.asarray(source.cloud.points)[inlier_pairs[:, 0]]
             tgt = np.asarray(target.cloud.points)[inlier_pairs[:, 1]]
             correspondences = np.hstack([src, tgt]).astype(np.float32)
-        return PeerRegistration(
+        return Registration(
             transform=np.asarray(result.transformation, np.float64),
             ok=len(inlier_pairs) >= MIN_INLIERS_OK,
             confidence=float(result.fitness),
@@ -132,7 +120,7 @@ class KissMatcherPeer:
         return PointsEncoding(np.ascontiguousarray(points, dtype=np.float32))
 
     def match(self, source: PointsEncoding, target: PointsEncoding, estimator: str = "kiss",
-              return_correspondences: bool = False) -> PeerRegistration:
+              return_correspondences: bool = False) -> Registration:
         km = self.kiss_matcher
         matcher = km.KISSMatcher(km.KISSMatcherConfig(self.voxel_size))
         start = time.perf_counter()
@@ -149,7 +137,7 @@ class KissMatcherPeer:
             tgt = np.asarray(tgt_keypoints, np.float32).reshape(-1, 3)
             if len(src) and len(src) == len(tgt):
                 correspondences = np.hstack([src, tgt])
-        return PeerRegistration(
+        return Registration(
             transform=transform,
             ok=bool(solution.valid) and inliers >= MIN_INLIERS_OK,
             confidence=float(solution.valid),

@@ -21,11 +21,11 @@ from service.limiter import InferenceLimiter
 from service.metrics import MetricsMiddleware, ServiceMetrics
 from service.openapi import install_openapi
 from service.parsing import ALLOWED_BY_FIELD
-from service.protocols import RegistrarLike
 from service.routes import operations, register
 from service.settings import Settings
 from ugp_core import __version__
 from ugp_core.pipeline.cache import EncodingCache
+from ugp_core.pipeline.protocols import RegistrarLike
 
 DESCRIPTION = (
     "Registers two outdoor LiDAR scans and returns the rigid transform between them (UGP, CVPR 2025: "

@@ -8,8 +8,8 @@ from fastapi import Depends, Request
 
 from service.errors import ApiError
 from service.lifecycle import ServiceState
-from service.protocols import RegistrarLike
 from service.registration import RegistrationService
+from ugp_core.pipeline.protocols import RegistrarLike
 
 # A model load plus warm-up takes seconds; ask clients to come back after about that long.
 NOT_READY_RETRY_AFTER_S = 5

@@ -16,9 +16,9 @@ import numpy as np
 
 from service.limiter import InferenceLimiter
 from service.metrics import ServiceMetrics
-from service.protocols import RegistrarLike
 from service.settings import Settings
 from ugp_core.pipeline.cache import EncodingCache
+from ugp_core.pipeline.protocols import RegistrarLike
 
 logger = logging.getLogger("ugp.service")
 

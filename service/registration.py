@@ -17,10 +17,11 @@ from service.errors import ApiError
 from service.limiter import InferenceLimiter
 from service.metrics import ServiceMetrics
 from service.parsing import RegisterJob, read_register_request
-from service.protocols import RegistrarLike, RegistrationLike
 from service.schemas import CacheInfo, ModelInfo, RegisterResponse
 from service.validation import check_cloud, check_distinct
 from ugp_core.pipeline.cache import EncodingCache, points_key
+from ugp_core.pipeline.protocols import RegistrarLike
+from ugp_core.pipeline.registration import Registration
 
 MS_PER_S = 1000.0
 
@@ -34,7 +35,7 @@ def model_info(metadata: dict[str, Any]) -> ModelInfo:
 
 @dataclass
 class _Computed:
-    registration: RegistrationLike
+    registration: Registration
     hits: dict[str, bool]
     timings_ms: dict[str, float]
 

@@ -13,9 +13,9 @@ from service.auth import require_api_key
 from service.dependencies import State, get_registrar
 from service.errors import error_body
 from service.openapi import error_responses
-from service.protocols import RegistrarLike
 from service.registration import model_info
 from service.schemas import ErrorResponse, HealthResponse, ModelResponse, ReadyResponse
+from ugp_core.pipeline.protocols import RegistrarLike
 
 public = APIRouter()
 protected = APIRouter(dependencies=[Depends(require_api_key)])

@@ -5,9 +5,10 @@ on rerun, records in manifest order and deterministic apart from their `run` fie
 """
 
 from ugp_core.batch.manifest import ManifestError, PairSpec, read_manifest
-from ugp_core.batch.registerer import RegistrarSpec, Registerer
+from ugp_core.batch.registerer import RegistrarSpec
 from ugp_core.batch.results import ResultsFile, comparable_records
 from ugp_core.batch.runner import BatchOutcome, run_batch
+from ugp_core.pipeline.protocols import Registerer
 
 __all__ = [
     "BatchOutcome",

@@ -13,9 +13,9 @@ from typing import Any
 
 from ugp_core.batch.manifest import PairSpec
 from ugp_core.batch.records import done_record, error_record
-from ugp_core.batch.registerer import Registerer
 from ugp_core.io import read_points
 from ugp_core.pipeline.cache import EncodingCache
+from ugp_core.pipeline.protocols import Registerer
 
 MIB = 1024 * 1024
 DEFAULT_CACHE_MB = 1024

@@ -1,9 +1,8 @@
-"""What batch jobs and evaluation use of a registrar, and how a worker builds one.
+"""How a batch or evaluation worker builds its registrar.
 
-`Registerer` is the structural part of `ugp_core.pipeline.Registrar` that the batch and
-evaluation code call (encode once, match many), so tests and other models can stand in for it.
 `RegistrarSpec` is a small picklable recipe: a Ray actor or a subprocess rebuilds the same
-registrar from it instead of receiving a loaded model.
+registrar from it instead of receiving a loaded model. What the built object must offer is
+`ugp_core.pipeline.protocols.Registerer`.
 """
 
 from __future__ import annotations
@@ -12,37 +11,9 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
-import numpy as np
-
-
-class EncodingLike(Protocol):
-    @property
-    def nbytes(self) -> int: ...
-
-
-class RegistrationLike(Protocol):
-    """ugp_core.pipeline.Registration as seen by batch/eval."""
-
-    transform: np.ndarray  # (4, 4) float64, maps source points into the target frame
-    ok: bool
-    confidence: float
-    inliers: int
-    num_correspondences: int
-    timings_ms: dict[str, float]
-    estimator: str
-    correspondences: np.ndarray | None  # (C, 6) float32 [xs, ys, zs, xt, yt, zt] when requested
-
-
-class Registerer(Protocol):
-    def encode(self, points: np.ndarray) -> Any:
-        """points: (N, 3) float32 -> an encoding with .nbytes."""
-        ...
-
-    def match(
-        self, source: Any, target: Any, estimator: str = "lgr", return_correspondences: bool = False
-    ) -> RegistrationLike: ...
+from ugp_core.pipeline.protocols import Registerer
 
 
 @dataclass(frozen=True)

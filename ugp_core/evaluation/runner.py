@@ -22,7 +22,6 @@ import numpy as np
 from tqdm import tqdm
 
 from ugp_core.batch.in_process import MIB
-from ugp_core.batch.registerer import Registerer
 from ugp_core.batch.results import RUN_FIELD, ResultsFile
 from ugp_core.data.pairs import PairDataset
 from ugp_core.data.registration_pair import RegistrationPair
@@ -31,6 +30,7 @@ from ugp_core.evaluation.protocols import Condition, Protocol
 from ugp_core.evaluation.tables import distance_label
 from ugp_core.metrics import inlier_ratio, is_registered, registration_errors
 from ugp_core.pipeline.cache import EncodingCache
+from ugp_core.pipeline.protocols import Registerer
 
 PIR_NOTE = "PIR: n/a, the pipeline's Registration does not expose superpoint matches; IR from its point correspondences."
 

@@ -1,0 +1,45 @@
+"""What batch jobs, evaluation and the service use of a registrar, as structural types, so tests,
+benchmark peers and other models can stand in for `ugp_core.pipeline.Registrar`.
+
+Every stand-in returns the plain `Registration` dataclass from match(), so the result's fields
+are defined once (ugp_core.pipeline.registration). numpy only: no onnxruntime, no torch.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from ugp_core.pipeline.registration import Registration
+
+
+class EncodingLike(Protocol):
+    """One scan's encoding, independent of its partner (the model has no cross-attention)."""
+
+    @property
+    def nbytes(self) -> int: ...
+
+
+class Registerer(Protocol):
+    """Encode once, match many: what batch jobs and evaluation call."""
+
+    def encode(self, points: np.ndarray) -> EncodingLike:
+        """points: (N, 3) float32."""
+        ...
+
+    # source/target are encodings returned by this registrar's own encode(); typed Any because
+    # each registrar accepts only its own encoding type.
+    def match(
+        self, source: Any, target: Any, estimator: str = "lgr", return_correspondences: bool = False
+    ) -> Registration: ...
+
+
+class RegistrarLike(Registerer, Protocol):
+    """A Registerer that also describes its model: what the service needs."""
+
+    @property
+    def metadata(self) -> dict[str, Any]: ...  # model name, version, config, training data, ...
+
+    @property
+    def min_points(self) -> int: ...  # fewest points per cloud the pipeline accepts
