@@ -3,48 +3,15 @@
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.spatial.transform import Rotation
+from matching_scenes import (
+    SCENE_HIGH,
+    SCENE_LOW,
+    clustered_correspondences,
+    lidar_like_transform,
+    rotation_error_deg,
+)
 
 from ugp_core.matching import ransac, ransac_registration
-
-SCENE_LOW = np.array([-50.0, -50.0, -2.0])
-SCENE_HIGH = np.array([50.0, 50.0, 8.0])
-CLUSTER_RADIUS = 3.0
-
-
-def lidar_like_transform(rng, yaw, max_tilt_deg=5.0, max_translation=50.0):
-    tilt = rng.uniform(-max_tilt_deg, max_tilt_deg, 2)
-    transform = np.eye(4)
-    transform[:3, :3] = Rotation.from_euler("zyx", [np.degrees(yaw), *tilt], degrees=True).as_matrix()
-    direction = rng.normal(size=3)
-    transform[:3, 3] = direction / np.linalg.norm(direction) * rng.uniform(0.0, max_translation)
-    return transform
-
-
-def apply(transform, points):
-    return points @ transform[:3, :3].T + transform[:3, 3]
-
-
-def rotation_error_deg(a, b):
-    cos = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
-
-
-def clustered_correspondences(rng, transform, num_corr=3000, outlier_ratio=0.9, num_clusters=10, noise=0.015):
-    """Inliers in a few local clusters (as matched patches give them), noisy by `noise` per axis;
-    outliers pair a random source point with a random target point of the scene. Shuffled.
-    Returns (src (C,3) float32, tgt (C,3) float32, inlier mask (C,) bool)."""
-    num_inliers = round((1.0 - outlier_ratio) * num_corr)
-    centers = rng.uniform(SCENE_LOW, SCENE_HIGH, (num_clusters, 3))
-    inlier_src = centers[rng.integers(0, num_clusters, num_inliers)]
-    inlier_src = inlier_src + rng.uniform(-CLUSTER_RADIUS, CLUSTER_RADIUS, (num_inliers, 3))
-    inlier_tgt = apply(transform, inlier_src) + rng.normal(scale=noise, size=(num_inliers, 3))
-    outlier_src = rng.uniform(SCENE_LOW, SCENE_HIGH, (num_corr - num_inliers, 3))
-    outlier_tgt = apply(transform, rng.uniform(SCENE_LOW, SCENE_HIGH, (num_corr - num_inliers, 3)))
-    order = rng.permutation(num_corr)
-    src = np.concatenate([inlier_src, outlier_src])[order]
-    tgt = np.concatenate([inlier_tgt, outlier_tgt])[order]
-    return src.astype(np.float32), tgt.astype(np.float32), (np.arange(num_corr) < num_inliers)[order]
 
 
 @settings(derandomize=True, max_examples=25, deadline=None)
