@@ -114,10 +114,11 @@ def pair_inputs(config: UGPConfig, seed: int = 0, num_points: int = 2000, radius
     return src_inputs, tgt_inputs, transform, supervision
 
 
-@pytest.fixture(autouse=True)
+@pytest.fixture(scope="module", autouse=True)
 def single_torch_thread():
-    """Model tests run torch on one thread: on the shared 2-core machine two intra-op threads
-    competing with other processes are 10-25x slower than one (OpenMP spin-waiting)."""
+    """Torch tests run on one thread (import this autouse fixture into the module): on the shared
+    2-core machine intra-op threads competing with other processes are 6-25x slower than one
+    (OpenMP spin-waiting). Module scope, so module-scoped fixtures (a model, its export) get it."""
     previous = torch.get_num_threads()
     torch.set_num_threads(1)
     yield

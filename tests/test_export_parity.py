@@ -9,8 +9,10 @@ import json
 import onnx
 import pytest
 import torch
+from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
+from random_compact import export_dir, random_compact_model
 
-from export import PARITY_TOLERANCE, ParityError, ParityReport, check_parity, random_init_model
+from export import PARITY_TOLERANCE, ParityError, ParityReport, check_parity
 from export.checkpoint import file_sha256
 from export.export_model import confidence_path
 from export.metadata import read_metadata
@@ -24,31 +26,19 @@ from ugp_core.pipeline.onnx_encoder import named_encoder_inputs
 from ugp_core.preprocess import preprocess_cloud
 from ugp_core.train.export_weights import WEIGHTS_FORMAT
 
-SEED = 0
 RANSAC_CALIBRATION = ConfidenceModel(-4.0, (1.0, 3.0, 2.0), 0.6, True, "test calibration")
-
-
-@pytest.fixture(scope="module", autouse=True)
-def single_torch_thread():
-    """The CI machine's 2 cores are shared with other jobs; torch's OpenMP threads then wait on
-    each other (measured 6x slower than one thread). Speed is not under test here."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 @pytest.fixture(scope="module")
 def model():
-    return random_init_model("compact", SEED)
+    return random_compact_model()
 
 
 @pytest.fixture(scope="module")
 def exported(model, tmp_path_factory):
     """(checkpoint path, onnx path, CLI stdout): a weights file + calibration JSON exported by
     the CLI. Also the model the test_pipeline_* files reuse (same seed)."""
-    directory = tmp_path_factory.getbasetemp() / "ugp_random_compact"
-    directory.mkdir(exist_ok=True)
+    directory = export_dir(tmp_path_factory)
     checkpoint = directory / "ugp_random.pt"
     torch.save(
         {
@@ -121,7 +111,7 @@ def test_metadata_rebuilds_the_model_configuration(model, exported, metadata):
 
 def test_parity_check_detects_a_model_that_differs(model, exported):
     """The gate must fail when torch and ONNX disagree: perturb one weight slightly."""
-    other = random_init_model("compact", SEED)
+    other = random_compact_model()
     with torch.no_grad():
         next(other.attention.parameters()).add_(1e-2)
     clouds = [(f"az{a}", synthetic_scan_sample(11, a)) for a in (120, 160)]

@@ -7,24 +7,20 @@ import json
 
 import numpy as np
 import pytest
+from random_compact import random_compact_model, shared_export
 
-from export import export_model, random_init_model
 from export.sample_clouds import synthetic_scan_sample
 from ugp_core.cli import main
 from ugp_core.geometry import apply_transform, make_transform, rotation_about_z
 from ugp_core.io import read_points, write_points
 from ugp_core.pipeline import Registrar
 
-SEED = 0  # same weights as tests/test_export_parity.py, so its export is reused when present
 RESULT_KEYS = {"transform", "ok", "confidence", "inliers", "num_correspondences", "timings_ms"}
 
 
 @pytest.fixture(scope="module")
 def model_path(tmp_path_factory):
-    path = tmp_path_factory.getbasetemp() / "ugp_random_compact" / "model.onnx"
-    if not path.exists():
-        export_model(random_init_model("compact", SEED), path)
-    return path
+    return shared_export(random_compact_model(), tmp_path_factory)
 
 
 @pytest.fixture(scope="module")

@@ -14,40 +14,27 @@ import sys
 
 import numpy as np
 import pytest
-import torch
+from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
+from random_compact import random_compact_model, shared_export
 
-from export import export_model, random_init_model
 from export.sample_clouds import synthetic_scan_sample
 from ugp_core.geometry import apply_transform, inverse_transform, make_transform, rotation_about_z
 from ugp_core.model import register_pair_torch_detailed
 from ugp_core.pipeline import Encoding, InvalidPointCloud, Registrar, Registration
 
-SEED = 0  # same weights as tests/test_export_parity.py, so its export is reused when present
 SCENE = 21
 TRANSFORM = make_transform(rotation_about_z(np.deg2rad(20.0)), np.array([3.0, -2.0, 0.2]))
 RESULT_KEYS = {"transform", "ok", "confidence", "inliers", "num_correspondences", "timings_ms"}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def single_torch_thread():
-    """Shared 2-core CI machine: one torch thread avoids OpenMP threads waiting on each other."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 @pytest.fixture(scope="module")
 def model():
-    return random_init_model("compact", SEED)
+    return random_compact_model()
 
 
 @pytest.fixture(scope="module")
 def model_path(model, tmp_path_factory):
-    path = tmp_path_factory.getbasetemp() / "ugp_random_compact" / "model.onnx"
-    if not path.exists():
-        export_model(model, path)
-    return path
+    return shared_export(model, tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
