@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ugp_core.io.errors import PointCloudFormatError
+from ugp_core.io.header_lines import ascii_header_lines
 
 KEYWORDS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
 DATA_MODES = ("ascii", "binary", "binary_compressed")
@@ -63,19 +64,7 @@ def _bad_header(source: str, problem: str) -> PointCloudFormatError:
 def _read_header_lines(data: bytes, source: str) -> tuple[dict[str, list[str]], int]:
     """Keyword -> tokens for each header line up to and including DATA; offset after DATA."""
     entries: dict[str, list[str]] = {}
-    position = 0
-    line_number = 0
-    while True:
-        if position >= len(data):
-            raise _bad_header(source, "the header ends before a DATA line (truncated or not a PCD file)")
-        newline = data.find(b"\n", position)
-        end = len(data) if newline < 0 else newline
-        raw_line, position = data[position:end], end + 1
-        line_number += 1
-        try:
-            line = raw_line.decode("ascii").strip()
-        except UnicodeDecodeError:
-            raise _bad_header(source, f"line {line_number} is not ASCII text") from None
+    for line_number, line, offset in ascii_header_lines(data, lambda problem: _bad_header(source, problem)):
         if not line or line.startswith("#"):
             continue
         keyword, *tokens = line.split()
@@ -85,7 +74,8 @@ def _read_header_lines(data: bytes, source: str) -> tuple[dict[str, list[str]], 
             raise _bad_header(source, f"line {line_number} repeats {keyword}")
         entries[keyword] = tokens
         if keyword == "DATA":
-            return entries, min(position, len(data))
+            return entries, offset
+    raise _bad_header(source, "the header ends before a DATA line (truncated or not a PCD file)")
 
 
 def _non_negative_ints(source: str, keyword: str, tokens: list[str]) -> list[int]:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ugp_core.io.errors import PointCloudFormatError
+from ugp_core.io.header_lines import ascii_header_lines
 
 ENCODINGS = ("ascii", "binary_little_endian", "binary_big_endian")
 BYTE_ORDERS = {"binary_little_endian": "<", "binary_big_endian": ">"}
@@ -70,19 +71,9 @@ def _scalar_type(source: str, line_number: int, name: str) -> np.dtype:
 def _header_lines(data: bytes, source: str) -> tuple[list[tuple[int, str]], int]:
     """(line number, text) of the lines between the magic line and end_header; data offset."""
     lines = []
-    position = 0
-    line_number = 0
-    while position < len(data):
-        newline = data.find(b"\n", position)
-        end = len(data) if newline < 0 else newline
-        raw_line, position = data[position:end], end + 1
-        line_number += 1
-        try:
-            line = raw_line.decode("ascii").strip()
-        except UnicodeDecodeError:
-            raise _bad_header(source, f"line {line_number} is not ASCII text") from None
+    for line_number, line, offset in ascii_header_lines(data, lambda problem: _bad_header(source, problem)):
         if line == _END_HEADER:
-            return lines[1:], min(position, len(data))
+            return lines[1:], offset
         lines.append((line_number, line))
     raise _bad_header(source, "the header ends before 'end_header' (truncated or not a PLY file)")
 
