@@ -10,6 +10,15 @@ from ugp_core.io.errors import PointCloudFormatError
 WRITABLE_COLUMNS = (3, 4)
 
 
+def float32_nonfinite_rows(array: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """array: (N, C) real numbers -> (C-contiguous (N, C) float32 copy, (K,) int64 indices of its
+    rows holding NaN/inf). The float32 conversion comes first so that float64 values beyond the
+    float32 range count as inf instead of being passed on; the callers report those rows."""
+    with np.errstate(over="ignore"):
+        converted = np.ascontiguousarray(array, dtype=np.float32)
+    return converted, np.flatnonzero(~np.isfinite(converted).all(axis=1))
+
+
 def finalize_xyz(xyz: np.ndarray, source: str) -> np.ndarray:
     """Validate decoded coordinates and return them as a contiguous ``(N, 3) float32`` array.
 
@@ -18,9 +27,7 @@ def finalize_xyz(xyz: np.ndarray, source: str) -> np.ndarray:
     """
     if xyz.shape[0] == 0:
         raise PointCloudFormatError.build(source, "the file contains zero points", "at least one point")
-    with np.errstate(over="ignore"):  # overflow to inf is reported just below
-        points = np.ascontiguousarray(xyz, dtype=np.float32)
-    bad_rows = np.flatnonzero(~np.isfinite(points).all(axis=1))
+    points, bad_rows = float32_nonfinite_rows(xyz)
     if bad_rows.size:
         raise PointCloudFormatError.build(
             source,
@@ -45,9 +52,7 @@ def writable_points(points: np.ndarray) -> np.ndarray:
         raise ValueError(f"points must have a real numeric dtype, got {array.dtype}")
     if array.shape[0] == 0:
         raise ValueError("points must contain at least one point, got zero rows")
-    with np.errstate(over="ignore"):  # overflow to inf is reported just below
-        result = np.ascontiguousarray(array, dtype=np.float32)
-    bad_rows = np.flatnonzero(~np.isfinite(result).all(axis=1))
+    result, bad_rows = float32_nonfinite_rows(array)
     if bad_rows.size:
         raise ValueError(
             f"points has {bad_rows.size} rows with NaN/inf (first bad row index {bad_rows[0]}); "

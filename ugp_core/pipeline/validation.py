@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ugp_core.io.validation import float32_nonfinite_rows
 from ugp_core.pipeline.errors import InvalidPointCloud
 
 
@@ -28,9 +29,7 @@ def validate_points(points: object, field: str, min_points: int) -> np.ndarray:
         raise InvalidPointCloud.build(field, f"shape {array.shape}", "(N, 3): one x, y, z row per point")
     if array.shape[0] < min_points:
         raise InvalidPointCloud.build(field, f"{array.shape[0]} points", f"at least {min_points} points")
-    with np.errstate(over="ignore"):  # overflow to inf is reported just below
-        array = np.ascontiguousarray(array, dtype=np.float32)
-    bad_rows = np.flatnonzero(~np.isfinite(array).all(axis=1))
+    array, bad_rows = float32_nonfinite_rows(array)
     if bad_rows.size:
         raise InvalidPointCloud.build(
             field,
