@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-import numpy as np
 from fastapi import APIRouter, Depends, Response
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST
@@ -15,6 +14,7 @@ from service.errors import error_body
 from service.openapi import error_responses
 from service.registration import model_info
 from service.schemas import ErrorResponse, HealthResponse, ModelResponse, ReadyResponse
+from ugp_core.pipeline.model_metadata import json_safe
 from ugp_core.pipeline.protocols import RegistrarLike
 
 public = APIRouter()
@@ -44,17 +44,6 @@ def readyz(state: State) -> Any:
     return body if state.ready else JSONResponse(body.model_dump(), status_code=503)
 
 
-def _json_safe(value: Any) -> Any:
-    """Model metadata may hold numpy scalars and arrays; JSON needs plain values."""
-    if isinstance(value, dict):
-        return {str(key): _json_safe(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(item) for item in value]
-    if isinstance(value, (np.ndarray, np.generic)):
-        return value.tolist()
-    return value
-
-
 @protected.get(
     "/v1/model", response_model=ModelResponse, summary="Model metadata", responses=error_responses(401, 503)
 )
@@ -65,7 +54,7 @@ def model(state: State, registrar: Annotated[RegistrarLike, Depends(get_registra
         version=info.version,
         min_points=registrar.min_points,
         max_points=state.settings.max_points,
-        metadata=_json_safe(registrar.metadata),
+        metadata=json_safe(registrar.metadata),
     )
 
 

@@ -81,17 +81,8 @@ def _json_metadata(metadata: dict) -> dict:
     """Model metadata restricted to JSON-representable values (numpy arrays become lists)."""
     import json
 
-    import numpy as np
+    from ugp_core.pipeline.model_metadata import json_safe
 
-    def convert(value):
-        if isinstance(value, dict):
-            return {str(key): convert(item) for key, item in value.items()}
-        if isinstance(value, (list, tuple)):
-            return [convert(item) for item in value]
-        if isinstance(value, (np.ndarray, np.generic)):
-            return value.tolist()
-        return value
-
-    converted = convert(metadata)
+    converted = json_safe(metadata)
     json.dumps(converted)  # fail here, not half-way through writing table.json
     return converted

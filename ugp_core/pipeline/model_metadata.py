@@ -10,6 +10,8 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from ugp_core.config import UGPConfig
 from ugp_core.pipeline.confidence import UNCALIBRATED_PRIOR, ConfidenceModel
 
@@ -46,6 +48,19 @@ REQUIRED_KEYS = (
 def encode_metadata(values: dict[str, Any]) -> dict[str, str]:
     """{key: JSON-able value} -> {key: JSON string} (the form ONNX metadata_props hold)."""
     return {key: json.dumps(value, sort_keys=True) for key, value in values.items()}
+
+
+def json_safe(value: Any) -> Any:
+    """A registrar's metadata (or any part of it) with numpy scalars and arrays turned into plain
+    Python values and tuples into lists, so json.dumps accepts it. Stand-in registrars and other
+    models may report numpy values; what decode_metadata returns is already plain."""
+    if isinstance(value, dict):
+        return {str(key): json_safe(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(item) for item in value]
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    return value
 
 
 def decode_metadata(props: dict[str, str]) -> dict[str, Any]:
