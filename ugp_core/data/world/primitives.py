@@ -123,31 +123,32 @@ def blob_local(radii: tuple[float, float, float], rng: np.random.Generator, roug
     return vertices, faces.copy()
 
 
-def gable_roof_local(length: float, width: float, z_eave: float, ridge_height: float,
-                     overhang: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
-    """Two sloped planes with the ridge along x, plus the two gable triangles."""
-    hx, hy = length / 2.0 + overhang, width / 2.0 + overhang
-    z_ridge = z_eave + ridge_height
-    vertices = np.array(
-        [[-hx, -hy, z_eave], [hx, -hy, z_eave], [hx, hy, z_eave], [-hx, hy, z_eave],
-         [-hx, 0.0, z_ridge], [hx, 0.0, z_ridge]]
-    )
-    triangles = np.array([[0, 1, 5], [0, 5, 4], [3, 2, 5], [3, 5, 4], [0, 4, 3], [1, 5, 2]])
-    return vertices, triangles
-
-
-def hip_roof_local(length: float, width: float, z_eave: float, ridge_height: float,
-                   overhang: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
-    """Four sloped planes; the ridge is shortened by the width so all slopes are equal."""
-    hx, hy = length / 2.0 + overhang, width / 2.0 + overhang
-    ridge_half = max(hx - hy, 0.0)
-    z_ridge = z_eave + ridge_height
+def _ridge_roof(half_length: float, half_width: float, z_eave: float, z_ridge: float,
+                ridge_half: float) -> tuple[np.ndarray, np.ndarray]:
+    """Eave rectangle (+-half_length, +-half_width) at z_eave, ridge along x over +-ridge_half at
+    z_ridge: two long slopes and two end faces (vertical gables when ridge_half == half_length,
+    sloped hips when shorter)."""
+    hx, hy = half_length, half_width
     vertices = np.array(
         [[-hx, -hy, z_eave], [hx, -hy, z_eave], [hx, hy, z_eave], [-hx, hy, z_eave],
          [-ridge_half, 0.0, z_ridge], [ridge_half, 0.0, z_ridge]]
     )
     triangles = np.array([[0, 1, 5], [0, 5, 4], [3, 2, 5], [3, 5, 4], [0, 4, 3], [1, 5, 2]])
     return vertices, triangles
+
+
+def gable_roof_local(length: float, width: float, z_eave: float, ridge_height: float,
+                     overhang: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """Two sloped planes with the ridge along x, plus the two gable triangles."""
+    hx, hy = length / 2.0 + overhang, width / 2.0 + overhang
+    return _ridge_roof(hx, hy, z_eave, z_eave + ridge_height, hx)
+
+
+def hip_roof_local(length: float, width: float, z_eave: float, ridge_height: float,
+                   overhang: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """Four sloped planes; the ridge is shortened by the width so all slopes are equal."""
+    hx, hy = length / 2.0 + overhang, width / 2.0 + overhang
+    return _ridge_roof(hx, hy, z_eave, z_eave + ridge_height, max(hx - hy, 0.0))
 
 
 def polyline_frames(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
