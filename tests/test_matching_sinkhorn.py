@@ -1,11 +1,21 @@
-"""Sinkhorn with a dustbin: marginals, masks, and equality with a plain log-domain reference."""
+"""Sinkhorn with a dustbin: marginals, masks, equality with a plain log-domain reference, and
+early stopping at a marginal tolerance."""
+
+import importlib.util
+import subprocess
+from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import logsumexp
 
-from ugp_core.matching import log_optimal_transport, sinkhorn
+from ugp_core.matching import (
+    extract_point_correspondences,
+    log_optimal_transport,
+    sinkhorn,
+)
 
 SETTINGS = settings(derandomize=True, max_examples=40, deadline=None)
 
@@ -51,7 +61,7 @@ def problems(draw, max_scale=2.0):
 def test_marginals_hold(problem):
     scores, dustbin, row_masks, col_masks = problem
     batch, m, n = scores.shape
-    out = log_optimal_transport(scores, dustbin, 100, row_masks, col_masks)
+    out = log_optimal_transport(scores, dustbin, 100, row_masks, col_masks, tolerance=None)
     assert out.shape == (batch, m + 1, n + 1) and out.dtype == np.float32
     plan = np.exp(out.astype(np.float64))
     rows, cols = plan.sum(axis=2), plan.sum(axis=1)
@@ -71,7 +81,7 @@ def test_equals_log_domain_reference(problem, num_iterations):
     """Same iterates as the textbook algorithm, also for score magnitudes far beyond float32's
     exp range (these exercise the absorption / exact-fallback paths)."""
     scores, dustbin, row_masks, col_masks = problem
-    out = log_optimal_transport(scores, dustbin, num_iterations, row_masks, col_masks)
+    out = log_optimal_transport(scores, dustbin, num_iterations, row_masks, col_masks, tolerance=None)
     expected = reference_log_optimal_transport(
         scores.astype(np.float64), dustbin, num_iterations, row_masks, col_masks
     )
@@ -118,10 +128,134 @@ def test_stabilisation_paths_equal_reference(problem, force):
     saved = getattr(sinkhorn, name)
     setattr(sinkhorn, name, value)
     try:
-        out = log_optimal_transport(scores, dustbin, 30, row_masks, col_masks)
+        out = log_optimal_transport(scores, dustbin, 30, row_masks, col_masks, tolerance=None)
     finally:
         setattr(sinkhorn, name, saved)
     expected = reference_log_optimal_transport(scores.astype(np.float64), dustbin, 30, row_masks, col_masks)
     finite = np.isfinite(expected)
     np.testing.assert_array_equal(np.isfinite(out), finite)
     np.testing.assert_allclose(out[finite], expected[finite], atol=2e-3, rtol=1e-5)
+
+
+# The last commit that changed ugp_core/matching/sinkhorn.py before early stopping existed.
+FIXED_ITERATION_COMMIT = "c04a8782d67e535aa68af4ae990cbcc41611c093"
+
+
+def marginal_error(out, row_masks, col_masks):
+    """Max abs deviation of the row/column sums of exp(out) (B, m+1, n+1) from their targets."""
+    plan = np.exp(out.astype(np.float64))
+    row_target = np.concatenate([row_masks, col_masks.sum(1, keepdims=True)], 1)
+    col_target = np.concatenate([col_masks, row_masks.sum(1, keepdims=True)], 1)
+    return max(np.abs(plan.sum(2) - row_target).max(), np.abs(plan.sum(1) - col_target).max())
+
+
+@pytest.fixture(scope="module")
+def fixed_iteration_sinkhorn(tmp_path_factory):
+    """ugp_core.matching.sinkhorn as it was before early stopping, read from git history."""
+    shown = subprocess.run(
+        ["git", "show", f"{FIXED_ITERATION_COMMIT}:ugp_core/matching/sinkhorn.py"],
+        cwd=Path(__file__).resolve().parents[1],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if shown.returncode != 0:
+        pytest.skip(f"no git history with {FIXED_ITERATION_COMMIT[:7]}: {shown.stderr.strip()}")
+    path = tmp_path_factory.mktemp("fixed_iteration") / "fixed_iteration_sinkhorn.py"
+    path.write_text(shown.stdout)
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@settings(derandomize=True, max_examples=30, deadline=None)
+@given(problem=problems(max_scale=150.0), num_iterations=st.integers(0, 60))
+def test_no_tolerance_is_the_fixed_iteration_implementation(
+    fixed_iteration_sinkhorn, problem, num_iterations
+):
+    """tolerance=None runs the previous implementation's arithmetic exactly (bit for bit), also
+    through the absorption / exact-fallback paths that large scores trigger."""
+    scores, dustbin, row_masks, col_masks = problem
+    args = (scores, dustbin, num_iterations, row_masks, col_masks)
+    out = log_optimal_transport(*args, tolerance=None)
+    np.testing.assert_array_equal(out, fixed_iteration_sinkhorn.log_optimal_transport(*args))
+
+
+@SETTINGS
+@given(problem=problems(), tolerance=st.sampled_from([1e-2, 1e-3, 3e-4]))
+def test_tolerance_marginals_hold(problem, tolerance):
+    """Every item stops within the tolerance (the cap is far away for these scores); float64
+    re-summation of the float32 plan adds ~1e-6 per unit of target mass."""
+    scores, dustbin, row_masks, col_masks = problem
+    out = log_optimal_transport(scores, dustbin, 2000, row_masks, col_masks, tolerance=tolerance)
+    assert not np.isnan(out).any()
+    assert np.all(out[:, : scores.shape[1]][~row_masks] == -np.inf)
+    assert marginal_error(out, row_masks, col_masks) <= tolerance + 1e-6 * (max(scores.shape[1:]) + 1)
+
+
+@SETTINGS
+@given(problem=problems(), tolerance=st.sampled_from([1e-2, 1e-3]))
+def test_early_stop_is_the_first_iteration_within_tolerance(problem, tolerance):
+    """One item: the early-stopped plan is bit for bit the fixed-iteration plan of some k below
+    the cap, that plan is within the tolerance and the one of k - 1 iterations is not."""
+    scores, dustbin, row_masks, col_masks = problem
+    scores, row_masks, col_masks = scores[:1], row_masks[:1], col_masks[:1]
+    cap = 300
+    early = log_optimal_transport(scores, dustbin, cap, row_masks, col_masks, tolerance=tolerance)
+    previous = None
+    for k in range(1, cap):
+        plan = log_optimal_transport(scores, dustbin, k, row_masks, col_masks, tolerance=None)
+        if np.array_equal(plan, early):
+            break
+        previous = plan
+    else:
+        pytest.fail(f"the early-stopped plan is no fixed-iteration plan below the cap {cap}")
+    slack = 1e-6 * (max(scores.shape[1:]) + 1)  # float64 re-summation of the float32 plan
+    assert marginal_error(plan, row_masks, col_masks) <= tolerance + slack
+    assert previous is None or marginal_error(previous, row_masks, col_masks) > tolerance - slack
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_early_stop_keeps_the_planted_correspondences(seed):
+    """Planted matches in noisy patch pairs (pipeline shapes: 64 x 64, padding, sharp and weak
+    pairs): the default tolerance yields exactly the mutual top-2 > 0.05 correspondences of 100
+    full iterations, and those contain the planted matches."""
+    rng = np.random.default_rng(seed)
+    batch, size = 48, 64
+    row_masks, col_masks = rng.random((batch, size)) > 0.1, rng.random((batch, size)) > 0.1
+    sharpness = rng.uniform(0.5, 3.0, (batch, 1, 1))  # patch pairs from blurry to confident
+    scores = rng.normal(size=(batch, size, size)) * sharpness
+    planted = np.stack([rng.permutation(size) for _ in range(batch)])
+    has_match = rng.random((batch, size)) < 0.6
+    items, rows = np.nonzero(has_match)
+    scores[items, rows, planted[items, rows]] += 4.0 * sharpness[items, 0, 0] + 2.0
+    scores = scores.astype(np.float32)
+    # Points that name their (patch, index): correspondences decode back to index pairs.
+    index_points = np.stack(np.meshgrid(np.arange(batch), np.arange(size), indexing="ij"), -1)
+    src_points = np.concatenate([index_points, np.zeros((batch, size, 1))], -1).astype(np.float32)
+    tgt_points = np.concatenate([index_points, np.ones((batch, size, 1))], -1).astype(np.float32)
+
+    def correspondences(**tolerance):
+        out = log_optimal_transport(scores, 1.0, 100, row_masks, col_masks, **tolerance)
+        return extract_point_correspondences(
+            src_points, tgt_points, row_masks, col_masks, np.exp(out[:, :-1, :-1]), k=2, threshold=0.05
+        )
+
+    full, early = correspondences(tolerance=None), correspondences()
+    np.testing.assert_array_equal(early.patch_index, full.patch_index)
+    np.testing.assert_array_equal(early.src_points, full.src_points)
+    np.testing.assert_array_equal(early.tgt_points, full.tgt_points)
+    np.testing.assert_allclose(early.scores, full.scores, atol=sinkhorn.DEFAULT_TOLERANCE)
+    src_index, tgt_index = full.src_points[:, 1].astype(int), full.tgt_points[:, 1].astype(int)
+    found = set(zip(full.patch_index.tolist(), src_index.tolist(), tgt_index.tolist(), strict=True))
+    valid = has_match & row_masks & np.take_along_axis(col_masks, planted, 1)
+    items, rows = np.nonzero(valid)
+    recovered = [(b, i, planted[b, i]) in found for b, i in zip(items.tolist(), rows.tolist(), strict=True)]
+    assert np.mean(recovered) > 0.9
+
+
+@pytest.mark.parametrize("tolerance", [0.0, -1e-3, float("nan")])
+def test_tolerance_must_be_positive(tolerance):
+    with pytest.raises(ValueError, match="tolerance"):
+        log_optimal_transport(np.zeros((1, 2, 2), np.float32), 1.0, tolerance=tolerance)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ugp_core.geometry import BEVConfig, PyramidConfig
+from ugp_core.matching.sinkhorn import DEFAULT_TOLERANCE as SINKHORN_TOLERANCE
 
 NUM_ENCODER_STAGES = 5  # the architecture (GeoTransformer KITTI KPConv-FPN) has exactly 5 stages
 
@@ -133,7 +134,10 @@ class MatchingConfig:
 
     num_superpoint_correspondences: int = 256
     dual_normalization: bool = True
-    sinkhorn_iterations: int = 100
+    sinkhorn_iterations: int = 100  # cap; with a tolerance each patch pair stops once converged
+    # Early stop of each patch pair's Sinkhorn at this marginal error (exp(log plan) row/column
+    # sums vs targets); None = always sinkhorn_iterations. Absent from older checkpoints.
+    sinkhorn_tolerance: float | None = SINKHORN_TOLERANCE
     topk: int = 2  # mutual top-k point matches per patch pair
     mutual: bool = True
     confidence_threshold: float = 0.05

@@ -17,9 +17,22 @@ Sinkhorn, Schmitzer 2019): when a scaling leaves [1/SCALING_LIMIT, SCALING_LIMIT
 into the potentials and the kernel is rebuilt; when a denominator gets too small to be trusted,
 that iteration is redone exactly in the log domain. Either way the result equals the log-domain
 iteration to float32 rounding, for any score magnitude.
+
+Early stopping. The last half-step of every iteration is the column update, so the column sums
+of the current plan are exact (to rounding) and its marginal error is the row error. That comes
+for free in the scaling domain: the next iteration's row denominator K b is the current plan's
+row sum divided by a, so |a * K b - mu| costs one elementwise pass over (B, R) against the two
+(B, R, C) products of an iteration. Each patch pair is its own transport problem and they
+converge at very different rates (on pipeline scores: median 3-14 iterations to 1e-3, up to
+6 % not within 100), so the stop is per item: converged items leave the batch and keep the
+plan of the iteration at which they were last checked within the tolerance; the rest iterate
+on, up to the cap. An item alone in its batch gets, bit for bit, the plan of the first
+iteration within the tolerance.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -30,6 +43,14 @@ LOG_KERNEL_FLOOR = -80.0
 SCALING_LIMIT = 1e4
 # A Sinkhorn denominator below this is not trusted in float32; the iteration is redone exactly.
 DENOMINATOR_FLOOR = 1e-20
+# Default early-stopping tolerance on the marginals of exp(output) (max abs deviation; real rows
+# and columns carry 1). Measured on the 256 x 64 x 64 patch scores of 3 simulated hdl64 val pairs
+# (random-init and 241-iteration compact models, also scores x4; ~22k correspondences): at 1e-3
+# the mutual top-2 > 0.05 correspondences equal those of 100 full iterations (probabilities within
+# 5e-4); 3e-3 changed 3 of them, 1e-2 11. 1e-4 costs ~15 % more scaling iterations.
+DEFAULT_TOLERANCE = 1e-3
+# Converged items are dropped from the batch once they are this share of the items still iterating.
+COMPACTION_SHARE = 0.25
 
 
 def _logsumexp(x: np.ndarray, axis: int) -> np.ndarray:
@@ -72,6 +93,42 @@ def _trusted(denominator: np.ndarray) -> bool:
     return bool(denominator.min() >= DENOMINATOR_FLOOR and denominator.max() < np.inf)
 
 
+@dataclass
+class _LiveItems:
+    """Scaling-domain state of the batch items still iterating; `items` (L,) are their indices
+    in the batch, every other array is (L, ...) in the same order."""
+
+    items: np.ndarray
+    exact: tuple[np.ndarray, ...]  # log_scores, log_mu, log_nu, row_active, col_active
+    kernel: np.ndarray
+    row_potential: np.ndarray
+    col_potential: np.ndarray
+    row_scaling: np.ndarray
+    col_scaling: np.ndarray
+    mu: np.ndarray
+    nu: np.ndarray
+    row_inactive: np.ndarray
+    col_inactive: np.ndarray
+    row_tolerance: np.ndarray | None
+
+    def select(self, keep: np.ndarray) -> _LiveItems:
+        """The items where keep (L,) bool is True (copies)."""
+
+        def pick(value: np.ndarray | tuple[np.ndarray, ...] | None) -> object:
+            if value is None:
+                return None
+            if isinstance(value, tuple):
+                return tuple(array[keep] for array in value)
+            return value[keep]
+
+        return _LiveItems(**{f.name: pick(getattr(self, f.name)) for f in fields(self)})
+
+    def store(self, which: np.ndarray | slice, row_out: np.ndarray, col_out: np.ndarray) -> None:
+        """Write the log potentials of the chosen live items into the (B, R) / (B, C) outputs."""
+        row_out[self.items[which]] = (self.row_potential + np.log(self.row_scaling))[which]
+        col_out[self.items[which]] = (self.col_potential + np.log(self.col_scaling))[which]
+
+
 def _sinkhorn_potentials(
     log_scores: np.ndarray,
     log_mu: np.ndarray,
@@ -79,52 +136,79 @@ def _sinkhorn_potentials(
     row_active: np.ndarray,
     col_active: np.ndarray,
     num_iterations: int,
+    row_tolerance: np.ndarray | None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Row (B, R) and column (B, C) log potentials after num_iterations Sinkhorn iterations."""
+    """Row (B, R) and column (B, C) log potentials after num_iterations Sinkhorn iterations; with
+    row_tolerance ((B, 1), in the units of mu) an item stops once its row sums are within it of
+    mu (None = all iterations)."""
     batch, rows, cols = log_scores.shape
-    row_potential = np.zeros((batch, rows), dtype=np.float32)
-    col_potential = np.zeros((batch, cols), dtype=np.float32)
+    row_out = np.zeros((batch, rows), dtype=np.float32)
+    col_out = np.zeros((batch, cols), dtype=np.float32)
     if num_iterations <= 0:
-        return row_potential, col_potential
+        return row_out, col_out
 
     exact = (log_scores, log_mu, log_nu, row_active, col_active)
-    row_potential, col_potential = _log_domain_iteration(*exact, col_potential)
-    kernel = _kernel(log_scores, row_potential, col_potential)
+    row_potential, col_potential = _log_domain_iteration(*exact, col_out)
     # Inactive rows/columns have all-zero kernel lines, so their denominators are exactly 0.
     # Adding 1 there (and using mass 1) pins their scaling to 1 without a masked division.
-    row_inactive = (~row_active).astype(np.float32)
-    col_inactive = (~col_active).astype(np.float32)
-    mu = np.where(row_active, np.exp(log_mu), 1.0).astype(np.float32)
-    nu = np.where(col_active, np.exp(log_nu), 1.0).astype(np.float32)
-    row_scaling = np.ones((batch, rows), dtype=np.float32)
-    col_scaling = np.ones((batch, cols), dtype=np.float32)
+    live = _LiveItems(
+        items=np.arange(batch),
+        exact=exact,
+        kernel=_kernel(log_scores, row_potential, col_potential),
+        row_potential=row_potential,
+        col_potential=col_potential,
+        row_scaling=np.ones((batch, rows), dtype=np.float32),
+        col_scaling=np.ones((batch, cols), dtype=np.float32),
+        mu=np.where(row_active, np.exp(log_mu), 1.0).astype(np.float32),
+        nu=np.where(col_active, np.exp(log_nu), 1.0).astype(np.float32),
+        row_inactive=(~row_active).astype(np.float32),
+        col_inactive=(~col_active).astype(np.float32),
+        row_tolerance=row_tolerance,
+    )
 
     # An untrusted (underflowed) denominator may divide by zero; that iteration is then redone.
     with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
         for _ in range(num_iterations - 1):
-            row_denominator = np.matmul(kernel, col_scaling[:, :, None])[:, :, 0] + row_inactive
-            new_row_scaling = mu / row_denominator
-            col_denominator = np.matmul(new_row_scaling[:, None, :], kernel)[:, 0, :] + col_inactive
-            if not (_trusted(row_denominator) and _trusted(col_denominator)):
-                row_potential, col_potential = _log_domain_iteration(
-                    *exact, col_potential + np.log(col_scaling)
+            row_denominator = np.matmul(live.kernel, live.col_scaling[:, :, None])[:, :, 0]
+            row_denominator += live.row_inactive
+            rows_trusted = _trusted(row_denominator)
+            if live.row_tolerance is not None and rows_trusted:
+                # Inactive rows: scaling 1, denominator 1, mass 1 -> error exactly 0.
+                row_error = np.abs(live.row_scaling * row_denominator - live.mu)
+                converged = np.all(row_error <= live.row_tolerance, axis=1)
+                num_converged = int(np.count_nonzero(converged))
+                if num_converged == len(live.items):
+                    break
+                # Dropping items copies the live arrays (~ two iterations of work), so finished
+                # items ride along until they are a sizeable share of the live ones.
+                if num_converged >= COMPACTION_SHARE * len(live.items):
+                    live.store(converged, row_out, col_out)
+                    live = live.select(~converged)
+                    row_denominator = row_denominator[~converged]
+            new_row_scaling = live.mu / row_denominator
+            col_denominator = np.matmul(new_row_scaling[:, None, :], live.kernel)[:, 0, :]
+            col_denominator += live.col_inactive
+            if not (rows_trusted and _trusted(col_denominator)):
+                live.row_potential, live.col_potential = _log_domain_iteration(
+                    *live.exact, live.col_potential + np.log(live.col_scaling)
                 )
-                row_scaling[:] = 1.0
-                col_scaling[:] = 1.0
-                kernel = _kernel(log_scores, row_potential, col_potential)
+                live.row_scaling[:] = 1.0
+                live.col_scaling[:] = 1.0
+                live.kernel = _kernel(live.exact[0], live.row_potential, live.col_potential)
                 continue
-            row_scaling = new_row_scaling
-            col_scaling = nu / col_denominator
-            largest = max(row_scaling.max(), col_scaling.max())
-            smallest = min(row_scaling.min(), col_scaling.min())
+            live.row_scaling = new_row_scaling
+            live.col_scaling = live.nu / col_denominator
+            largest = max(live.row_scaling.max(), live.col_scaling.max())
+            smallest = min(live.row_scaling.min(), live.col_scaling.min())
             if largest > SCALING_LIMIT or smallest < 1.0 / SCALING_LIMIT:
-                row_potential += np.log(row_scaling)
-                col_potential += np.log(col_scaling)
-                row_scaling[:] = 1.0
-                col_scaling[:] = 1.0
-                kernel = _kernel(log_scores, row_potential, col_potential)
+                live.row_potential += np.log(live.row_scaling)
+                live.col_potential += np.log(live.col_scaling)
+                live.row_scaling[:] = 1.0
+                live.col_scaling[:] = 1.0
+                live.kernel = _kernel(live.exact[0], live.row_potential, live.col_potential)
 
-    return row_potential + np.log(row_scaling), col_potential + np.log(col_scaling)
+    live.store(slice(None), row_out, col_out)
+    return row_out, col_out
 
 
 def log_optimal_transport(
@@ -133,6 +217,8 @@ def log_optimal_transport(
     num_iterations: int = 100,
     row_masks: np.ndarray | None = None,
     col_masks: np.ndarray | None = None,
+    *,
+    tolerance: float | None = DEFAULT_TOLERANCE,
 ) -> np.ndarray:
     """Log assignment matrix with a dustbin row and column, batched.
 
@@ -142,7 +228,14 @@ def log_optimal_transport(
     exp(output) rows sum to 1 (valid real rows) and n_b (dustbin row), columns to 1 and m_b.
     Masked rows/columns are -inf. The final update is the column update, so column sums are exact
     and row sums converge with num_iterations.
+    tolerance: each item b stops before num_iterations (the cap) once every row and column sum
+    of exp(output[b]) is within this absolute distance of its target (checked every iteration);
+    items that do not get there run to the cap. None runs all num_iterations exactly as without
+    early stopping. Float32 rounding limits the reachable tolerance to ~1e-5 (smaller ones just
+    run to the cap).
     """
+    if tolerance is not None and not tolerance > 0:
+        raise ValueError(f"tolerance must be > 0 or None, got {tolerance}")
     scores = np.asarray(scores, dtype=np.float32)
     batch, m, n = scores.shape
     row_masks = np.ones((batch, m), bool) if row_masks is None else np.asarray(row_masks, dtype=bool)
@@ -167,8 +260,10 @@ def log_optimal_transport(
             [np.zeros((batch, n), np.float32), np.log(num_valid_rows)[:, None].astype(np.float32)], axis=1
         ) + norm[:, None]
 
+    # The output is the plan times mass = m_b + n_b, so its tolerance is tolerance / mass in mu units.
+    row_tolerance = None if tolerance is None else (np.float32(tolerance) * np.exp(norm))[:, None]
     row_potential, col_potential = _sinkhorn_potentials(
-        log_scores, log_mu, log_nu, row_active, col_active, num_iterations
+        log_scores, log_mu, log_nu, row_active, col_active, num_iterations, row_tolerance
     )
     log_plan = log_scores + (row_potential - norm[:, None])[:, :, None]
     log_plan += col_potential[:, None, :]

@@ -4,7 +4,8 @@ point correspondences, then the rigid estimate (LGR or RANSAC).
 Same steps and parameters as ugp_core.model.register (the torch reference path):
     superpoint_correspondences (Gaussian correlation, dual normalisation, top-k)
     patch scores f_i . f_j / sqrt(df) on the fine features of each matched patch pair
-    log_optimal_transport with the model's learned dustbin, exp, dustbin row/column dropped
+    log_optimal_transport with the model's learned dustbin (each patch pair stopped at
+        matching.sinkhorn_tolerance), exp, dustbin row/column dropped
     extract_point_correspondences (mutual top-k above the confidence threshold)
     local_to_global_registration, or ransac_registration on the same correspondences
 """
@@ -63,7 +64,12 @@ def match_encodings(src: Encoding, tgt: Encoding, matching: MatchingConfig, dust
     tgt_points, tgt_features, tgt_masks = _patches(tgt, tgt_nodes)
     scores = src_features @ tgt_features.transpose(0, 2, 1) / math.sqrt(src.fine_features.shape[1])
     log_assignment = log_optimal_transport(
-        scores, dustbin, matching.sinkhorn_iterations, src_masks, tgt_masks
+        scores,
+        dustbin,
+        matching.sinkhorn_iterations,
+        src_masks,
+        tgt_masks,
+        tolerance=matching.sinkhorn_tolerance,
     )
     correspondences = extract_point_correspondences(
         src_points,
