@@ -94,7 +94,7 @@ def test_torch_sinkhorn_equals_numpy(seed):
     ot = LearnableLogOptimalTransport(num_iterations=100, dustbin_init=0.7)
     with torch.no_grad():
         got = ot(torch.from_numpy(scores), torch.from_numpy(row_masks), torch.from_numpy(col_masks)).numpy()
-    want = log_optimal_transport(scores, 0.7, 100, row_masks, col_masks)
+    want = log_optimal_transport(scores, 0.7, 100, row_masks, col_masks, tolerance=None)
     valid = np.concatenate([row_masks, np.ones((5, 1), bool)], 1)[:, :, None] & np.concatenate(
         [col_masks, np.ones((5, 1), bool)], 1
     )[:, None, :]
