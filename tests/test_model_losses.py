@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import torch
-from model_scenes import single_torch_thread, pair_inputs, tiny_config
+from model_scenes import pair_inputs, single_torch_thread, tiny_config  # noqa: F401 (autouse fixture)
 
 from ugp_core.config import LossConfig
 from ugp_core.geometry import apply_transform

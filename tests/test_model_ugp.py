@@ -4,7 +4,7 @@ import json
 
 import pytest
 import torch
-from model_scenes import single_torch_thread, pair_inputs, tiny_config
+from model_scenes import pair_inputs, single_torch_thread, tiny_config  # noqa: F401 (autouse fixture)
 
 from ugp_core.config import CONFIGS, UGPConfig
 from ugp_core.model import CloudEncoder, UGP, UGPLoss, cloud_tensors, encoder_arrays, make_pair_batch
