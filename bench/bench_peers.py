@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from bench.peers import PEER_FACTORIES
 from ugp_core.batch.registerer import RegistrarSpec
+from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.data.pairs import PairDataset
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
 from ugp_core.evaluation.protocols import PAPER_DISTANCES, Condition
@@ -66,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     for key in args.peers:
         peer = PEER_FACTORIES[key]()
         methods[peer.name] = peer
-    estimators = {OURS: "lgr"}
+    estimators = {OURS: DEFAULT_ESTIMATOR}
 
     jobs = []
     for distance in args.distances:

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.data import PairDataset, split_sequences
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Registrar
@@ -181,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--distance", type=float, default=10.0, help="pair distance in m (default 10)")
     parser.add_argument("--num-pairs", type=int, default=50)
     parser.add_argument("--num-negative", type=int, default=20, help="non-overlapping pairs (default 20)")
-    parser.add_argument("--estimator", choices=("lgr", "ransac"), default="lgr")
+    parser.add_argument("--estimator", choices=ESTIMATORS, default=DEFAULT_ESTIMATOR)
     parser.add_argument("--threads", type=int, default=None, help="onnxruntime threads")
     parser.add_argument("--evaluate", action="store_true", help="only evaluate the model's stored parameters")
     parser.add_argument(

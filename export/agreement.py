@@ -18,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from export.checkpoint import load_checkpoint_model
+from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.data import PairDataset, split_sequences
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.model import register_pair_torch_detailed
@@ -34,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", default="test")
     parser.add_argument("--distance", type=float, default=10.0)
     parser.add_argument("--num-pairs", type=int, default=20)
-    parser.add_argument("--estimator", choices=("lgr", "ransac"), default="lgr")
+    parser.add_argument("--estimator", choices=ESTIMATORS, default=DEFAULT_ESTIMATOR)
     args = parser.parse_args(argv)
 
     model = load_checkpoint_model(args.checkpoint).model
@@ -45,7 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     for item in tqdm(sorted(set(chosen.tolist())), desc="onnx vs torch", unit="pair"):
         pair = dataset.ground_truth(item)
         served = registrar.register(pair.source, pair.target, estimator=args.estimator)
-        reference = register_pair_torch_detailed(model, pair.source, pair.target, estimator=args.estimator)
+        # The torch path runs with the ONNX model's config: an export may carry its own matching.
+        reference = register_pair_torch_detailed(
+            model, pair.source, pair.target, config=registrar.config, estimator=args.estimator
+        )
         differences.append(float(np.abs(served.transform - reference.transform).max()))
         for name, transform in (("onnx", served.transform), ("torch", reference.transform)):
             registered[name] += bool(is_registered(*registration_errors(transform, pair.transform)))

@@ -10,6 +10,7 @@ present (written by bench/calibrate_confidence.py), so re-exports keep the calib
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import time
@@ -70,13 +71,19 @@ def export_model(
     confidence: dict[str, ConfidenceModel] | None = None,
     clouds: list[tuple[str, np.ndarray]] | None = None,
     opset: int = DEFAULT_OPSET,
+    matching: dict[str, Any] | None = None,
 ) -> ExportResult:
     """Export `model` to `out`; raises ParityError (and writes nothing at `out`) on a mismatch.
     clouds: [(name, (N, 3) float32)] parity clouds of >= 2 sizes; the first one is also traced
-    (default: export.sample_clouds, which traces a third cloud)."""
+    (default: export.sample_clouds, which traces a third cloud). matching: MatchingConfig fields
+    that replace the model's in the exported metadata (inference-only settings such as the number
+    of superpoint correspondences; they never change the encoder graph)."""
     start = time.perf_counter()
     out = Path(out)
     model.eval()
+    if matching:
+        model = copy.copy(model)  # shares the weights; the caller's model keeps its own config
+        model.config = model.config.replace(matching=matching)
     if clouds is None:
         clouds, example_points = parity_clouds(), trace_cloud()
     else:
@@ -122,6 +129,7 @@ def export_checkpoint(
     confidence_file: str | os.PathLike | None = None,
     clouds: list[tuple[str, np.ndarray]] | None = None,
     opset: int = DEFAULT_OPSET,
+    matching: dict[str, Any] | None = None,
 ) -> ExportResult:
     """Export a models/*.pt weights file or a training checkpoint (see export_model)."""
     loaded = load_checkpoint_model(checkpoint)
@@ -135,4 +143,5 @@ def export_checkpoint(
         confidence=confidence,
         clouds=clouds,
         opset=opset,
+        matching=matching,
     )

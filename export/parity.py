@@ -2,14 +2,16 @@
 
 For each cloud: max |onnx - torch| of the superpoint and fine features (PARITY_TOLERANCE). For each
 consecutive pair of clouds: the superpoint correspondences (ugp_core.matching top-k, the
-model's matching config) computed from ONNX features equal those from torch features, in order.
+model's matching config) computed from ONNX features equal those from torch features, except
+that pairs scored within TIE_BAND of the k-th score may swap in or out: with a large k the tail of
+the ranking holds near-equal scores, which 1e-5 feature differences legitimately reorder.
 The ONNX side runs through the pipeline's own OnnxEncoder (same session options as production).
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import torch
@@ -20,6 +22,7 @@ from ugp_core.pipeline.onnx_encoder import OnnxEncoder
 from ugp_core.preprocess import CloudInputs, preprocess_cloud
 
 PARITY_TOLERANCE = 1e-4  # max abs feature difference allowed
+TIE_BAND = 1e-3  # relative: a swapped top-k member must score within this fraction of the k-th score
 
 
 class ParityError(RuntimeError):
@@ -40,6 +43,8 @@ class PairParity:
     target: str
     num_correspondences: int
     identical: bool  # same (src, tgt) superpoint indices in the same order
+    swapped: int  # pairs selected by only one side (each a near-tie when `agree`)
+    agree: bool  # identical, or every swapped pair scored within TIE_BAND of its side's k-th score
 
 
 @dataclass(frozen=True)
@@ -54,7 +59,7 @@ class ParityReport:
 
     @property
     def passed(self) -> bool:
-        return self.max_abs <= self.tolerance and all(p.identical for p in self.pairs)
+        return self.max_abs <= self.tolerance and all(p.agree for p in self.pairs)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "max_abs": self.max_abs, "passed": self.passed}
@@ -67,10 +72,26 @@ class ParityReport:
         ]
         lines += [
             f"  top-{p.num_correspondences} superpoint matches {p.source}->{p.target}: "
-            f"{'identical' if p.identical else 'DIFFERENT'}"
+            + ("identical" if p.identical else f"agree ({p.swapped} near-ties swapped or reordered)" if p.agree else "DIFFERENT")
             for p in self.pairs
         ]
         return "\n".join(lines)
+
+
+def _compare_selections(
+    first: tuple[np.ndarray, np.ndarray, np.ndarray], second: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> PairParity:
+    """Two top-k selections (src_idx (k,) int64, tgt_idx (k,) int64, scores (k,) float32, as
+    superpoint_correspondences returns them) -> their PairParity (names left empty)."""
+    identical = all(np.array_equal(a, b) for a, b in zip(first[:2], second[:2], strict=True))
+    pair_sets = [set(zip(sel[0].tolist(), sel[1].tolist(), strict=True)) for sel in (first, second)]
+    swapped, agree = 0, True
+    for (src, tgt, scores), other in ((first, pair_sets[1]), (second, pair_sets[0])):
+        only_here = np.array([pair not in other for pair in zip(src.tolist(), tgt.tolist(), strict=True)], bool)
+        swapped += int(only_here.sum())
+        if only_here.any():  # scores are sorted descending: scores[-1] is this side's k-th score
+            agree &= bool(np.all(scores[only_here] <= scores[-1] * (1.0 + TIE_BAND)))
+    return PairParity("", "", int(first[0].shape[0]), identical, swapped, agree)
 
 
 @torch.no_grad()
@@ -116,19 +137,12 @@ def check_parity(
             matching.dual_normalization,
             src.partition.node_masks,
             tgt.partition.node_masks,
-        )[:2]
+        )
 
     for (src_name, src, src_onnx, src_torch), (tgt_name, tgt, tgt_onnx, tgt_torch) in zip(
         results, results[1:], strict=False
     ):
         onnx_pairs = top_k(src, tgt, src_onnx[0], tgt_onnx[0])
         torch_pairs = top_k(src, tgt, src_torch[0], tgt_torch[0])
-        report.pairs.append(
-            PairParity(
-                source=src_name,
-                target=tgt_name,
-                num_correspondences=int(torch_pairs[0].shape[0]),
-                identical=all(np.array_equal(a, b) for a, b in zip(onnx_pairs, torch_pairs, strict=True)),
-            )
-        )
+        report.pairs.append(replace(_compare_selections(torch_pairs, onnx_pairs), source=src_name, target=tgt_name))
     return report

@@ -19,6 +19,7 @@ from starlette.requests import Request
 
 from service.errors import ApiError, validation_error
 from service.schemas import ESTIMATORS, Estimator, RegisterJSONRequest
+from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.io import SUPPORTED_FORMATS, PointCloudFormatError, format_from_name, read_points
 
 CLOUD_PARTS = ("source", "target")
@@ -152,7 +153,7 @@ async def _read_multipart(request: Request) -> RegisterJob:
             format_field = raw.lower().lstrip(".")
             if format_field not in SUPPORTED_FORMATS:
                 raise ApiError(422, "format", f"unknown format {raw!r}", ALLOWED_BY_FIELD["format"])
-        estimator = _form_value(_ESTIMATOR, form["estimator"], "estimator") if "estimator" in form else "lgr"
+        estimator = _form_value(_ESTIMATOR, form["estimator"], "estimator") if "estimator" in form else DEFAULT_ESTIMATOR
         flag = form.get("return_correspondences")
         return_correspondences = _form_value(_FLAG, flag, "return_correspondences") if flag is not None else False
         clouds = {}

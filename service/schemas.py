@@ -11,11 +11,11 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 from pydantic.json_schema import SkipJsonSchema
 
+from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.io import SUPPORTED_FORMATS
 
-ESTIMATORS: tuple[str, ...] = ("lgr", "ransac")
 FormatName = Literal[SUPPORTED_FORMATS]  # type: ignore[valid-type]  # one source of truth: ugp_core.io
-Estimator = Literal["lgr", "ransac"]
+Estimator = Literal[ESTIMATORS]  # type: ignore[valid-type]
 
 # Clouds must be in a local frame (sensor, or a map tile's origin): float32 resolves 1 cm only up
 # to about 1e5 m, and coordinates far beyond make the pose estimate numerically meaningless.
@@ -34,9 +34,12 @@ _EXAMPLE_TRANSFORM = [
 ]
 
 ESTIMATOR_FIELD = Field(
-    default="lgr",
-    description="Pose estimator on the point correspondences: 'lgr' (local-to-global registration) or 'ransac'.",
-    examples=["lgr"],
+    default=DEFAULT_ESTIMATOR,
+    description=(
+        "Pose estimator on the point correspondences: 'ransac' (default; more robust with the"
+        " bundled model) or 'lgr' (the paper's local-to-global registration)."
+    ),
+    examples=[DEFAULT_ESTIMATOR],
 )
 RETURN_CORRESPONDENCES_FIELD = Field(
     default=False,
@@ -121,7 +124,7 @@ class RegisterResponse(BaseModel):
         description="Milliseconds per pipeline stage of this request.",
         examples=[{"parse": 35.2, "encode_source": 210.4, "encode_target": 0.0, "match": 96.1}],
     )
-    estimator: Estimator = Field(description="The estimator that produced transform.", examples=["lgr"])
+    estimator: Estimator = Field(description="The estimator that produced transform.", examples=[DEFAULT_ESTIMATOR])
     correspondences: list[Annotated[list[float], Field(min_length=6, max_length=6)]] | None = Field(
         default=None,
         description="Present when requested: rows [xs, ys, zs, xt, yt, zt].",

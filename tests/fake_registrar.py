@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.pipeline.registration import Registration
 
 TESTS_DIR = Path(__file__).resolve().parent
@@ -83,7 +84,7 @@ class FakeRegistrar:
         return FakeEncoding(np.asarray(points, np.float32).copy())
 
     def match(
-        self, source: FakeEncoding, target: FakeEncoding, estimator: str = "lgr", return_correspondences: bool = False
+        self, source: FakeEncoding, target: FakeEncoding, estimator: str = DEFAULT_ESTIMATOR, return_correspondences: bool = False
     ) -> Registration:
         start = time.perf_counter()
         count = min(len(source.points), len(target.points))

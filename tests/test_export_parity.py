@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib
 import json
 
+import numpy as np
 import onnx
 import pytest
 import torch
@@ -67,7 +68,7 @@ def test_parity_gate_passed_on_two_sizes(metadata):
     assert len(sizes) >= 2 and all(a != b for a, b in zip(sizes[0], sizes[1], strict=True))
     for cloud in parity["clouds"]:
         assert cloud["superpoint_max_abs"] <= PARITY_TOLERANCE and cloud["fine_max_abs"] <= PARITY_TOLERANCE
-    assert parity["pairs"] and all(p["identical"] and p["num_correspondences"] > 0 for p in parity["pairs"])
+    assert parity["pairs"] and all(p["agree"] and p["num_correspondences"] > 0 for p in parity["pairs"])
 
 
 def test_opset_17_and_dynamic_point_axes(model, exported):
@@ -143,3 +144,45 @@ def test_failed_parity_writes_nothing(model, tmp_path, monkeypatch):
     with pytest.raises(ParityError):
         export_module.export_model(model, tmp_path / "model.onnx", clouds=clouds)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_matching_override_reaches_the_metadata_and_spares_the_callers_model(model, tmp_path, monkeypatch):
+    export_module = importlib.import_module("export.export_model")
+    seen = []
+
+    def record_parity(exported_model, path, clouds):
+        seen.append(exported_model.config.matching)
+        return ParityReport(clouds=[CloudParity("stub", [1, 1, 1, 1, 1], 0.0, 0.0)])
+
+    monkeypatch.setattr(export_module, "check_parity", record_parity)
+    clouds = [(f"az{a}", synthetic_scan_sample(11, a)) for a in (150, 120)]
+    original = model.config
+    result = export_module.export_model(
+        model, tmp_path / "model.onnx", clouds=clouds, matching={"num_superpoint_correspondences": 96, "topk": 3}
+    )
+    expected = {**original.matching.to_dict(), "num_superpoint_correspondences": 96, "topk": 3}
+    assert result.metadata["matching"] == expected
+    assert result.metadata["ugp_config"]["matching"] == expected
+    assert seen[0].num_superpoint_correspondences == 96  # parity ran with the exported settings
+    assert model.config is original and original.matching.topk != 3
+
+
+def test_export_cli_rejects_an_unknown_matching_field(exported, tmp_path, capsys):
+    out = tmp_path / "model.onnx"
+    assert main(["export", str(exported[0]), "--out", str(out), "--matching", "num_superpoints=3"]) == 2
+    message = capsys.readouterr().err
+    assert "num_superpoints=3" in message and "num_superpoint_correspondences" in message
+    assert not out.exists()
+
+
+def test_parity_allows_only_near_tie_swaps_at_the_top_k_cutoff():
+    compare = importlib.import_module("export.parity")._compare_selections
+    torch_side = (np.array([0, 1, 2]), np.array([0, 1, 2]), np.array([0.9, 0.5, 0.3], np.float32))
+    tie = (np.array([0, 1, 3]), np.array([0, 1, 3]), np.array([0.9, 0.5, 0.30002], np.float32))
+    real = (np.array([0, 3, 2]), np.array([0, 3, 2]), np.array([0.9, 0.6, 0.3], np.float32))
+    same = compare(torch_side, torch_side)
+    assert same.identical and same.agree and same.swapped == 0
+    near = compare(torch_side, tie)
+    assert not near.identical and near.agree and near.swapped == 2
+    different = compare(torch_side, real)  # (1, 1) at 0.5 left the top-k: far above the cut-off
+    assert not different.agree and different.swapped == 2

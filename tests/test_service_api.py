@@ -7,12 +7,9 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from fake_registrar import FakeRegistrar
 from fastapi.testclient import TestClient
 from pydantic import SecretStr
-
-from fake_registrar import FakeRegistrar
-from service.app import create_app
-from service.settings import Settings
 from test_service_support import (
     bin_files,
     json_body,
@@ -22,6 +19,10 @@ from test_service_support import (
     npy_bytes,
     wait_ready,
 )
+
+from service.app import create_app
+from service.settings import Settings
+from ugp_core.config import DEFAULT_ESTIMATOR
 
 
 @pytest.fixture
@@ -53,7 +54,7 @@ def test_json_registration_returns_the_true_transform(client):
     assert body["ok"] is True and body["confidence"] == 1.0
     assert body["inliers"] == body["num_correspondences"] == len(pair.source)
     assert body["model"] == {"name": "fake-kabsch", "version": "test"}
-    assert body["estimator"] == "lgr" and body["correspondences"] is None
+    assert body["estimator"] == DEFAULT_ESTIMATOR and body["correspondences"] is None
     assert {"parse", "queue_wait", "encode_source", "encode_target", "match", "match.estimate", "total"} <= set(
         body["timings_ms"]
     )

@@ -14,11 +14,19 @@ Named presets live in `CONFIGS` ("paper", "compact"); `get_config(name)` returns
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from ugp_core.geometry import BEVConfig, PyramidConfig
 from ugp_core.matching.sinkhorn import DEFAULT_TOLERANCE as SINKHORN_TOLERANCE
+
+# Rigid estimators on the point correspondences (ugp_core.pipeline.coarse_to_fine). RANSAC is the
+# default: with the shipped compact model it registers far more pairs than LGR on the same
+# correspondences (val split, 10 m: 26 vs 14 of 31 pairs; 20 m: 8 vs 1 of 16), because a
+# weakly trained model leaves too few all-inlier patches for LGR's per-patch hypotheses.
+ESTIMATORS: tuple[str, ...] = ("lgr", "ransac")
+DEFAULT_ESTIMATOR = "ransac"
 
 NUM_ENCODER_STAGES = 5  # the architecture (GeoTransformer KITTI KPConv-FPN) has exactly 5 stages
 
@@ -152,6 +160,29 @@ class MatchingConfig:
     def from_dict(cls, data: dict[str, Any]) -> MatchingConfig:
         return _from_plain(cls, data)
 
+    @classmethod
+    def parse_overrides(cls, items: Sequence[str]) -> dict[str, Any]:
+        """["topk=3", "sinkhorn_tolerance=none", ...] -> {field: value typed like its default}.
+        Raises ValueError naming the item for an unknown field or an unparsable value."""
+        defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+        overrides: dict[str, Any] = {}
+        for item in items:
+            key, sep, text = item.partition("=")
+            if not sep or key not in defaults:
+                raise ValueError(f"matching override {item!r}: expected FIELD=VALUE, FIELD one of {sorted(defaults)}")
+            default = defaults[key]
+            try:
+                if text.lower() == "none" and key == "sinkhorn_tolerance":
+                    value: Any = None
+                elif isinstance(default, bool):
+                    value = {"true": True, "false": False}[text.lower()]
+                else:
+                    value = type(default)(text) if default is not None else float(text)
+            except (KeyError, ValueError) as exc:
+                raise ValueError(f"matching override {item!r}: not a valid {type(default).__name__}") from exc
+            overrides[key] = value
+        return overrides
+
 
 @dataclass(frozen=True)
 class LossConfig:
@@ -273,6 +304,11 @@ COMPACT = UGPConfig(
         num_heads=4,
         coarse_dim=128,
     ),
+    # 512 superpoint matches (of ~250 x 250 candidate pairs) instead of GeoTransformer's 256: with
+    # RANSAC on the shipped model, val split, 10/20/30-40 m: 28/9/7 registered vs 26/8/5 (of
+    # 31/16/17 pairs); 768 and 1024 were no better. Exports of older checkpoints take it with
+    # `ugp export --matching num_superpoint_correspondences=512`.
+    matching=MatchingConfig(num_superpoint_correspondences=512),
     loss=LossConfig(num_fine_targets=64),
 )
 

@@ -13,6 +13,7 @@ from typing import Any
 
 from ugp_core.batch.manifest import PairSpec
 from ugp_core.batch.records import done_record, error_record
+from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.io import read_points
 from ugp_core.pipeline.cache import EncodingCache
 from ugp_core.pipeline.protocols import Registerer
@@ -27,7 +28,7 @@ PAIR_ERRORS = (OSError, ValueError)
 
 class InProcessBackend:
     def __init__(
-        self, registrar: Registerer, estimator: str = "lgr", cache_mb: float = DEFAULT_CACHE_MB, worker: str = "local"
+        self, registrar: Registerer, estimator: str = DEFAULT_ESTIMATOR, cache_mb: float = DEFAULT_CACHE_MB, worker: str = "local"
     ) -> None:
         self.registrar = registrar
         self.estimator = estimator

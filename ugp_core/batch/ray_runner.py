@@ -19,6 +19,7 @@ from typing import Any
 from ugp_core.batch.in_process import DEFAULT_CACHE_MB, InProcessBackend
 from ugp_core.batch.manifest import PairSpec
 from ugp_core.batch.registerer import RegistrarSpec
+from ugp_core.config import DEFAULT_ESTIMATOR
 
 DEFAULT_CHUNK_PAIRS = 32
 
@@ -54,7 +55,7 @@ class RegistrarActor:
 
 
 class RayBackend:
-    def __init__(self, spec: RegistrarSpec, config: RayConfig, estimator: str = "lgr") -> None:
+    def __init__(self, spec: RegistrarSpec, config: RayConfig, estimator: str = DEFAULT_ESTIMATOR) -> None:
         self.spec = spec
         self.config = config
         self.estimator = estimator

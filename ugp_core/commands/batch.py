@@ -14,6 +14,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
+
 LOCAL_RAY = "local"
 EXIT_INTERRUPTED = 130
 
@@ -29,7 +31,7 @@ def add_registrar_options(parser: argparse.ArgumentParser, with_estimator: bool 
         help="build the registrar by calling this instead of loading --model (another model, or a test double)",
     )
     if with_estimator:
-        parser.add_argument("--estimator", default="lgr", choices=("lgr", "ransac"), help="pose estimator (default lgr)")
+        parser.add_argument("--estimator", default=DEFAULT_ESTIMATOR, choices=ESTIMATORS, help=f"pose estimator (default {DEFAULT_ESTIMATOR})")
 
 
 def registrar_spec(args: argparse.Namespace):

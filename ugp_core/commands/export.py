@@ -35,6 +35,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="calibration file (default: <checkpoint stem>.confidence.json if present)",
     )
     parser.add_argument(
+        "--matching",
+        nargs="+",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="inference-time MatchingConfig fields replacing the checkpoint's, e.g. num_superpoint_correspondences=512",
+    )
+    parser.add_argument(
         "--parity-clouds",
         nargs="+",
         metavar="FILE",
@@ -48,23 +55,32 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from export import ParityError, export_checkpoint, export_model, random_init_model
+    from ugp_core.config import MatchingConfig
     from ugp_core.io import read_points
 
     clouds = None
     if args.parity_clouds:
         clouds = [(Path(path).name, read_points(path)) for path in args.parity_clouds]
     try:
+        matching = MatchingConfig.parse_overrides(args.matching)
         if args.random_init:
-            result = export_model(
-                random_init_model(args.random_init, args.seed), args.out, clouds=clouds, opset=args.opset
-            )
+            model = random_init_model(args.random_init, args.seed)
+            result = export_model(model, args.out, clouds=clouds, opset=args.opset, matching=matching)
         else:
             result = export_checkpoint(
-                args.checkpoint, args.out, confidence_file=args.confidence, clouds=clouds, opset=args.opset
+                args.checkpoint,
+                args.out,
+                confidence_file=args.confidence,
+                clouds=clouds,
+                opset=args.opset,
+                matching=matching,
             )
     except ParityError as exc:
         print(f"ugp export: {exc}", file=sys.stderr)
         return 1
+    except ValueError as exc:  # an unreadable checkpoint or a bad --matching item
+        print(f"ugp export: {exc}", file=sys.stderr)
+        return 2
     metadata = result.metadata
     calibrated = sorted(e for e, c in metadata["confidence"].items() if c["calibrated"])
     print(f"wrote {result.path} ({result.path.stat().st_size / 2**20:.1f} MiB) in {result.seconds:.1f} s")

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 
+from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -22,7 +24,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--model", default=None, help="ONNX model (default: the bundled models/ugp_compact.onnx)"
     )
     parser.add_argument(
-        "--estimator", choices=("lgr", "ransac"), default="lgr", help="transform estimator (default lgr)"
+        "--estimator", choices=ESTIMATORS, default=DEFAULT_ESTIMATOR, help=f"transform estimator (default {DEFAULT_ESTIMATOR})"
     )
     parser.add_argument(
         "--threads",

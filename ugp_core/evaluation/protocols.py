@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.data.augment import PAPER_VARIANTS, RobustnessVariant
 
 PAPER_DISTANCES = (10.0, 20.0, 30.0, 40.0)
@@ -26,7 +27,7 @@ CROSS_SENSOR_DISTANCES = (10.0,)
 class Condition:
     label: str  # the table row
     variant: RobustnessVariant | None = None  # test-time corruption of both clouds
-    estimator: str = "lgr"
+    estimator: str = DEFAULT_ESTIMATOR
     sensor: str | None = None  # only sequences recorded with this sensor
 
 

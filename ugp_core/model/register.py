@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from ugp_core.config import UGPConfig
+from ugp_core.config import DEFAULT_ESTIMATOR, UGPConfig
 from ugp_core.matching import Correspondences
 from ugp_core.preprocess import CloudInputs, preprocess_cloud
 
@@ -59,7 +59,7 @@ def register_pair_torch_detailed(
     src_points: np.ndarray,
     tgt_points: np.ndarray,
     config: UGPConfig | None = None,
-    estimator: str = "lgr",
+    estimator: str = DEFAULT_ESTIMATOR,
 ) -> TorchRegistration:
     """src_points (N, 3), tgt_points (M, 3) float32 raw clouds; config defaults to model.config
     (its preprocess must be the one the model was trained with); estimator "lgr" or "ransac"."""

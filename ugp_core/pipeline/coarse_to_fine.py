@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ugp_core.config import MatchingConfig
+from ugp_core.config import ESTIMATORS, MatchingConfig
 from ugp_core.matching import (
     Correspondences,
     extract_point_correspondences,
@@ -28,7 +28,6 @@ from ugp_core.matching import (
 )
 from ugp_core.pipeline.encoding import Encoding
 
-ESTIMATORS = ("lgr", "ransac")
 RANSAC_SEED = 0  # fixed: the same request always gets the same answer
 
 

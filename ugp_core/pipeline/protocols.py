@@ -11,6 +11,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.pipeline.registration import Registration
 
 
@@ -31,7 +32,7 @@ class Registerer(Protocol):
     # source/target are encodings returned by this registrar's own encode(); typed Any because
     # each registrar accepts only its own encoding type.
     def match(
-        self, source: Any, target: Any, estimator: str = "lgr", return_correspondences: bool = False
+        self, source: Any, target: Any, estimator: str = DEFAULT_ESTIMATOR, return_correspondences: bool = False
     ) -> Registration: ...
 
 

@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from ugp_core.io import read_points
-from ugp_core.pipeline.coarse_to_fine import ESTIMATORS, estimate_transform, match_encodings
+from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
+from ugp_core.pipeline.coarse_to_fine import estimate_transform, match_encodings
 from ugp_core.pipeline.confidence import ConfidenceModel, confidence_features, superpoint_consistency
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
@@ -80,7 +81,7 @@ class Registrar:
     def model_version(self) -> str:
         return self._model.version
 
-    def confidence_model(self, estimator: str = "lgr") -> ConfidenceModel:
+    def confidence_model(self, estimator: str = DEFAULT_ESTIMATOR) -> ConfidenceModel:
         """The calibrated confidence model of `estimator` (UNCALIBRATED_PRIOR if none is stored)."""
         return self._model.confidence_model(estimator)
 
@@ -108,7 +109,7 @@ class Registrar:
         self,
         source: Encoding,
         target: Encoding,
-        estimator: str = "lgr",
+        estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
     ) -> Registration:
         """Register two encodings of this model; the transform maps source into target.
@@ -119,7 +120,7 @@ class Registrar:
         self,
         source: Encoding,
         target: Encoding,
-        estimator: str = "lgr",
+        estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
         timings: dict[str, float] | None = None,
     ) -> tuple[Registration, np.ndarray]:
@@ -163,7 +164,7 @@ class Registrar:
         self,
         source: PointSource,
         target: PointSource,
-        estimator: str = "lgr",
+        estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
     ) -> Registration:
         """Register two clouds: (N, 3) arrays, or paths of any format ugp_core.io reads.
