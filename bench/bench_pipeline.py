@@ -8,7 +8,9 @@ Pair: the first 10 m pair of the validation split of a simulated 64-beam dataset
 else the bundled models/ugp_compact.onnx, else an untrained compact export (speed does not depend
 on the weights). Measures, in this order:
   1. end-to-end Registrar.register(source.bin, target.bin): median of each stage (read,
-     preprocess, encode for both clouds, match, estimate) and of the total
+     preprocess, encode summed over both clouds, which register() prepares on two threads at
+     once, match, estimate) and of the total; and, as the baseline in the same process, the
+     same work one cloud after the other (read, encode, read, encode, match)
   2. match() on two cached encodings
   3. peak RSS of the process so far (resource.getrusage): the pipeline alone, torch not imported
   4. onnxruntime vs torch encode time on the same preprocessed cloud, same thread count (this
@@ -153,6 +155,11 @@ def main(argv: list[str] | None = None) -> int:
         registrar.register(*pair)  # warm-up: onnxruntime allocations, page cache
         runs = [registrar.register(*pair).timings_ms for _ in range(args.repeats)]
         medians = {stage: statistics.median(r[stage] for r in runs) for stage in STAGES}
+
+        def one_after_the_other() -> None:
+            registrar.match(*(registrar.encode(read_points(p)) for p in pair))
+
+        sequential_ms = _median_ms(one_after_the_other, args.repeats)
         encodings = [registrar.encode(p) for p in points]
         cached_match_ms = _median_ms(lambda: registrar.match(*encodings), max(args.repeats, 10))
         pipeline_rss_mb = _peak_rss_mb()
@@ -160,12 +167,16 @@ def main(argv: list[str] | None = None) -> int:
 
     print("\nend-to-end register(source.bin, target.bin), median ms per stage:")
     for stage in STAGES:
-        note = " (both clouds)" if stage in ("read", "preprocess", "encode") else ""
+        note = " (sum over both clouds, prepared concurrently)" if stage in ("read", "preprocess", "encode") else ""
         print(f"  {stage:<10} {medians[stage]:8.1f}{note}")
     verdict = lambda value, target: "ok" if value <= target else "OVER TARGET"  # noqa: E731
     print(
         f"  -> end-to-end {medians['total']:.0f} ms (target <= {TARGET_END_TO_END_MS:.0f}): "
         f"{verdict(medians['total'], TARGET_END_TO_END_MS)}"
+    )
+    print(
+        f"  baseline, one cloud after the other: {sequential_ms:.0f} ms "
+        f"-> concurrent clouds are {sequential_ms / medians['total']:.2f}x faster"
     )
     print(
         f"cached match (two stored encodings): {cached_match_ms:.1f} ms (target <= {TARGET_CACHED_MATCH_MS:.0f}): "

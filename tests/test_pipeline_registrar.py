@@ -81,12 +81,16 @@ def test_registration_fields(registrar, registration):
     rotation = registration.transform[:3, :3]
     np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-9)
     assert 0.0 <= registration.confidence <= 1.0
-    threshold = registrar.confidence_model("lgr").threshold
+    threshold = registrar.confidence_model(registration.estimator).threshold
     assert registration.ok == (registration.confidence >= threshold)
     assert 0 <= registration.inliers <= registration.num_correspondences
-    assert set(registration.timings_ms) == {"read", "preprocess", "encode", "match", "estimate", "total"}
-    stages = sum(ms for stage, ms in registration.timings_ms.items() if stage != "total")
-    assert 0 < stages <= registration.timings_ms["total"]
+    timings = registration.timings_ms
+    assert set(timings) == {"read", "preprocess", "encode", "match", "estimate", "total"}
+    # The two clouds are prepared on two threads: their stages overlap but never exceed twice
+    # the wall time; match and estimate run after both, one at a time.
+    per_cloud = timings["read"] + timings["preprocess"] + timings["encode"]
+    assert 0 < per_cloud <= 2 * timings["total"]
+    assert 0 < timings["match"] + timings["estimate"] <= timings["total"]
     assert registration.correspondences.shape == (registration.num_correspondences, 6)
     assert registration.correspondences.dtype == np.float32
 

@@ -13,16 +13,21 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ugp_core.io import read_points
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
+from ugp_core.io import read_points
 from ugp_core.pipeline.coarse_to_fine import estimate_transform, match_encodings
-from ugp_core.pipeline.confidence import ConfidenceModel, confidence_features, superpoint_consistency
+from ugp_core.pipeline.confidence import (
+    ConfidenceModel,
+    confidence_features,
+    superpoint_consistency,
+)
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.onnx_encoder import OnnxEncoder
@@ -72,6 +77,8 @@ class Registrar:
         self.min_points = self.min_superpoints
         pyramid = self.config.preprocess.pyramid
         self._coarse_voxel = pyramid.voxel(pyramid.num_stages - 1)
+        # register() prepares its two clouds side by side; idle threads cost nothing.
+        self._cloud_pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ugp-cloud")
 
     @property
     def model_name(self) -> str:
@@ -168,15 +175,23 @@ class Registrar:
         return_correspondences: bool = False,
     ) -> Registration:
         """Register two clouds: (N, 3) arrays, or paths of any format ugp_core.io reads.
-        timings_ms: read, preprocess, encode (both clouds), match, estimate, total."""
+        The two clouds are read, preprocessed and encoded concurrently (two threads: numpy and
+        onnxruntime release the GIL), so timings_ms read, preprocess and encode are sums over both
+        clouds that overlap in time; match, estimate and total are wall times. A bad source is
+        reported before a bad target."""
         start = time.perf_counter()
-        timings = {"read": 0.0, "preprocess": 0.0, "encode": 0.0}
-        encodings = []
-        for field, cloud in (("source", source), ("target", target)):
+
+        def prepare(field: str, cloud: PointSource) -> tuple[Encoding, dict[str, float]]:
+            own = {"read": 0.0}
             if isinstance(cloud, (str, os.PathLike)):
-                with _timed(timings, "read"):
+                with _timed(own, "read"):
                     cloud = read_points(cloud)
-            encodings.append(self._encode(cloud, field, timings))
+            return self._encode(cloud, field, own), own
+
+        futures = [self._cloud_pool.submit(prepare, f, c) for f, c in (("source", source), ("target", target))]
+        prepared = [future.result() for future in futures]
+        timings = {stage: sum(own.get(stage, 0.0) for _, own in prepared) for stage in ("read", "preprocess", "encode")}
+        encodings = [encoding for encoding, _ in prepared]
         registration, _ = self.match_with_features(*encodings, estimator, return_correspondences, timings)
         timings["total"] = 1e3 * (time.perf_counter() - start)
         return registration
