@@ -67,6 +67,20 @@ def test_onnx_pipeline_agrees_with_the_torch_path(model, registration, pair):
     np.testing.assert_allclose(registration.transform, reference.transform, rtol=0, atol=1e-3)
 
 
+def test_superpoint_matches_are_the_coarse_matches_of_the_torch_path(model, registration, pair):
+    reference = register_pair_torch_detailed(model, *pair)
+    matches = registration.superpoint_matches
+    assert matches.dtype == np.int64 and matches.shape == reference.superpoint_pairs.shape
+    shared = {tuple(m) for m in matches.tolist()} & {tuple(m) for m in reference.superpoint_pairs.tolist()}
+    assert len(shared) >= 0.98 * len(matches)  # near-ties at the top-k cut-off may swap
+
+
+def test_superpoint_matches_only_when_correspondences_are_asked_for(registrar, pair):
+    source, target = (registrar.encode(points) for points in pair)
+    plain = registrar.match(source, target)
+    assert plain.correspondences is None and plain.superpoint_matches is None
+
+
 def test_matching_cached_encodings_reproduces_register(registrar, registration, pair):
     source, target = (registrar.encode(points) for points in pair)
     restored = [Encoding.from_bytes(e.to_bytes()) for e in (source, target)]

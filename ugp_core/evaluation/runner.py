@@ -8,8 +8,9 @@ Encodings of clean scans are cached by (sequence, frame) across pairs and splits
 encoded once per evaluation however many pairs use it. Noisy and sparse variants draw their
 corruption per pair (ugp_core.data.PairDataset), so those scans are encoded per pair.
 
-PIR needs the superpoint matches and their patches, which Registration does not expose; records
-carry pir = None and the table says n/a.
+PIR comes from the registration's superpoint matches and the two encodings' patches (0.6 m,
+ugp_core.metrics.patch_inlier_ratio, as in training validation). A registrar whose results carry
+no superpoint matches, or whose encodings have no patches, gets pir = None (the table says n/a).
 """
 
 from __future__ import annotations
@@ -28,11 +29,11 @@ from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.evaluation.datasets import TestData, select_test_data
 from ugp_core.evaluation.protocols import Condition, Protocol
 from ugp_core.evaluation.tables import distance_label
-from ugp_core.metrics import inlier_ratio, is_registered, registration_errors
+from ugp_core.metrics import inlier_ratio, is_registered, patch_inlier_ratio, registration_errors
 from ugp_core.pipeline.cache import EncodingCache
 from ugp_core.pipeline.protocols import Registerer
 
-PIR_NOTE = "PIR: n/a, the pipeline's Registration does not expose superpoint matches; IR from its point correspondences."
+PIR_NOTE = "PIR: n/a, this registrar's results carry no superpoint matches; IR from its point correspondences."
 
 
 @dataclass(frozen=True)
@@ -50,10 +51,23 @@ def evenly_spaced(count: int, limit: int | None) -> list[int]:
     return sorted({int(index) for index in np.linspace(0, count - 1, limit).round()})
 
 
+def superpoint_match_pir(source: Any, target: Any, registration: Any, transform_gt: np.ndarray) -> float | None:
+    """PIR of registration.superpoint_matches ((P, 2) int64, or absent) over the patches of the
+    two encodings (each with a `patches(nodes)` method, see ugp_core.pipeline.Encoding); None
+    when either is missing."""
+    matches = getattr(registration, "superpoint_matches", None)
+    if matches is None or not (hasattr(source, "patches") and hasattr(target, "patches")):
+        return None
+    src_points, _, src_masks = source.patches(matches[:, 0])
+    tgt_points, _, tgt_masks = target.patches(matches[:, 1])
+    return patch_inlier_ratio(src_points, tgt_points, src_masks, tgt_masks, transform_gt)
+
+
 def evaluation_record(
-    pair_id: str, condition: Condition, split: float, pair: RegistrationPair, registration: Any
+    pair_id: str, condition: Condition, split: float, pair: RegistrationPair, registration: Any,
+    pir: float | None = None,
 ) -> dict[str, Any]:
-    """The record of one evaluated pair (see module docstring)."""
+    """The record of one evaluated pair (see module docstring); pir from superpoint_match_pir."""
     transform = np.asarray(registration.transform, np.float64)
     rre, rte = registration_errors(transform, pair.transform)
     correspondences = registration.correspondences
@@ -75,7 +89,7 @@ def evaluation_record(
         "rte": float(rte),
         "registered": bool(is_registered(rre, rte)),
         "ir": ir,
-        "pir": None,
+        "pir": pir,
         "ok": bool(registration.ok),
         "confidence": float(registration.confidence),
         "inliers": int(registration.inliers),
@@ -153,7 +167,8 @@ class ProtocolEvaluation:
             except ValueError as exc:  # a scan the pipeline refuses (too few points after FPS, ...)
                 record = failed_record(pair_id, condition, distance, pair, f"{type(exc).__name__}: {exc}")
             else:
-                record = evaluation_record(pair_id, condition, distance, pair, registration)
+                pir = superpoint_match_pir(source, target, registration, pair.transform)
+                record = evaluation_record(pair_id, condition, distance, pair, registration, pir)
             results.append(record)
             records.append(record)
         return records

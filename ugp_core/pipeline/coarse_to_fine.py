@@ -38,16 +38,6 @@ class PairMatches:
     tgt_nodes: np.ndarray  # (P,) int64 superpoint indices of the target encoding
 
 
-def _patches(encoding: Encoding, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(P, K, 3) points, (P, K, df) features, (P, K) masks of the patches of `nodes` (P,);
-    padding entries read an appended zero row."""
-    indices = encoding.knn_indices[nodes]
-    points = np.concatenate([encoding.fine_points, np.zeros((1, 3), np.float32)])[indices]
-    feature_dim = encoding.fine_features.shape[1]
-    features = np.concatenate([encoding.fine_features, np.zeros((1, feature_dim), np.float32)])[indices]
-    return points, features, encoding.knn_masks[nodes]
-
-
 def match_encodings(src: Encoding, tgt: Encoding, matching: MatchingConfig, dustbin: float) -> PairMatches:
     """Point correspondences between two encodings of the same model (dustbin: its learned
     Sinkhorn dustbin score)."""
@@ -59,8 +49,8 @@ def match_encodings(src: Encoding, tgt: Encoding, matching: MatchingConfig, dust
         src_masks=src.node_masks,
         tgt_masks=tgt.node_masks,
     )
-    src_points, src_features, src_masks = _patches(src, src_nodes)
-    tgt_points, tgt_features, tgt_masks = _patches(tgt, tgt_nodes)
+    src_points, src_features, src_masks = src.patches(src_nodes)
+    tgt_points, tgt_features, tgt_masks = tgt.patches(tgt_nodes)
     scores = src_features @ tgt_features.transpose(0, 2, 1) / math.sqrt(src.fine_features.shape[1])
     log_assignment = log_optimal_transport(
         scores,

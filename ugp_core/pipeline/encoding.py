@@ -73,6 +73,15 @@ class Encoding:
             knn_masks=np.ascontiguousarray(partition.knn_masks, dtype=bool),
         )
 
+    def patches(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The patches of superpoints `nodes` (P,) int64: (P, K, 3) float32 points, (P, K, df)
+        float32 features, (P, K) bool masks; padding entries read an appended zero row."""
+        indices = self.knn_indices[nodes]
+        points = np.concatenate([self.fine_points, np.zeros((1, 3), np.float32)])[indices]
+        feature_dim = self.fine_features.shape[1]
+        features = np.concatenate([self.fine_features, np.zeros((1, feature_dim), np.float32)])[indices]
+        return points, features, self.knn_masks[nodes]
+
     @property
     def nbytes(self) -> int:
         """Memory held by the arrays (what an encoding cache accounts for)."""

@@ -152,9 +152,10 @@ class Registrar:
             features = confidence_features(inliers, len(correspondences), consistency)
             confidence_model = self.confidence_model(estimator)
             confidence = confidence_model.confidence(features)
-        pairs = None
+        pairs = superpoint_matches = None
         if return_correspondences:
             pairs = np.hstack([correspondences.src_points, correspondences.tgt_points]).astype(np.float32)
+            superpoint_matches = np.stack([matches.src_nodes, matches.tgt_nodes], axis=1).astype(np.int64)
         registration = Registration(
             transform=np.asarray(transform, dtype=np.float64),
             ok=confidence >= confidence_model.threshold,
@@ -164,6 +165,7 @@ class Registrar:
             timings_ms=timings,
             estimator=estimator,
             correspondences=pairs,
+            superpoint_matches=superpoint_matches,
         )
         return registration, features
 

@@ -16,6 +16,9 @@ class Registration:
     `transform`. num_correspondences: point correspondences fed to the estimator.
     timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr" or "ransac".
     correspondences: (C, 6) float32 [source xyz, target xyz] when requested, else None.
+    superpoint_matches: (P, 2) int64 [source, target] superpoint indices into the two encodings
+    (the coarse matches the correspondences come from) when correspondences are requested, else
+    None; evaluation computes PIR from them and the encodings' patches.
     """
 
     transform: np.ndarray
@@ -26,6 +29,7 @@ class Registration:
     timings_ms: dict[str, float]
     estimator: str
     correspondences: np.ndarray | None = None
+    superpoint_matches: np.ndarray | None = None
 
     def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
