@@ -71,27 +71,22 @@ def bin_parts(pair) -> dict:
     }
 
 
-def assert_trustworthy(body: dict, truth: np.ndarray) -> None:
-    """The service's promise: an answer it marks ok is within the RR thresholds.
-
-    The shipped model is an early checkpoint (models/MODEL_CARD.md) that does not register every
-    10 m pair yet, so this checks the ok flag's contract rather than that every pair registers;
-    the stricter "every pair registered" check returns with a fully trained model (issue 4)."""
+def assert_registered(body: dict, truth: np.ndarray) -> None:
+    """The answer is within the RR thresholds (RRE < 5 deg, RTE < 2 m) and carries a confidence."""
     transform = np.asarray(body["transform"])
     rre = relative_rotation_error(transform[:3, :3], truth[:3, :3])
     rte = relative_translation_error(transform[:3, 3], truth[:3, 3])
     assert 0.0 <= body["confidence"] <= 1.0
-    if body["ok"]:
-        assert is_registered(rre, rte), f"ok answer off by RRE {rre:.2f} deg, RTE {rte:.2f} m"
+    assert is_registered(rre, rte), f"off by RRE {rre:.2f} deg, RTE {rte:.2f} m (ok={body['ok']})"
 
 
-def test_real_pairs_ok_answers_are_registered_and_json_equals_multipart(pairs, registrar):
+def test_real_pairs_are_registered_and_json_equals_multipart(pairs, registrar):
     # No cache: the JSON request must re-encode, so equality proves both parsers give the same points.
     with live_server(Settings(cache_memory_mb=0), registrar) as server:
         for pair in pairs:
             as_files = server.client.post("/register", files=bin_parts(pair))
             assert as_files.status_code == 200, as_files.text
-            assert_trustworthy(as_files.json(), pair.transform)
+            assert_registered(as_files.json(), pair.transform)
             as_json = server.client.post("/register", json=json_body(xyz(pair.source_bin), xyz(pair.target_bin)))
             assert as_json.status_code == 200, as_json.text
             np.testing.assert_allclose(as_json.json()["transform"], as_files.json()["transform"], atol=1e-6)
