@@ -32,15 +32,19 @@ class Correspondences:
 
 
 def _topk_mask(scores: np.ndarray, k: int, axis: int) -> np.ndarray:
-    """Bool mask of the k largest entries along `axis` (k capped at that axis' length)."""
+    """Bool mask of the k largest entries along `axis` (k capped at that axis' length).
+
+    k rounds of argmax, each masking its winner: for the k = 2-3 of point matching this is several
+    times faster than an argpartition over every row (ties go to the lower index)."""
     length = scores.shape[axis]
     mask = np.zeros(scores.shape, dtype=bool)
     if length == 0 or scores.size == 0:
         return mask
-    k = min(k, length)
-    top = np.argpartition(-scores, k - 1, axis=axis)
-    top = top.take(np.arange(k), axis=axis)
-    np.put_along_axis(mask, top, True, axis=axis)
+    remaining = scores.astype(np.float32, copy=True)
+    for _ in range(min(k, length)):
+        winner = np.expand_dims(np.argmax(remaining, axis=axis), axis)
+        np.put_along_axis(mask, winner, True, axis=axis)
+        np.put_along_axis(remaining, winner, -np.inf, axis=axis)
     return mask
 
 
