@@ -15,7 +15,7 @@ import asyncio
 import math
 import time
 from collections.abc import AsyncIterator, Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import asynccontextmanager
 from typing import TypeVar
 
@@ -46,6 +46,9 @@ class InferenceLimiter:
         self._queue_wait_s = queue_wait_s
         self._slots = asyncio.Semaphore(max_concurrent)
         self._executor = ThreadPoolExecutor(max_workers=max_concurrent, thread_name_prefix="ugp-inference")
+        # One companion thread per slot: a running job may hand it one piece of its own work (the
+        # second scan's encoding), so a lone request uses two cores and the bound stays per job.
+        self._companions = ThreadPoolExecutor(max_workers=max_concurrent, thread_name_prefix="ugp-companion")
         self._admitted = 0  # touched only on the event loop thread
         self._last_inference_s = 0.0
         self._metrics = metrics
@@ -89,6 +92,11 @@ class InferenceLimiter:
         future.add_done_callback(lambda _: _call_soon_if_open(loop, self._release))
         return await asyncio.wrap_future(future), waited_s
 
+    def beside(self, work: Callable[[], T]) -> Future[T]:
+        """Start `work()` on a companion thread; only for a job running in the pool, which must
+        wait for the returned future (done or cancelled) before it ends."""
+        return self._companions.submit(work)
+
     def _timed(self, work: Callable[[], T]) -> T:
         start = time.perf_counter()
         try:
@@ -102,6 +110,7 @@ class InferenceLimiter:
 
     def close(self) -> None:
         self._executor.shutdown(wait=False, cancel_futures=True)
+        self._companions.shutdown(wait=False, cancel_futures=True)
 
 
 def _call_soon_if_open(loop: asyncio.AbstractEventLoop, callback: Callable[[], object]) -> None:

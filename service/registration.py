@@ -7,6 +7,7 @@ its whole computation. Stage latencies go to the metrics and to the response's t
 from __future__ import annotations
 
 import time
+from concurrent.futures import wait
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,14 +79,26 @@ class RegistrationService:
         return keys
 
     def _compute(self, job: RegisterJob, keys: dict[str, str]) -> _Computed:
-        """Runs in a pool thread."""
+        """Runs in a pool thread; the target is encoded beside the source, on a companion thread."""
         timings: dict[str, float] = {}
         hits: dict[str, bool] = {}
         encodings: dict[str, Any] = {}
-        for part, points in (("source", job.source), ("target", job.target)):
+
+        def encode(part: str) -> None:
             start = time.perf_counter()
+            points = job.source if part == "source" else job.target
             encodings[part], hits[part] = self._encode(points, keys[part], job.field_of[part])
             timings[f"encode_{part}"] = (time.perf_counter() - start) * MS_PER_S
+
+        target = self._limiter.beside(lambda: encode("target"))
+        try:
+            encode("source")
+        except BaseException:
+            # A bad source is the answer; the target's work must end before the slot frees.
+            if not target.cancel():
+                wait([target])
+            raise
+        target.result()
         start = time.perf_counter()
         registration = self._registrar.match(
             encodings["source"],

@@ -68,6 +68,8 @@ class FakeRegistrar:
         self.release = release
         self.metadata = {"name": "fake-kabsch", "version": "test", "voxel_size": np.float32(0.3), "limits": np.arange(3)}
         self.encode_calls = 0
+        self.encodes_running = 0
+        self.most_encodes_running = 0  # the largest number of encodes that overlapped in time
         self._lock = threading.Lock()
 
     def encode(self, points: np.ndarray) -> FakeEncoding:
@@ -76,6 +78,15 @@ class FakeRegistrar:
             self.release.wait()
         with self._lock:
             self.encode_calls += 1
+            self.encodes_running += 1
+            self.most_encodes_running = max(self.most_encodes_running, self.encodes_running)
+        try:
+            return self._encode(points)
+        finally:
+            with self._lock:
+                self.encodes_running -= 1
+
+    def _encode(self, points: np.ndarray) -> FakeEncoding:
         time.sleep(self.encode_delay_s)
         if len(points) < self.min_points:
             raise ValueError(f"too few points: {len(points)} < {self.min_points}")

@@ -117,6 +117,40 @@ def test_same_source_with_two_targets_encodes_the_source_once(client, registrar)
     assert metric(values, "ugp_stage_duration_seconds_count", stage="encode") == 3
 
 
+def test_the_two_scans_of_a_request_encode_side_by_side():
+    registrar = FakeRegistrar(encode_delay_s=0.3)
+    with TestClient(create_app(Settings(cache_memory_mb=0), registrar)) as client:
+        wait_ready(client.get)
+        pair = make_pair(seed=6)
+        registrar.most_encodes_running = 0  # forget the warm-up
+        response = client.post("/register", json=json_body(pair.source, pair.target))
+        assert response.status_code == 200
+        assert registrar.most_encodes_running == 2
+
+
+class FarSourceRefused(FakeRegistrar):
+    """Refuses (as the real encoder refuses unusable clouds) any cloud beyond 1 km in x."""
+
+    def _encode(self, points: np.ndarray):
+        encoding = super()._encode(points)
+        if points[:, 0].min() > 1000.0:
+            raise ValueError("beyond 1 km")
+        return encoding
+
+
+def test_a_bad_source_is_answered_only_after_its_target_encode_ends():
+    registrar = FarSourceRefused(encode_delay_s=0.3)
+    with TestClient(create_app(Settings(cache_memory_mb=0), registrar)) as client:
+        wait_ready(client.get)
+        pair = make_pair(seed=7)
+        calls_before = registrar.encode_calls
+        response = client.post("/register", json=json_body(pair.source + np.float32(5000.0), pair.target))
+        assert response.status_code == 422
+        assert response.json()["error"]["field"] == "source.points"
+        assert registrar.encode_calls - calls_before == 2  # the target's encode had started
+        assert registrar.encodes_running == 0  # and had ended before the answer (slot bound holds)
+
+
 def test_metrics_count_requests_by_route_and_status_and_time_stages(client):
     pair = make_pair(seed=6)
     for _ in range(2):

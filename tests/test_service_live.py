@@ -19,7 +19,7 @@ from test_service_support import (
     metric_values,
 )
 
-SLOW_ENCODE_S = 0.5
+SLOW_ENCODE_S = 1.0
 QUEUE_WAIT_S = 0.2
 
 
@@ -60,7 +60,7 @@ def test_overload_answers_503_with_retry_after_quickly_and_recovers():
 
         assert first.status_code == 200
         np.testing.assert_allclose(np.asarray(first.json()["transform"]), pairs[0].transform, atol=1e-4)
-        assert first_s >= 2 * SLOW_ENCODE_S
+        assert first_s >= SLOW_ENCODE_S  # its two scans encode side by side
         for response, seconds in refused:
             assert response.status_code == 503
             assert int(response.headers["Retry-After"]) >= 1
