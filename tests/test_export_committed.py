@@ -1,0 +1,52 @@
+"""The committed ONNX model is the export of the committed checkpoint (issue 5: CI exports it).
+
+Re-exports models/ugp_compact.pt with the documented command (ugp export, 512 superpoint matches,
+the calibration file beside the checkpoint), which runs the parity gate, then checks that the
+fresh file carries the committed model's metadata and computes the same features.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
+
+from export.checkpoint import file_sha256
+from export.metadata import read_metadata
+from export.sample_clouds import synthetic_scan_sample
+from ugp_core.cli import main
+from ugp_core.pipeline.onnx_encoder import OnnxEncoder
+from ugp_core.preprocess import preprocess_cloud
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+CHECKPOINT, COMMITTED = MODELS / "ugp_compact.pt", MODELS / "ugp_compact.onnx"
+EXPORT_COMMAND = ["--matching", "num_superpoint_correspondences=512"]  # as in models/MODEL_CARD.md
+SAME_KEYS = ("ugp_config", "matching", "dustbin_score", "checkpoint_sha256", "model_version", "confidence",
+             "input_names", "output_names", "voxel_size", "neighbor_limits", "opset", "training")
+
+pytestmark = pytest.mark.skipif(not (CHECKPOINT.exists() and COMMITTED.exists()), reason="no committed model")
+
+
+@pytest.fixture(scope="module")
+def fresh_export(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("committed") / "ugp_compact.onnx"
+    assert main(["export", str(CHECKPOINT), "--out", str(out), *EXPORT_COMMAND]) == 0
+    return out
+
+
+def test_fresh_export_passes_parity_and_matches_the_committed_metadata(fresh_export):
+    fresh, committed = (read_metadata(onnx.load(str(path))) for path in (fresh_export, COMMITTED))
+    assert fresh["parity"]["passed"]
+    assert fresh["checkpoint_sha256"] == file_sha256(CHECKPOINT)
+    for key in SAME_KEYS:
+        assert fresh[key] == committed[key], key
+
+
+def test_fresh_export_computes_the_committed_features(fresh_export):
+    fresh, committed = OnnxEncoder(fresh_export, 1), OnnxEncoder(COMMITTED, 1)
+    inputs = preprocess_cloud(synthetic_scan_sample(5, 300), committed.metadata.config.preprocess)
+    for a, b in zip(fresh.run(inputs), committed.run(inputs), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)
