@@ -84,15 +84,14 @@ class RegistrationService:
         hits: dict[str, bool] = {}
         encodings: dict[str, Any] = {}
 
-        def encode(part: str) -> None:
+        def encode(part: str, points: np.ndarray) -> None:
             start = time.perf_counter()
-            points = job.source if part == "source" else job.target
             encodings[part], hits[part] = self._encode(points, keys[part], job.field_of[part])
             timings[f"encode_{part}"] = (time.perf_counter() - start) * MS_PER_S
 
-        target = self._limiter.beside(lambda: encode("target"))
+        target = self._limiter.beside(lambda: encode("target", job.target))
         try:
-            encode("source")
+            encode("source", job.source)
         except BaseException:
             # A bad source is the answer; the target's work must end before the slot frees.
             if not target.cancel():

@@ -22,9 +22,10 @@ from ugp_core.geometry import BEVConfig, PyramidConfig
 from ugp_core.matching.sinkhorn import DEFAULT_TOLERANCE as SINKHORN_TOLERANCE
 
 # Rigid estimators on the point correspondences (ugp_core.pipeline.coarse_to_fine). RANSAC is the
-# default: with the shipped compact model it registers far more pairs than LGR on the same
-# correspondences (val split, 10 m: 26 vs 14 of 31 pairs; 20 m: 8 vs 1 of 16), because a
-# weakly trained model leaves too few all-inlier patches for LGR's per-patch hypotheses.
+# default: it registers more pairs than LGR on the same correspondences. Chosen on the val split
+# with an early compact checkpoint (10 m: 26 vs 14 of 31 pairs; 20 m: 8 vs 1 of 16); with the
+# shipped one on the test worlds both register every 10 m pair, and mRR over 10-40 m is 76.5 vs
+# 59.1 % (eval/estimator). Few all-inlier patches leave LGR's per-patch hypotheses all wrong.
 ESTIMATORS: tuple[str, ...] = ("lgr", "ransac")
 DEFAULT_ESTIMATOR = "ransac"
 
@@ -164,20 +165,20 @@ class MatchingConfig:
     def parse_overrides(cls, items: Sequence[str]) -> dict[str, Any]:
         """["topk=3", "sinkhorn_tolerance=none", ...] -> {field: value typed like its default}.
         Raises ValueError naming the item for an unknown field or an unparsable value."""
-        defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+        fields = {f.name: f for f in dataclasses.fields(cls)}
         overrides: dict[str, Any] = {}
         for item in items:
             key, sep, text = item.partition("=")
-            if not sep or key not in defaults:
-                raise ValueError(f"matching override {item!r}: expected FIELD=VALUE, FIELD one of {sorted(defaults)}")
-            default = defaults[key]
+            if not sep or key not in fields:
+                raise ValueError(f"matching override {item!r}: expected FIELD=VALUE, FIELD one of {sorted(fields)}")
+            default, optional = fields[key].default, "None" in str(fields[key].type)
             try:
-                if text.lower() == "none" and key == "sinkhorn_tolerance":
+                if optional and text.lower() == "none":
                     value: Any = None
                 elif isinstance(default, bool):
                     value = {"true": True, "false": False}[text.lower()]
                 else:
-                    value = type(default)(text) if default is not None else float(text)
+                    value = type(default)(text)
             except (KeyError, ValueError) as exc:
                 raise ValueError(f"matching override {item!r}: not a valid {type(default).__name__}") from exc
             overrides[key] = value

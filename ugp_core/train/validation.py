@@ -18,7 +18,7 @@ from tqdm import tqdm
 from ugp_core.data import RegistrationPair
 from ugp_core.metrics import inlier_ratio, patch_inlier_ratio, registration_errors, summarize_registrations
 from ugp_core.model import UGP, register_pair_torch_detailed
-from ugp_core.preprocess import CloudInputs, preprocess_cloud
+from ugp_core.preprocess import CloudInputs
 
 
 class PairSubset(Sequence):
@@ -50,11 +50,8 @@ def pair_metrics(model: UGP, pair: RegistrationPair) -> dict[str, float]:
     """RRE (deg), RTE (m), PIR, IR and the correspondence count of one registered pair."""
     result = register_pair_torch_detailed(model, pair.source, pair.target)
     rre, rte = registration_errors(result.transform, pair.transform)
-    # The registration path does not hand back its CloudInputs; preprocessing is deterministic,
-    # so recomputing it yields exactly the patches the superpoint matches refer to.
-    preprocess = model.config.preprocess
-    src_patches = _patch_points(preprocess_cloud(pair.source, preprocess), result.superpoint_pairs[:, 0])
-    tgt_patches = _patch_points(preprocess_cloud(pair.target, preprocess), result.superpoint_pairs[:, 1])
+    src_patches = _patch_points(result.src_inputs, result.superpoint_pairs[:, 0])
+    tgt_patches = _patch_points(result.tgt_inputs, result.superpoint_pairs[:, 1])
     corr = result.correspondences
     return {
         "RRE": float(rre),
