@@ -1,7 +1,8 @@
 """End-to-end speed and memory of the onnxruntime pipeline (issue 5 targets on 2 CPU cores:
 end-to-end <= 1.0 s median, cached match <= 150 ms median, peak RSS <= 1.5 GB).
 
-Run: .venv/bin/python -m bench.bench_pipeline [--model PATH] [--data ROOT] [--threads 2] [--repeats 5]
+Run: .venv/bin/python -m bench.bench_pipeline [--model PATH] [--baseline-model PATH] [--data ROOT]
+     [--threads 2] [--repeats 9]
 
 Pair: the first 10 m pair of the validation split of a simulated 64-beam dataset (KITTI .bin,
 ~120k points per scan; default data/sim/hdl64), else one simulated on the fly. Model: --model,
@@ -15,6 +16,10 @@ on the weights). Measures, in this order:
   3. peak RSS of the process so far (resource.getrusage): the pipeline alone, torch not imported
   4. onnxruntime vs torch encode time on the same preprocessed cloud, same thread count (this
      imports torch; the torch model is an untrained one of the ONNX model's config)
+  5. with --baseline-model (e.g. an earlier export, `git show REV:models/ugp_compact.onnx`):
+     end-to-end register() of both models, alternating run by run so that the machine's drift
+     hits both alike, and the median of the paired ratios (numpy code is the same for both, so
+     this compares the encoder graphs)
 Model export and pair simulation run in child processes so they do not count towards the RSS.
 The machine load average is printed: other jobs on the 2 cores slow every figure down.
 """
@@ -123,6 +128,18 @@ def _torch_vs_onnx(registrar, points: np.ndarray, threads: int, repeats: int) ->
     return onnx_ms, torch_ms
 
 
+def _paired_end_to_end(registrar, baseline, pair, repeats: int) -> tuple[float, float, float]:
+    """Alternating register() runs of two registrars on the same pair: (median ms of each, median
+    of the per-round ratios baseline / registrar)."""
+    baseline.register(*pair)  # warm-up, as the model had one
+    rounds = [
+        (registrar.register(*pair).timings_ms["total"], baseline.register(*pair).timings_ms["total"])
+        for _ in range(repeats)
+    ]
+    model_ms, baseline_ms = (statistics.median(column) for column in zip(*rounds))
+    return model_ms, baseline_ms, statistics.median(b / m for m, b in rounds)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", help="ONNX model (default: bundled, else an untrained compact export)")
@@ -134,7 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--threads", type=int, default=2, help="onnxruntime (and torch) intra-op threads (default 2)"
     )
-    parser.add_argument("--repeats", type=int, default=5, help="runs per measurement (median reported)")
+    parser.add_argument("--repeats", type=int, default=9, help="runs per measurement (median reported)")
+    parser.add_argument(
+        "--baseline-model", help="ONNX model to compare end to end with, run for run (see docstring)"
+    )
     args = parser.parse_args(argv)
 
     from ugp_core.io import read_points
@@ -164,6 +184,10 @@ def main(argv: list[str] | None = None) -> int:
         cached_match_ms = _median_ms(lambda: registrar.match(*encodings), max(args.repeats, 10))
         pipeline_rss_mb = _peak_rss_mb()
         onnx_ms, torch_ms = _torch_vs_onnx(registrar, points[0], args.threads, args.repeats)
+        paired = None
+        if args.baseline_model:
+            baseline = Registrar(args.baseline_model, num_threads=args.threads)
+            paired = _paired_end_to_end(registrar, baseline, pair, args.repeats)
 
     print("\nend-to-end register(source.bin, target.bin), median ms per stage:")
     for stage in STAGES:
@@ -190,6 +214,12 @@ def main(argv: list[str] | None = None) -> int:
         f"encode one cloud: onnxruntime {onnx_ms:.0f} ms, torch {torch_ms:.0f} ms "
         f"-> torch/onnxruntime = {torch_ms / onnx_ms:.2f}x"
     )
+    if paired is not None:
+        model_ms, baseline_ms, ratio = paired
+        print(
+            f"against --baseline-model {args.baseline_model}, run for run: end-to-end {model_ms:.0f} ms vs "
+            f"{baseline_ms:.0f} ms (medians) -> baseline/model = {ratio:.2f}x (median of paired ratios)"
+        )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 

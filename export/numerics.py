@@ -12,8 +12,12 @@ Two gaps between torch and the TorchScript ONNX exporter + onnxruntime, measured
    InstanceNormalization, and onnxruntime's CPU kernels (InstanceNormalization, and ReduceMean
    too) accumulate float32 sums sequentially. Over the 262k pixels of the sparse 512 x 512 BEV
    image that costs ~2e-3 absolute error right after the stem, where torch (pairwise summation)
-   stays at ~2e-6 of a float64 reference. `TwoPassGroupNorm` computes the same function with the
-   mean and variance reduced in float64 (then normalises in float32): ~1e-6 in onnxruntime.
+   stays at ~2e-6 of a float64 reference. `ProductStatisticsGroupNorm` computes the same function
+   with the mean and variance (two passes) taken as matrix products with an averaging vector:
+   onnxruntime's blocked GEMM accumulation keeps them within ~1e-6 of float64 in float32, without
+   the float64 casts that cost a fifth of the encoder's time in an earlier version. It also
+   normalises the point features (N, C) where they lie, so the exported PointGroupNorm needs no
+   transposes.
 
 `onnx_compatible_copy(model)` applies (2) to a deep copy; `exact_atan2_symbolic()` applies (1)
 while exporting. Neither changes what the torch model computes (checked by tests/test_export_numerics.py).
@@ -29,46 +33,93 @@ from contextlib import contextmanager
 import torch
 from torch import nn
 
+from ugp_core.model.blocks import PointGroupNorm
+
 ATAN2_SYMBOL = "aten::atan2"
 
 
-class TwoPassGroupNorm(nn.Module):
-    """Same function as nn.GroupNorm / affine nn.InstanceNorm (num_groups = channels) on
-    (B, C, *) float32 tensors; statistics reduced in float64, two passes (mean, then variance)."""
+class ProductStatisticsGroupNorm(nn.Module):
+    """Same function as nn.GroupNorm / affine nn.InstanceNorm2d on (B, C, *) float32 tensors, or
+    as PointGroupNorm on (N, C) point features (channels_last): statistics as float32 products
+    with an averaging vector, variance of the centred values (two passes)."""
 
-    def __init__(self, num_groups: int, eps: float, weight: nn.Parameter | None, bias: nn.Parameter | None):
+    def __init__(
+        self,
+        num_groups: int,
+        eps: float,
+        weight: nn.Parameter | None,
+        bias: nn.Parameter | None,
+        channels_last: bool = False,
+    ):
         super().__init__()
-        self.num_groups, self.eps = num_groups, eps
+        self.num_groups, self.eps, self.channels_last = num_groups, eps, channels_last
         self.weight, self.bias = weight, bias
 
     @classmethod
-    def replacing(cls, module: nn.Module) -> TwoPassGroupNorm:
+    def replacing(cls, module: nn.Module) -> ProductStatisticsGroupNorm:
+        if isinstance(module, PointGroupNorm):
+            norm = module.norm
+            return cls(norm.num_groups, norm.eps, norm.weight, norm.bias, channels_last=True)
         if isinstance(module, nn.GroupNorm):
             return cls(module.num_groups, module.eps, module.weight, module.bias)
         if isinstance(module, nn.InstanceNorm2d) and not module.track_running_stats:
             return cls(module.num_features, module.eps, module.weight, module.bias)
-        raise TypeError(f"no two-pass replacement for {module!r}")
+        raise TypeError(f"no product-statistics replacement for {module!r}")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        groups = x.reshape(x.shape[0], self.num_groups, -1)
-        wide = groups.double()
-        mean = wide.mean(dim=-1, keepdim=True)
-        variance = (wide - mean).pow(2).mean(dim=-1, keepdim=True)
-        y = ((groups - mean.float()) / torch.sqrt(variance.float() + self.eps)).reshape(x.shape)
-        if self.weight is None:
-            return y
-        channel_shape = (1, -1) + (1,) * (x.dim() - 2)
-        return y * self.weight.reshape(channel_shape) + self.bias.reshape(channel_shape)
+        return self._points(x) if self.channels_last else self._channels_first(x)
+
+    def _channels_first(self, x: torch.Tensor) -> torch.Tensor:
+        """x (B, C, *, W) -> same shape. Means over rows of W as products with a (W, 1) averaging
+        vector, then over the group's rows: a static image size would otherwise fold a whole
+        image's worth of averaging weights into the graph."""
+        batch, channels, width = x.shape[0], x.shape[1], x.shape[-1]
+        groups = x.reshape(batch, self.num_groups, -1, width)  # (B, G, R, W)
+        averaging = torch.ones_like(groups[0, 0, :1, :]).T / width  # (W, 1)
+
+        def group_means(values: torch.Tensor) -> torch.Tensor:  # (B, G, R, W) -> (B, G, 1, 1)
+            return (values @ averaging).mean(dim=2, keepdim=True)
+
+        centred = groups - group_means(groups)
+        inverse_std = torch.rsqrt(group_means(centred * centred) + self.eps)
+        y = (centred * inverse_std).reshape(batch, channels, -1)
+        if self.weight is not None:
+            y = y * self.weight.reshape(1, -1, 1) + self.bias.reshape(1, -1, 1)
+        return y.reshape(x.shape)
+
+    def _points(self, x: torch.Tensor) -> torch.Tensor:
+        """x (N, C): each group's statistics over all N points and its C / G channels. A (1, N)
+        product sums N values in a single accumulation (1e-5 off float64 at N = 13k where torch
+        is 1e-6), so the mean is corrected by the mean of the centred values, whose smaller
+        magnitude carries a smaller rounding error (the corrected two-pass algorithm)."""
+        channels = x.shape[1]
+        averaging = torch.ones_like(x[:, :1]).T / x.shape[0]  # (1, N)
+
+        def group_means(values: torch.Tensor) -> torch.Tensor:  # (N, C) -> (1, C)
+            means = (averaging @ values).reshape(self.num_groups, -1).mean(dim=1, keepdim=True)
+            return means.expand(-1, channels // self.num_groups).reshape(1, channels)
+
+        centred = x - group_means(x)
+        correction = group_means(centred)
+        variance = group_means(centred * centred) - correction * correction
+        scale = torch.rsqrt(variance + self.eps)
+        if self.weight is not None:
+            # (1, C) views, as in _channels_first: with the bare (C,) parameters, onnxruntime's
+            # constant sharing merges equal ones (e.g. the all-ones weights of an untrained
+            # model) and leaves a node naming a removed initializer.
+            scale = scale * self.weight.reshape(1, -1)
+            return centred * scale + (self.bias.reshape(1, -1) - correction * scale)
+        return (centred - correction) * scale
 
 
 def onnx_compatible_copy(model: nn.Module) -> nn.Module:
-    """Deep copy of `model` (eval mode) with every GroupNorm / InstanceNorm2d replaced by
-    TwoPassGroupNorm. The original is untouched."""
+    """Deep copy of `model` (eval mode) with every PointGroupNorm, GroupNorm and InstanceNorm2d
+    replaced by ProductStatisticsGroupNorm. The original is untouched."""
     clone = copy.deepcopy(model).eval()
     for parent in list(clone.modules()):
         for name, child in list(parent.named_children()):
-            if isinstance(child, (nn.GroupNorm, nn.InstanceNorm2d)):
-                setattr(parent, name, TwoPassGroupNorm.replacing(child))
+            if isinstance(child, (PointGroupNorm, nn.GroupNorm, nn.InstanceNorm2d)):
+                setattr(parent, name, ProductStatisticsGroupNorm.replacing(child))
     return clone
 
 

@@ -88,6 +88,27 @@ def _check_dynamic_inputs(proto: onnx.ModelProto) -> None:
                 raise RuntimeError(f"{value.name} axis {axis} is not dynamic ({dim}); expected {name!r}")
 
 
+def _bypass_initializer_identities(proto: onnx.ModelProto) -> None:
+    """Point the consumers of Identity(initializer) nodes at the initializer and drop the nodes.
+
+    The exporter writes equal-valued parameters once, behind such Identity nodes (an untrained
+    model's all-ones norm weights, for one); onnxruntime 1.32's basic optimisations then leave
+    a Mul reading a removed value ("not a graph input, initializer, or output")."""
+    initializers = {tensor.name for tensor in proto.graph.initializer}
+    graph_outputs = {value.name for value in proto.graph.output}
+    alias = {
+        node.output[0]: node.input[0]
+        for node in proto.graph.node
+        if node.op_type == "Identity" and node.input[0] in initializers and node.output[0] not in graph_outputs
+    }
+    kept = [node for node in proto.graph.node if not (node.op_type == "Identity" and node.output[0] in alias)]
+    for node in kept:
+        for i, name in enumerate(node.input):
+            node.input[i] = alias.get(name, name)
+    del proto.graph.node[:]
+    proto.graph.node.extend(kept)
+
+
 def _declare_feature_widths(proto: onnx.ModelProto, model: UGP) -> None:
     """Shape inference loses the superpoint width through F.normalize (a symbolic name comes
     out); the widths are fixed by the config, so declare them on the graph outputs."""
@@ -125,6 +146,7 @@ def export_encoder(model: UGP, example: CloudInputs, opset: int = DEFAULT_OPSET)
             dynamo=False,
         )
     proto = onnx.load_from_string(buffer.getvalue())
+    _bypass_initializer_identities(proto)
     _declare_feature_widths(proto, model)
     found = written_opset(proto)
     if found != opset:

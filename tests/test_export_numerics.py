@@ -3,6 +3,7 @@ two measured torch -> onnxruntime gaps (atan2 signs, float32 norm statistics).""
 
 from __future__ import annotations
 
+import copy
 import io
 import itertools
 import warnings
@@ -14,7 +15,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import nn
 
-from export.numerics import TwoPassGroupNorm, exact_atan2_symbolic, onnx_compatible_copy
+from export.numerics import ProductStatisticsGroupNorm, exact_atan2_symbolic, onnx_compatible_copy
+from ugp_core.model.blocks import PointGroupNorm
 
 
 def _run_onnx(module: nn.Module, inputs: dict[str, torch.Tensor], opset: int = 17) -> list[np.ndarray]:
@@ -69,24 +71,38 @@ def test_exact_atan2_matches_torch_on_random_inputs(seed):
 
 @settings(max_examples=20, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.sampled_from([(8, 2), (8, 8), (16, 4)]), st.integers(3, 300))
-def test_two_pass_group_norm_equals_torch_group_norm(seed, channels_groups, length):
+def test_product_statistics_group_norm_equals_torch_group_norm(seed, channels_groups, length):
     channels, groups = channels_groups
     torch.manual_seed(seed)
     reference = nn.GroupNorm(groups, channels)
     nn.init.normal_(reference.weight)
     nn.init.normal_(reference.bias)
     x = torch.randn(1, channels, length) * 5 + 3
-    replaced = TwoPassGroupNorm.replacing(reference)
+    replaced = ProductStatisticsGroupNorm.replacing(reference)
     torch.testing.assert_close(replaced(x), reference(x), rtol=0, atol=2e-5)
 
 
-def test_two_pass_instance_norm_equals_torch_instance_norm():
+def test_product_statistics_instance_norm_equals_torch_instance_norm():
     torch.manual_seed(0)
     reference = nn.InstanceNorm2d(6, affine=True)
     nn.init.normal_(reference.weight)
     nn.init.normal_(reference.bias)
     x = torch.randn(1, 6, 17, 23)
-    torch.testing.assert_close(TwoPassGroupNorm.replacing(reference)(x), reference(x), rtol=0, atol=2e-5)
+    torch.testing.assert_close(ProductStatisticsGroupNorm.replacing(reference)(x), reference(x), rtol=0, atol=2e-5)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([(8, 2), (8, 8), (16, 4)]), st.integers(3, 300))
+def test_product_statistics_point_group_norm_equals_point_group_norm(seed, channels_groups, length):
+    channels, groups = channels_groups
+    torch.manual_seed(seed)
+    reference = PointGroupNorm(groups, channels)
+    nn.init.normal_(reference.norm.weight)
+    nn.init.normal_(reference.norm.bias)
+    x = torch.randn(length, channels) * 5 + 3
+    replaced = ProductStatisticsGroupNorm.replacing(reference)
+    assert replaced.channels_last
+    torch.testing.assert_close(replaced(x), reference(x), rtol=0, atol=2e-5)
 
 
 def test_onnx_compatible_copy_replaces_norms_and_keeps_the_original():
@@ -96,13 +112,22 @@ def test_onnx_compatible_copy_replaces_norms_and_keeps_the_original():
     )
     clone = onnx_compatible_copy(model)
     assert not any(isinstance(m, (nn.GroupNorm, nn.InstanceNorm2d)) for m in clone.modules())
-    assert sum(isinstance(m, TwoPassGroupNorm) for m in clone.modules()) == 2
+    assert sum(isinstance(m, ProductStatisticsGroupNorm) for m in clone.modules()) == 2
     assert isinstance(model[1], nn.InstanceNorm2d) and isinstance(model[2][0], nn.GroupNorm)
     x = torch.randn(1, 1, 20, 30)
     torch.testing.assert_close(clone(x), model(x), rtol=0, atol=2e-5)
 
 
-def test_two_pass_norm_is_accurate_in_onnxruntime_on_a_sparse_bev_image():
+def test_onnx_compatible_copy_normalises_point_features_without_transposes():
+    model = nn.Sequential(nn.Linear(3, 8), PointGroupNorm(4, 8))
+    clone = onnx_compatible_copy(model)
+    assert not any(isinstance(m, (PointGroupNorm, nn.GroupNorm)) for m in clone.modules())
+    assert clone[1].channels_last
+    x = torch.randn(50, 3)
+    torch.testing.assert_close(clone(x), model(x), rtol=0, atol=2e-5)
+
+
+def test_product_statistics_norm_is_accurate_in_onnxruntime_on_a_sparse_bev_image():
     """The case that motivated it: ~3 % occupied 512 x 512 image through conv + instance norm."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
@@ -112,4 +137,20 @@ def test_two_pass_norm_is_accurate_in_onnxruntime_on_a_sparse_bev_image():
         exact = stem.double()(image.double()).numpy()
     stem = stem.float()
     (onnx_out,) = _run_onnx(onnx_compatible_copy(stem), {"image": image})
+    assert np.abs(onnx_out - exact).max() < 2e-5
+
+
+def test_product_statistics_point_norm_is_accurate_in_onnxruntime_on_a_large_cloud():
+    """Stage-0 sized point features (20k points, two channels a group, means well away from
+    zero): onnxruntime's float32 products stay near a float64 reference."""
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    channels = 64
+    feats = rng.normal(size=(20_000, channels)) * rng.uniform(0.1, 3.0, channels) + rng.normal(0, 5, channels)
+    norm = PointGroupNorm(32, channels).eval()
+    nn.init.normal_(norm.norm.weight)
+    nn.init.normal_(norm.norm.bias)
+    with torch.no_grad():
+        exact = copy.deepcopy(norm).double()(torch.from_numpy(feats)).numpy()
+    (onnx_out,) = _run_onnx(onnx_compatible_copy(norm), {"feats": torch.from_numpy(feats.astype(np.float32))})
     assert np.abs(onnx_out - exact).max() < 2e-5

@@ -67,3 +67,14 @@ def test_padding_never_takes_a_topk_slot():
     )
     np.testing.assert_array_equal(result.src_points, points[0, :1])
     np.testing.assert_array_equal(result.scores, np.float32([0.9]))
+
+
+def test_tied_scores_share_a_rank():
+    """Two equal best scores in a row are both within its top-1; a third, lower one is not."""
+    scores = np.array([[[0.4, 0.4, 0.2]]], np.float32)
+    points = np.arange(9, dtype=np.float32).reshape(1, 3, 3)
+    result = extract_point_correspondences(
+        points[:, :1], points, np.ones((1, 1), bool), np.ones((1, 3), bool), scores, k=1
+    )
+    np.testing.assert_array_equal(result.tgt_points, points[0, :2])
+    np.testing.assert_array_equal(result.scores, np.float32([0.4, 0.4]))

@@ -174,12 +174,18 @@ def fixed_iteration_sinkhorn(tmp_path_factory):
 def test_no_tolerance_is_the_fixed_iteration_implementation(
     fixed_iteration_sinkhorn, problem, num_iterations
 ):
-    """tolerance=None runs the previous implementation's arithmetic exactly (bit for bit), also
-    through the absorption / exact-fallback paths that large scores trigger."""
+    """tolerance=None runs the previous implementation's iteration, also through the absorption /
+    exact-fallback paths that large scores trigger. Its first iteration was log-domain; it is now
+    a scaling iteration on the row-max-shifted kernel, so the plans agree to float32 rounding
+    (exactly where the plan is 0 or the item has no iteration)."""
     scores, dustbin, row_masks, col_masks = problem
     args = (scores, dustbin, num_iterations, row_masks, col_masks)
     out = log_optimal_transport(*args, tolerance=None)
-    np.testing.assert_array_equal(out, fixed_iteration_sinkhorn.log_optimal_transport(*args))
+    previous = fixed_iteration_sinkhorn.log_optimal_transport(*args)
+    np.testing.assert_array_equal(np.isfinite(out), np.isfinite(previous))
+    np.testing.assert_allclose(np.exp(out), np.exp(previous), rtol=1e-4, atol=1e-6)
+    if num_iterations == 0:
+        np.testing.assert_array_equal(out, previous)
 
 
 @SETTINGS

@@ -3,7 +3,7 @@
 For each superpoint correspondence b, the Sinkhorn output (dustbin removed) scores every point of
 the source patch against every point of the target patch. A point pair is kept when it is among
 the top-k of its row and (mutual) / or (union) of its column, and its score exceeds a confidence
-threshold.
+threshold. Ties share a rank (top-k keeps every entry that fewer than k others beat).
 """
 
 from __future__ import annotations
@@ -31,21 +31,21 @@ class Correspondences:
         return int(self.scores.shape[0])
 
 
-def _topk_mask(scores: np.ndarray, k: int, axis: int) -> np.ndarray:
-    """Bool mask of the k largest entries along `axis` (k capped at that axis' length).
+def _ranks_in_groups(groups: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    """For each of n candidates, how many candidates of its group score strictly higher.
 
-    k rounds of argmax, each masking its winner: for the k = 2-3 of point matching this is several
-    times faster than an argpartition over every row (ties go to the lower index)."""
-    length = scores.shape[axis]
-    mask = np.zeros(scores.shape, dtype=bool)
-    if length == 0 or scores.size == 0:
-        return mask
-    remaining = scores.astype(np.float32, copy=True)
-    for _ in range(min(k, length)):
-        winner = np.expand_dims(np.argmax(remaining, axis=axis), axis)
-        np.put_along_axis(mask, winner, True, axis=axis)
-        np.put_along_axis(remaining, winner, -np.inf, axis=axis)
-    return mask
+    groups: (n,) int64 group ids; scores: (n,) float32. Returns (n,) int64."""
+    order = np.lexsort((-scores, groups))
+    sorted_groups, sorted_scores = groups[order], scores[order]
+    position = np.arange(len(order))
+    group_start = np.r_[True, sorted_groups[1:] != sorted_groups[:-1]]
+    value_start = group_start | np.r_[True, sorted_scores[1:] != sorted_scores[:-1]]
+    # Each run of equal scores ranks at its first position; each group counts from its start.
+    rank = np.maximum.accumulate(np.where(value_start, position, 0))
+    rank -= np.maximum.accumulate(np.where(group_start, position, 0))
+    ranks = np.empty_like(rank)
+    ranks[order] = rank
+    return ranks
 
 
 def extract_point_correspondences(
@@ -64,27 +64,30 @@ def extract_point_correspondences(
     tgt_knn_points: (B, L, 3) float; src_knn_masks: (B, K) bool, tgt_knn_masks: (B, L) bool
     (False = padding); matching_scores: (B, K, L) float, matching probabilities (exp of the
     Sinkhorn output, dustbin row/column removed).
-    Padded entries are zeroed before the top-k so padding never takes a top-k slot. A pair is
-    selected when it is in the top-k of its row and (mutual=True) / or (mutual=False) in the top-k
-    of its column, and its score is > threshold.
+    A valid pair (i, j) of patch pair b is selected when its score is > threshold and fewer than
+    k valid entries of row i (and, mutual=True, / or, mutual=False, of column j) score strictly
+    higher; padding never counts.
     Returns Correspondences ordered by (patch, source point, target point); patch_index is b.
     """
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     src_knn_masks = np.asarray(src_knn_masks, dtype=bool)
     tgt_knn_masks = np.asarray(tgt_knn_masks, dtype=bool)
-    pair_masks = src_knn_masks[:, :, None] & tgt_knn_masks[:, None, :]
-    scores = np.where(pair_masks, np.asarray(matching_scores, dtype=np.float32), np.float32(0.0))
-
-    row_top = _topk_mask(scores, k, axis=2)
-    col_top = _topk_mask(scores, k, axis=1)
-    selected = (row_top & col_top) if mutual else (row_top | col_top)
-    selected &= (scores > threshold) & pair_masks
-
-    patch, src_idx, tgt_idx = np.nonzero(selected)
+    scores = np.asarray(matching_scores, dtype=np.float32)
+    _, num_src, num_tgt = scores.shape
+    # Whatever outranks a pair above the threshold is above it too, so ranks among the entries
+    # above the threshold are ranks in the whole row / column: a few per row (Sinkhorn rows sum
+    # to 1) instead of k passes over the (B, K, L) scores per direction.
+    above = (scores > threshold) & src_knn_masks[:, :, None] & tgt_knn_masks[:, None, :]
+    patch, src_idx, tgt_idx = np.nonzero(above)
+    candidate_scores = scores[patch, src_idx, tgt_idx]
+    in_row = _ranks_in_groups(patch * num_src + src_idx, candidate_scores) < k
+    in_col = _ranks_in_groups(patch * num_tgt + tgt_idx, candidate_scores) < k
+    keep = (in_row & in_col) if mutual else (in_row | in_col)
+    patch, src_idx, tgt_idx = patch[keep], src_idx[keep], tgt_idx[keep]
     return Correspondences(
         src_points=np.asarray(src_knn_points, dtype=np.float32)[patch, src_idx],
         tgt_points=np.asarray(tgt_knn_points, dtype=np.float32)[patch, tgt_idx],
-        scores=scores[patch, src_idx, tgt_idx],
+        scores=candidate_scores[keep],
         patch_index=patch.astype(np.int64),
     )

@@ -8,11 +8,12 @@ rows/columns carry no mass and come out as -inf. The result is the log transport
 
 Numerics. The iteration is the log-domain Sinkhorn
     u = log_mu - logsumexp_j(S_ij + v_j),   v = log_nu - logsumexp_i(S_ij + u_i),
-but a logsumexp over the whole batch per half-step costs ~10x a matrix-vector product. So
-after one exact log-domain iteration the potentials are absorbed into a kernel
-K = exp(S + u + v) (the current plan, well scaled), and the following iterations update scaling
-vectors a, b in the exp domain (a = mu / K b, b = nu / K^T a) with batched matmuls. This is the
-same iteration (u = u0 + log a, v = v0 + log b). Stability guards (absorption-stabilised
+but a logsumexp over the whole batch per half-step costs ~10x a matrix-vector product. So the
+potentials start at u0 = -(row max of S), v0 = 0, absorbed into a kernel K = exp(S + u0 + v0)
+(entries <= 1, a 1 in every active row, and the dustbin row's 1s in every active column), and
+every iteration updates scaling vectors a, b in the exp domain (a = mu / K b, b = nu / K^T a)
+with batched matmuls. This is the same iteration (u = u0 + log a, v = v0 + log b), the first
+one included. Stability guards (absorption-stabilised
 Sinkhorn, Schmitzer 2019): when a scaling leaves [1/SCALING_LIMIT, SCALING_LIMIT] it is absorbed
 into the potentials and the kernel is rebuilt; when a denominator gets too small to be trusted,
 that iteration is redone exactly in the log domain. Either way the result equals the log-domain
@@ -148,7 +149,12 @@ def _sinkhorn_potentials(
         return row_out, col_out
 
     exact = (log_scores, log_mu, log_nu, row_active, col_active)
-    row_potential, col_potential = _log_domain_iteration(*exact, col_out)
+    # Start from the scores shifted by their row maxima: every kernel entry is <= 1 and every
+    # active row holds a 1, so the first scaling iteration is the exact log-domain one without
+    # its two logsumexp passes (a dustbin row of 1s keeps each active column sum away from 0).
+    row_potential = -np.max(log_scores, axis=2)
+    row_potential[~np.isfinite(row_potential)] = 0.0
+    col_potential = col_out.copy()
     # Inactive rows/columns have all-zero kernel lines, so their denominators are exactly 0.
     # Adding 1 there (and using mass 1) pins their scaling to 1 without a masked division.
     live = _LiveItems(
@@ -168,7 +174,7 @@ def _sinkhorn_potentials(
 
     # An untrusted (underflowed) denominator may divide by zero; that iteration is then redone.
     with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
-        for _ in range(num_iterations - 1):
+        for _ in range(num_iterations):
             row_denominator = np.matmul(live.kernel, live.col_scaling[:, :, None])[:, :, 0]
             row_denominator += live.row_inactive
             rows_trusted = _trusted(row_denominator)

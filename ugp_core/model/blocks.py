@@ -2,7 +2,7 @@
 
 Features are (N, C) per cloud; GroupNorm normalises over all points of the cloud (GeoTransformer
 reshapes to (1, C, N) the same way). Activations are LeakyReLU(0.1). Convolution blocks take the
-neighbour indices and the matching KernelGeometry influences (M, K, H) of their stage.
+neighbour indices and the NeighborInfluence that KernelGeometry computed for them.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class ConvBlock(nn.Module):
         self.activation = nn.LeakyReLU(LEAKY_SLOPE)
 
     def forward(self, s_feats, neighbor_indices, influence):
-        """s_feats (N, C_in); neighbor_indices (M, H); influence (M, K, H) -> (M, C_out)."""
+        """s_feats (N, C_in); neighbor_indices (M, H); influence on them -> (M, C_out)."""
         return self.activation(self.norm(self.conv(s_feats, neighbor_indices, influence)))
 
 
@@ -82,7 +82,7 @@ class ResidualBlock(nn.Module):
 
     def forward(self, s_feats, neighbor_indices, influence):
         """s_feats (N, C_in); neighbor_indices (M, H) into the N supports (M = N unless strided);
-        influence (M, K, H). Returns (M, C_out)."""
+        influence on those neighbours. Returns (M, C_out)."""
         x = self.unary1(s_feats)
         x = self.activation(self.norm_conv(self.conv(x, neighbor_indices, influence)))
         x = self.unary2(x)

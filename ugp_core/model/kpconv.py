@@ -12,13 +12,15 @@ a repulsive layout whose outer points end up at about 2/3 of the radius; the Fib
 near-uniform spherical layout at the same shell radius, reproducible bit for bit across machines,
 so exported and trained models always share the kernel.
 
-Split: `KernelGeometry` turns (queries, supports, neighbour indices) into normalised influences
-(M, K, H) (no parameters, no gradient needed); `KPConv` holds the weights and applies them.
+Split: `KernelGeometry` turns (queries, supports, neighbour indices) into a NeighborInfluence: the
+influences (M, H, K) and 1 / n_q (no parameters, no gradient needed); `KPConv` holds the weights
+and applies them.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -55,6 +57,17 @@ def gather_rows(values: torch.Tensor, indices: torch.Tensor) -> torch.Tensor:
     return values.index_select(0, indices.reshape(-1)).reshape(*indices.shape, values.shape[1])
 
 
+class NeighborInfluence(NamedTuple):
+    """What one KernelGeometry pass gives every KPConv on a neighbour set.
+
+    weights: (M, H, K) float32, max(0, 1 - ||(x_h - q) - p_k|| / sigma) (zero for the shadow);
+    inverse_counts: (M, 1) float32, 1 / n_q (n_q = real neighbours of q, at least 1).
+    """
+
+    weights: torch.Tensor
+    inverse_counts: torch.Tensor
+
+
 class KernelGeometry(nn.Module):
     """The fixed kernel of one stage and the (learning-free) neighbour influences it induces.
 
@@ -65,26 +78,38 @@ class KernelGeometry(nn.Module):
     def __init__(self, kernel_size: int, radius: float, sigma: float):
         super().__init__()
         self.radius, self.sigma = radius, sigma
-        self.register_buffer("kernel", torch.from_numpy(kernel_points(kernel_size, radius)))
+        kernel = kernel_points(kernel_size, radius).astype(np.float64)
+        self.register_buffer("kernel", torch.from_numpy(kernel.astype(np.float32)))
+        # ||o - p||^2 / sigma^2 = [o, ||o||^2] . [-2 p, 1] / sigma^2 + ||p||^2 / sigma^2: one
+        # (4, K) product plus a (K,) bias, so the whole squared distance is a single Gemm. Derived
+        # from the kernel, so not persistent (checkpoints hold the kernel alone).
+        projection = np.concatenate([-2.0 * kernel.T, np.ones((1, kernel_size))]) / sigma**2
+        self.register_buffer(
+            "distance_projection", torch.from_numpy(projection.astype(np.float32)), persistent=False
+        )
+        bias = (kernel**2).sum(axis=1) / sigma**2
+        self.register_buffer("distance_bias", torch.from_numpy(bias.astype(np.float32)), persistent=False)
 
     def forward(
         self, q_points: torch.Tensor, s_points: torch.Tensor, neighbor_indices: torch.Tensor
-    ) -> torch.Tensor:
+    ) -> NeighborInfluence:
         """q_points (M, 3), s_points (N, 3) float32, neighbor_indices (M, H) int64 (pad N) ->
-        (M, K, H) float32 influences max(0, 1 - ||(x_h - q) - p_k|| / sigma) / n_q."""
+        NeighborInfluence (weights (M, H, K), inverse_counts (M, 1))."""
         num_supports = s_points.shape[0]
+        num_queries, num_neighbors = neighbor_indices.shape
         neighbors = gather_rows(pad_with_shadow(s_points, SHADOW_DISTANCE), neighbor_indices)
         offsets = neighbors - q_points.unsqueeze(1)  # (M, H, 3)
-        num_queries, num_neighbors = neighbor_indices.shape
-        # ||o - p||^2 = ||o||^2 - 2 o.p + ||p||^2, as one flat product and in-place updates: these
-        # (M, H, K) tensors are the encoder's largest and carry no gradient (points are data).
-        sq_dist = (offsets.reshape(-1, 3) @ (-2.0 * self.kernel.T)).reshape(num_queries, num_neighbors, -1)
-        sq_dist.add_(offsets.pow(2).sum(-1, keepdim=True)).add_(self.kernel.pow(2).sum(-1))
-        influence = sq_dist.clamp_(min=0.0).sqrt_().mul_(-1.0 / self.sigma).add_(1.0).clamp_(min=0.0)
-        # Dividing the influences by n_q divides the (linear) convolution output by n_q.
-        num_real = (neighbor_indices < num_supports).sum(dim=1).clamp(min=1).to(influence.dtype)
-        influence.mul_((1.0 / num_real).view(-1, 1, 1))
-        return influence.transpose(1, 2)
+        features = torch.cat([offsets, offsets.pow(2).sum(-1, keepdim=True)], dim=-1).reshape(-1, 4)
+        scaled_sq_dist = torch.addmm(self.distance_bias, features, self.distance_projection)
+        # These (M, H, K) tensors are the encoder's largest: three elementwise passes after the
+        # Gemm. Clipping at 1 (distance sigma) is where the influence reaches 0, so
+        # 1 - sqrt(clip(d^2 / sigma^2, 0, 1)) = max(0, 1 - d / sigma); the lower clip guards
+        # the rounding below 0 of the expanded square.
+        weights = 1.0 - scaled_sq_dist.clamp_(0.0, 1.0).sqrt_()
+        num_real = (neighbor_indices < num_supports).sum(dim=1, keepdim=True).clamp(min=1)
+        return NeighborInfluence(
+            weights.reshape(num_queries, num_neighbors, -1), 1.0 / num_real.to(weights.dtype)
+        )
 
     def extra_repr(self) -> str:
         return f"kernel_size={self.kernel.shape[0]}, radius={self.radius:.3g}, sigma={self.sigma:.3g}"
@@ -101,13 +126,15 @@ class KPConv(nn.Module):
         nn.init.kaiming_uniform_(self.weights.T, a=math.sqrt(5))
 
     def forward(
-        self, s_feats: torch.Tensor, neighbor_indices: torch.Tensor, influence: torch.Tensor
+        self, s_feats: torch.Tensor, neighbor_indices: torch.Tensor, influence: NeighborInfluence
     ) -> torch.Tensor:
-        """s_feats (N, C_in) float32; neighbor_indices (M, H) int64 (pad N); influence (M, K, H)
-        from KernelGeometry. Returns (M, C_out) float32."""
+        """s_feats (N, C_in) float32; neighbor_indices (M, H) int64 (pad N); influence from
+        KernelGeometry on the same neighbours. Returns (M, C_out) float32."""
         neighbor_feats = gather_rows(pad_with_shadow(s_feats, 0.0), neighbor_indices)  # (M, H, C_in)
-        weighted = influence @ neighbor_feats  # (M, K, C_in)
-        return weighted.flatten(1) @ self.weights
+        weighted = influence.weights.transpose(1, 2) @ neighbor_feats  # (M, K, C_in)
+        # The convolution is linear, so 1 / n_q applies to the (M, C_out) output, not to the
+        # (M, H, K) influences.
+        return (weighted.flatten(1) @ self.weights) * influence.inverse_counts
 
     def extra_repr(self) -> str:
         return f"{self.in_dim}, {self.out_dim}, kernel_size={self.weights.shape[0] // self.in_dim}"
