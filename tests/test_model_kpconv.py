@@ -57,3 +57,21 @@ def test_kernel_disposition_is_fixed_centre_plus_shell():
     d = np.linalg.norm(kernel[1:, None] - kernel[None, 1:], axis=-1) + np.eye(14) * 1e9
     assert d.min(1).min() > 0.5 * d.min(1).mean()
     np.testing.assert_array_equal(kernel, kernel_points(15, radius))  # deterministic
+
+
+@pytest.mark.parametrize("in_dim", [1, 3])
+def test_occupancy_is_the_convolution_of_all_one_features(in_dim):
+    rng = np.random.default_rng(in_dim)
+    s_points = rng.uniform(-1, 1, (40, 3)).astype(np.float32)
+    q_points = s_points[:15]
+    neighbors = radius_neighbors(q_points, s_points, 0.8, 10)
+    neighbors[0] = len(s_points)  # only the shadow: output 0 either way
+    geometry, conv = KernelGeometry(15, 0.8, 0.4), KPConv(in_dim, 6, 15)
+    torch.nn.init.normal_(conv.weights)
+    with torch.no_grad():
+        influence = geometry(torch.from_numpy(q_points), torch.from_numpy(s_points), torch.from_numpy(neighbors))
+        ones = torch.ones(len(s_points), in_dim)
+        want = conv(ones, torch.from_numpy(neighbors), influence)
+        got = conv.occupancy(influence)
+    assert want.abs().max() > 0.1
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)

@@ -11,6 +11,7 @@ import json
 import pickle
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -191,6 +192,25 @@ def test_bad_input_raises_invalid_point_cloud_naming_the_field(registrar, pair, 
     assert str(error).startswith("target: ")
     copy = pickle.loads(pickle.dumps(error))  # crosses worker-process boundaries intact
     assert (copy.field, copy.problem, copy.allowed) == (error.field, error.problem, error.allowed)
+
+
+def test_a_refused_source_is_reported_once_the_target_work_has_ended(registrar, pair, monkeypatch):
+    source, target = pair
+    ended = []
+    encode = registrar._encode
+
+    def slow_target(points, field, timings):
+        try:
+            if field == "target":
+                time.sleep(0.3)  # the source is refused long before this ends
+            return encode(points, field, timings)
+        finally:
+            ended.append(field)
+
+    monkeypatch.setattr(registrar, "_encode", slow_target)
+    with pytest.raises(InvalidPointCloud) as info:
+        registrar.register(source[:3], target)
+    assert info.value.field == "source" and ended == ["source", "target"]
 
 
 def test_min_points_wide_apart_is_enough_to_encode(registrar):

@@ -53,16 +53,17 @@ class KPConvFPNEncoder(nn.Module):
 
     def forward(
         self,
-        feats: torch.Tensor,
         points: list[torch.Tensor],
         neighbors: list[torch.Tensor],
         subsampling: list[torch.Tensor],
     ) -> list[torch.Tensor]:
-        """feats (N_0, input_dim); points[s] (N_s, 3); neighbors[s] (N_s, K_s); subsampling[s]
-        (N_{s+1}, K_s). Returns the 5 stage features, stage s: (N_s, D_s) float32."""
+        """points[s] (N_s, 3); neighbors[s] (N_s, K_s); subsampling[s] (N_{s+1}, K_s). The input
+        feature is the constant one per point (GeoTransformer's KITTI setting, input_dim
+        channels), so the first convolution takes its occupancy form. Returns the 5 stage
+        features, stage s: (N_s, D_s) float32."""
         influence = self.kernels[0](points[0], points[0], neighbors[0])
-        for block in self.stem:
-            feats = block(feats, neighbors[0], influence)
+        first, residual = self.stem
+        feats = residual(first.occupancy(influence), neighbors[0], influence)
         stage_feats = [feats]
         for s, (strided, expand, keep) in enumerate(self.stages, start=1):
             # The strided block convolves stage s-1 supports around stage-s queries with the

@@ -52,6 +52,10 @@ class ConvBlock(nn.Module):
         """s_feats (N, C_in); neighbor_indices (M, H); influence on them -> (M, C_out)."""
         return self.activation(self.norm(self.conv(s_feats, neighbor_indices, influence)))
 
+    def occupancy(self, influence):
+        """forward() of all-one input features (KPConv.occupancy) -> (M, C_out)."""
+        return self.activation(self.norm(self.conv.occupancy(influence)))
+
 
 def neighbor_maxpool(feats: torch.Tensor, neighbor_indices: torch.Tensor) -> torch.Tensor:
     """(N, C) support features, (M, H) indices (pad N) -> (M, C) max over the neighbours; the

@@ -80,15 +80,14 @@ class KernelGeometry(nn.Module):
         self.radius, self.sigma = radius, sigma
         kernel = kernel_points(kernel_size, radius).astype(np.float64)
         self.register_buffer("kernel", torch.from_numpy(kernel.astype(np.float32)))
-        # ||o - p||^2 / sigma^2 = [o, ||o||^2] . [-2 p, 1] / sigma^2 + ||p||^2 / sigma^2: one
-        # (4, K) product plus a (K,) bias, so the whole squared distance is a single Gemm. Derived
-        # from the kernel, so not persistent (checkpoints hold the kernel alone).
-        projection = np.concatenate([-2.0 * kernel.T, np.ones((1, kernel_size))]) / sigma**2
+        # ||o - p||^2 / sigma^2 = [o, ||o||^2, 1] . [-2 p, 1, ||p||^2] / sigma^2: the squared
+        # distances to all K kernel points are one (M H, 5) x (5, K) product (a plain MatMul is
+        # twice as fast as the Gemm a bias would need in onnxruntime). Derived from the kernel,
+        # so not persistent (checkpoints hold the kernel alone).
+        projection = np.concatenate([-2.0 * kernel.T, np.ones((1, kernel_size)), (kernel**2).sum(1)[None]])
         self.register_buffer(
-            "distance_projection", torch.from_numpy(projection.astype(np.float32)), persistent=False
+            "distance_projection", torch.from_numpy((projection / sigma**2).astype(np.float32)), persistent=False
         )
-        bias = (kernel**2).sum(axis=1) / sigma**2
-        self.register_buffer("distance_bias", torch.from_numpy(bias.astype(np.float32)), persistent=False)
 
     def forward(
         self, q_points: torch.Tensor, s_points: torch.Tensor, neighbor_indices: torch.Tensor
@@ -99,10 +98,11 @@ class KernelGeometry(nn.Module):
         num_queries, num_neighbors = neighbor_indices.shape
         neighbors = gather_rows(pad_with_shadow(s_points, SHADOW_DISTANCE), neighbor_indices)
         offsets = neighbors - q_points.unsqueeze(1)  # (M, H, 3)
-        features = torch.cat([offsets, offsets.pow(2).sum(-1, keepdim=True)], dim=-1).reshape(-1, 4)
-        scaled_sq_dist = torch.addmm(self.distance_bias, features, self.distance_projection)
+        sq_norms = offsets.pow(2).sum(-1, keepdim=True)
+        features = torch.cat([offsets, sq_norms, torch.ones_like(sq_norms)], dim=-1).reshape(-1, 5)
+        scaled_sq_dist = features @ self.distance_projection
         # These (M, H, K) tensors are the encoder's largest: three elementwise passes after the
-        # Gemm. Clipping at 1 (distance sigma) is where the influence reaches 0, so
+        # product. Clipping at 1 (distance sigma) is where the influence reaches 0, so
         # 1 - sqrt(clip(d^2 / sigma^2, 0, 1)) = max(0, 1 - d / sigma); the lower clip guards
         # the rounding below 0 of the expanded square.
         weights = 1.0 - scaled_sq_dist.clamp_(0.0, 1.0).sqrt_()
@@ -135,6 +135,14 @@ class KPConv(nn.Module):
         # The convolution is linear, so 1 / n_q applies to the (M, C_out) output, not to the
         # (M, H, K) influences.
         return (weighted.flatten(1) @ self.weights) * influence.inverse_counts
+
+    def occupancy(self, influence: NeighborInfluence) -> torch.Tensor:
+        """The convolution of all-one input features (M, C_out) float32: forward() of ones, without
+        gathering them. Every input channel then sees sum_h influence, so the (M, K) influence
+        sums meet the weights summed over C_in."""
+        kernel_size = self.weights.shape[0] // self.in_dim
+        weights = self.weights.reshape(kernel_size, self.in_dim, self.out_dim).sum(dim=1)
+        return (influence.weights.sum(dim=1) @ weights) * influence.inverse_counts
 
     def extra_repr(self) -> str:
         return f"{self.in_dim}, {self.out_dim}, kernel_size={self.weights.shape[0] // self.in_dim}"

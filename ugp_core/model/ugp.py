@@ -56,8 +56,7 @@ class UGP(nn.Module):
 
     def _backbone(self, points, neighbors, subsampling, bev_image, superpoint_bev_index):
         """Encoder stage features and the fused (M, fused_dim) superpoint features."""
-        ones = torch.ones_like(points[0][:, :1]).expand(-1, self.config.model.input_dim)
-        stage_feats = self.encoder(ones, points, neighbors, subsampling)
+        stage_feats = self.encoder(points, neighbors, subsampling)
         fused = stage_feats[-1]
         if self.bev_encoder is not None:
             fused = torch.cat([fused, self.bev_encoder(bev_image, superpoint_bev_index)], dim=1)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -191,6 +191,9 @@ class Registrar:
             return self._encode(cloud, field, own), own
 
         futures = [self._cloud_pool.submit(prepare, f, c) for f, c in (("source", source), ("target", target))]
+        # Both finish before anything is reported, so a refused source never leaves the target's
+        # work running behind the caller's back.
+        wait(futures)
         prepared = [future.result() for future in futures]
         timings = {stage: sum(own.get(stage, 0.0) for _, own in prepared) for stage in ("read", "preprocess", "encode")}
         encodings = [encoding for encoding, _ in prepared]
