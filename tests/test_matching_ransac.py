@@ -82,3 +82,22 @@ def test_fewer_than_three_correspondences():
     transform, inliers = ransac_registration(np.zeros((2, 3)), np.ones((2, 3)))
     np.testing.assert_array_equal(transform, np.eye(4))
     assert inliers.shape == (2,) and not inliers.any()
+
+
+@settings(derandomize=True, max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_result_is_a_refit_fixed_point(seed):
+    """The returned inliers are exactly those of the returned transform, and refitting on them
+    gives that transform back: the refits ran until the inlier set stopped changing."""
+    from ugp_core.matching.inliers import squared_residuals
+    from ugp_core.matching.kabsch import weighted_kabsch
+
+    rng = np.random.default_rng(seed)
+    transform = lidar_like_transform(rng, rng.uniform(-np.pi, np.pi))
+    # Wide inlier noise: many correspondences sit near the 0.6 m bound, where a fixed small
+    # number of refits leaves the inlier set still moving.
+    src, tgt, _ = clustered_correspondences(rng, transform, num_corr=800, outlier_ratio=0.6)
+    tgt = tgt + rng.normal(0, 0.25, tgt.shape)
+    estimate, inliers = ransac_registration(src, tgt, seed=seed)
+    np.testing.assert_array_equal(inliers, squared_residuals(estimate, src, tgt) < 0.6**2)
+    np.testing.assert_allclose(weighted_kabsch(src[inliers], tgt[inliers]), estimate, atol=1e-9)

@@ -63,14 +63,15 @@ def ransac_registration(
     seed: int = 0,
     *,
     batch_size: int = 1024,
-    num_refits: int = 3,
+    max_refits: int = 20,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Robust rigid transform from correspondences src[i] <-> tgt[i].
 
     src, tgt: (C, 3) float. inlier_threshold: residual bound (m). max_iterations: cap on minimal
     samples drawn. confidence: stopping probability. seed: numpy Generator seed (deterministic).
-    batch_size: samples drawn, fitted and scored together. num_refits: final unweighted Kabsch
-    refits on the inliers of the current estimate.
+    batch_size: samples drawn, fitted and scored together. max_refits: cap on the final
+    unweighted Kabsch refits on the inliers of the current estimate, which stop as soon as the
+    inlier set no longer changes.
     Returns (transform (4, 4) float64 with tgt ~= T @ src, inlier_mask (C,) bool). With fewer
     than 3 correspondences: (identity, all False).
     """
@@ -100,9 +101,15 @@ def ransac_registration(
     transform = best_transform
     threshold_sq = float(inlier_threshold) ** 2
     inliers = squared_residuals(transform, src, tgt) < threshold_sq
-    for _ in range(num_refits):
+    # Refit to a fixed point: two nearly equal correspondence sets (e.g. from encoders that differ
+    # by float rounding) whose best samples differ then still end at the same transform, where a
+    # fixed number of refits left them ~1e-2 apart.
+    for _ in range(max_refits):
         if np.count_nonzero(inliers) < SAMPLE_SIZE:
             break
         transform = weighted_kabsch(src[inliers], tgt[inliers])
-        inliers = squared_residuals(transform, src, tgt) < threshold_sq
+        refitted = squared_residuals(transform, src, tgt) < threshold_sq
+        if np.array_equal(refitted, inliers):
+            break
+        inliers = refitted
     return transform, inliers
