@@ -65,6 +65,16 @@ def test_an_ambiguous_folder_needs_a_sensor(sensors_root, tmp_path, capsys):
     assert main(arguments + ["--sensor", "hdl32"]) == 0
 
 
+def test_a_rerun_says_it_keeps_the_finished_records(sensors_root, tmp_path, capsys):
+    arguments = ["eval", "--data", str(sensors_root), "--sensor", "hdl32", "--protocol", "cross-distance",
+                 "--distances", "10", "--registrar-factory", FACTORY, "--out", str(tmp_path), "--no-progress"]
+    assert main(arguments) == 0
+    assert "resuming" not in capsys.readouterr().err
+    finished = (tmp_path / "pairs.jsonl").read_bytes().count(b"\n")
+    assert main(arguments) == 0
+    assert f"resuming onto {finished} finished records" in capsys.readouterr().err
+
+
 def test_cross_distance_encodes_each_scan_once_and_resumes(sensors_root, tmp_path):
     root = sensors_root / "hdl64"
     registrar = FakeRegistrar()

@@ -39,6 +39,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ugp_core.batch.results import ResultsFile
     from ugp_core.evaluation.datasets import open_test_data
     from ugp_core.evaluation.protocols import PROTOCOLS
     from ugp_core.evaluation.report import write_report
@@ -56,7 +57,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"ugp eval: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
-    records = evaluation.run(out / "pairs.jsonl", progress=not args.no_progress)
+    results_path = out / "pairs.jsonl"
+    finished = len(ResultsFile(results_path).load())
+    if finished:
+        # Records do not name their model: say so before keeping them under the current one.
+        print(
+            f"ugp eval: resuming onto {finished} finished records in {results_path}; they are kept as they "
+            "are (use a fresh --out for another model or export)",
+            file=sys.stderr,
+        )
+    records = evaluation.run(results_path, progress=not args.no_progress)
     metadata = dict(getattr(registrar, "metadata", {}) or {})
     used = [data for data in test_data.values() if any(chosen is data for chosen in evaluation.data.values())]
     described = "; ".join(
