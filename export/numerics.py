@@ -89,11 +89,12 @@ class ProductStatisticsGroupNorm(nn.Module):
 
     def _points(self, x: torch.Tensor) -> torch.Tensor:
         """x (N, C): each group's statistics over all N points and its C / G channels. A (1, N)
-        product sums N values in a single accumulation (1e-5 off float64 at N = 13k where torch
-        is 1e-6), so the mean is corrected by the mean of the centred values, whose smaller
-        magnitude carries a smaller rounding error (the corrected two-pass algorithm)."""
+        product sums N values in one accumulation, so the mean is corrected by the mean of the
+        centred values, whose smaller magnitude carries a smaller rounding error (the corrected
+        two-pass algorithm; measured on random 13k x 64 features: 1.1e-5 -> 5e-6 off float64 on
+        one draw, no change on the 20k-point draw of tests/test_export_numerics.py)."""
         channels = x.shape[1]
-        averaging = torch.ones_like(x[:, :1]).T / x.shape[0]  # (1, N)
+        averaging = torch.ones_like(x[:, 0]).unsqueeze(0) / x.shape[0]  # (1, N)
 
         def group_means(values: torch.Tensor) -> torch.Tensor:  # (N, C) -> (1, C)
             means = (averaging @ values).reshape(self.num_groups, -1).mean(dim=1, keepdim=True)
@@ -104,21 +105,21 @@ class ProductStatisticsGroupNorm(nn.Module):
         variance = group_means(centred * centred) - correction * correction
         scale = torch.rsqrt(variance + self.eps)
         if self.weight is not None:
-            # (1, C) views, as in _channels_first: with the bare (C,) parameters, onnxruntime's
-            # constant sharing merges equal ones (e.g. the all-ones weights of an untrained
-            # model) and leaves a node naming a removed initializer.
-            scale = scale * self.weight.reshape(1, -1)
-            return centred * scale + (self.bias.reshape(1, -1) - correction * scale)
+            scale = scale * self.weight
+            return centred * scale + (self.bias - correction * scale)
         return (centred - correction) * scale
 
 
 def onnx_compatible_copy(model: nn.Module) -> nn.Module:
     """Deep copy of `model` (eval mode) with every PointGroupNorm, GroupNorm and InstanceNorm2d
     replaced by ProductStatisticsGroupNorm. The original is untouched."""
+    norms = (PointGroupNorm, nn.GroupNorm, nn.InstanceNorm2d)
     clone = copy.deepcopy(model).eval()
+    if isinstance(clone, norms):  # the model is itself a norm: no parent to replace it in
+        return ProductStatisticsGroupNorm.replacing(clone)
     for parent in list(clone.modules()):
         for name, child in list(parent.named_children()):
-            if isinstance(child, (PointGroupNorm, nn.GroupNorm, nn.InstanceNorm2d)):
+            if isinstance(child, norms):
                 setattr(parent, name, ProductStatisticsGroupNorm.replacing(child))
     return clone
 

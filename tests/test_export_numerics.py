@@ -9,6 +9,7 @@ import itertools
 import warnings
 
 import numpy as np
+import onnx
 import onnxruntime as ort
 import torch
 from hypothesis import given, settings
@@ -125,6 +126,12 @@ def test_onnx_compatible_copy_normalises_point_features_without_transposes():
     assert clone[1].channels_last
     x = torch.randn(50, 3)
     torch.testing.assert_close(clone(x), model(x), rtol=0, atol=2e-5)
+    buffer = io.BytesIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(clone, (x,), buffer, input_names=["x"], opset_version=17, dynamo=False,
+                          dynamic_axes={"x": {0: "n"}})
+    assert "Transpose" not in {node.op_type for node in onnx.load_from_string(buffer.getvalue()).graph.node}
 
 
 def test_product_statistics_norm_is_accurate_in_onnxruntime_on_a_sparse_bev_image():
@@ -142,15 +149,19 @@ def test_product_statistics_norm_is_accurate_in_onnxruntime_on_a_sparse_bev_imag
 
 def test_product_statistics_point_norm_is_accurate_in_onnxruntime_on_a_large_cloud():
     """Stage-0 sized point features (20k points, two channels a group, means well away from
-    zero): onnxruntime's float32 products stay near a float64 reference."""
+    zero): onnxruntime's float32 products stay near a float64 reference of the same float32
+    inputs (a one-pass E[x^2] - mean^2 variance is ~3e-4 off here)."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     channels = 64
     feats = rng.normal(size=(20_000, channels)) * rng.uniform(0.1, 3.0, channels) + rng.normal(0, 5, channels)
+    feats = feats.astype(np.float32)
     norm = PointGroupNorm(32, channels).eval()
     nn.init.normal_(norm.norm.weight)
     nn.init.normal_(norm.norm.bias)
     with torch.no_grad():
-        exact = copy.deepcopy(norm).double()(torch.from_numpy(feats)).numpy()
-    (onnx_out,) = _run_onnx(onnx_compatible_copy(norm), {"feats": torch.from_numpy(feats.astype(np.float32))})
+        exact = copy.deepcopy(norm).double()(torch.from_numpy(feats.astype(np.float64))).numpy()
+    exported = onnx_compatible_copy(norm)
+    assert isinstance(exported, ProductStatisticsGroupNorm) and exported.channels_last
+    (onnx_out,) = _run_onnx(exported, {"feats": torch.from_numpy(feats)})
     assert np.abs(onnx_out - exact).max() < 2e-5

@@ -12,6 +12,8 @@ from matching_scenes import (
 )
 
 from ugp_core.matching import ransac, ransac_registration
+from ugp_core.matching.inliers import squared_residuals
+from ugp_core.matching.kabsch import weighted_kabsch
 
 
 @settings(derandomize=True, max_examples=25, deadline=None)
@@ -89,9 +91,6 @@ def test_fewer_than_three_correspondences():
 def test_result_is_a_refit_fixed_point(seed):
     """The returned inliers are exactly those of the returned transform, and refitting on them
     gives that transform back: the refits ran until the inlier set stopped changing."""
-    from ugp_core.matching.inliers import squared_residuals
-    from ugp_core.matching.kabsch import weighted_kabsch
-
     rng = np.random.default_rng(seed)
     transform = lidar_like_transform(rng, rng.uniform(-np.pi, np.pi))
     # Wide inlier noise: many correspondences sit near the 0.6 m bound, where a fixed small
