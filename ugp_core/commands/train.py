@@ -1,6 +1,7 @@
 """`ugp train`: train a UGP model, or export a trained checkpoint's weights for shipping.
 
     ugp train --config compact --data data/sim/hdl64 --out runs/compact --max-minutes 90
+    ugp train --config compact --recipe product --init-weights models/ugp_compact.pt --out runs/product
     ugp train --out runs/compact --resume                 # continue runs/compact/last.pt exactly
     ugp train --export-weights runs/compact/best.pt models/ugp_compact.pt
 
@@ -27,6 +28,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--data", metavar="DATA_ROOT",
                         help="KITTI-layout root with splits.json, e.g. data/sim/hdl64 from `ugp dataset`")
     parser.add_argument("--out", metavar="RUN_DIR", help="run directory (checkpoints, log, curves)")
+    parser.add_argument("--recipe", choices=("paper", "product"), default="paper",
+                        help="training data of a new run: 'paper' = the data root's train split at "
+                        "--distance; 'product' = pairs simulated on demand for every sensor and "
+                        "5-40 m (no --data needed), validated on a fixed mixed set")
+    parser.add_argument("--init-weights", metavar="WEIGHTS",
+                        help="start a new run from a shipping weights file (its config wins)")
     parser.add_argument("--resume", action="store_true",
                         help="continue RUN_DIR/last.pt (config and data root come from it)")
     parser.add_argument("--max-iterations", type=int, help="stop at this iteration count (total)")
@@ -71,9 +78,10 @@ def _export(checkpoint: str, out: str) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.export_weights:
         return _export(*args.export_weights)
-    if args.out is None or (not args.resume and (args.config is None or args.data is None)):
-        print("ugp train: need --out RUN_DIR and, for a new run, --config and --data "
-              "(or --export-weights CHECKPOINT OUT)", file=sys.stderr)
+    needs_data = args.recipe == "paper" and args.data is None
+    if args.out is None or (not args.resume and (args.config is None or needs_data)):
+        print("ugp train: need --out RUN_DIR and, for a new run, --config and (for --recipe paper) "
+              "--data (or --export-weights CHECKPOINT OUT)", file=sys.stderr)
         return 2
     # Set before torch (and its OpenMP runtime) loads: spinning OpenMP threads collapse when the
     # 2 cores are shared with the DataLoader worker or other jobs (measured on a loaded machine:
@@ -85,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         args.out, data_root=args.data, config_name=args.config, resume=args.resume,
         overrides={name: getattr(args, name) for name in OVERRIDES},
         max_minutes=args.max_minutes, show_progress=not args.no_progress,
+        recipe=args.recipe, init_weights=args.init_weights,
     )
     best = result.progress.best_validation
     best_text = f", best val RR {100 * best['RR']:.1f} % at it {best['iteration']}" if best else ""

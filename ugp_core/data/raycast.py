@@ -47,6 +47,19 @@ def _scene(mesh: TriangleMesh) -> o3d.t.geometry.RaycastingScene:
     return scene
 
 
+def ego_body_hits(directions: np.ndarray, sensor: SensorModel) -> np.ndarray:
+    """(R,) bool: rays from the sensor origin along `directions` (R, 3) (sensor frame) that enter
+    the ego body box (slab test; the box lies under the sensor, so any entry is in front of it)."""
+    length, width, roof = sensor.ego_box
+    low = np.array([-length / 2, -width / 2, -sensor.mount_height])
+    high = np.array([length / 2, width / 2, roof - sensor.mount_height])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = low / directions, high / directions
+    t_near = np.nanmax(np.minimum(t1, t2), axis=1)
+    t_far = np.nanmin(np.maximum(t1, t2), axis=1)
+    return (t_near <= t_far) & (t_far > 0)
+
+
 class LidarSimulator:
     """Casts scans of one sensor model in one world; `scan` is deterministic given its rng."""
 
@@ -55,6 +68,7 @@ class LidarSimulator:
         self.sensor = sensor
         self._static = _scene(world.mesh)
         self._static_materials = world.mesh.materials
+        self._beam_loss = sensor.beam_loss()
 
     def _vehicles_at(self, time: float, position: np.ndarray) -> TriangleMesh:
         reach = self.sensor.max_range + VEHICLE_REACH
@@ -112,12 +126,14 @@ class LidarSimulator:
         cosine = np.abs(np.einsum("ij,ij->i", normals, world_directions))
         relative_range = ranges / sensor.max_range
         loss = (sensor.dropout + MATERIAL_DROPOUT[materials] + sensor.far_dropout * relative_range**2
-                + GRAZING_DROPOUT * (1.0 - cosine) ** 20)
+                + GRAZING_DROPOUT * (1.0 - cosine) ** 20 + self._beam_loss[beams])
         keep = (np.isfinite(ranges) & (ranges >= sensor.min_range) & (ranges <= sensor.max_range)
-                & (rng.random(len(ranges)) >= loss))
+                & (rng.random(len(ranges)) >= loss) & ~ego_body_hits(directions, sensor))
         noise = np.clip(rng.normal(0.0, sensor.range_noise_std, int(keep.sum())),
                         -3 * sensor.range_noise_std, 3 * sensor.range_noise_std)
         measured = ranges[keep] + noise
+        if sensor.range_resolution > 0:
+            measured = np.round(measured / sensor.range_resolution) * sensor.range_resolution
         points = directions[keep] * measured[:, None]
         intensity = (MATERIAL_REFLECTIVITY[materials[keep]] * (0.3 + 0.7 * cosine[keep])
                      * (1.0 - 0.3 * relative_range[keep]))

@@ -20,6 +20,7 @@ from ugp_core.data.raycast import LidarSimulator, Scan
 from ugp_core.data.sensors import SensorModel, get_sensor
 from ugp_core.data.trajectory import DriveConfig, drive_poses, drive_stations, speed_profile
 from ugp_core.data.world import World, generate_world, resolve_style
+from ugp_core.geometry.se3 import transform_from_euler
 
 _DRIVE_STREAM = 1
 _SCAN_STREAM = 2
@@ -37,15 +38,17 @@ class SimulationSpec:
 class SimulatedDrive:
     """A planned drive: `poses` (F, 4, 4) float64 lidar -> world, `times` (F,) float64 seconds."""
 
-    def __init__(self, spec: SimulationSpec) -> None:
+    def __init__(self, spec: SimulationSpec, sensor: SensorModel | None = None) -> None:
+        """sensor: a model to use instead of the named `spec.sensor` (a randomised variant)."""
         self.spec = spec
-        self.sensor: SensorModel = get_sensor(spec.sensor)
+        self.sensor: SensorModel = sensor if sensor is not None else get_sensor(spec.sensor)
         style = resolve_style(spec.style)
         rng = np.random.default_rng([spec.seed, _DRIVE_STREAM])
         speeds = speed_profile(rng, style.drive_speed, spec.num_frames, spec.drive)
         stations = drive_stations(speeds, spec.drive)
         self.world: World = generate_world(style, spec.seed, float(stations[-1]))
-        self.poses = drive_poses(self.world, stations, self.sensor.mount_height, rng, spec.drive)
+        mount = transform_from_euler(*np.deg2rad(self.sensor.mount_tilt_deg), 0.0)
+        self.poses = drive_poses(self.world, stations, self.sensor.mount_height, rng, spec.drive) @ mount
         self.times = np.arange(spec.num_frames) / spec.drive.frame_rate_hz
         self._simulator: LidarSimulator | None = None
 

@@ -1,20 +1,24 @@
-"""Start or resume a run on a KITTI-layout root (real KITTI odometry or `ugp dataset` output).
+"""Start or resume a run on a KITTI-layout root, or on the simulated stream of the product recipe.
 
-Training pairs: the root's "train" split at `pair_distance` (splits.json of a simulated root, the
-KITTI split otherwise), un-augmented on disk and augmented per iteration. Validation pairs: a fixed
-evenly spaced subset of the "val" split at the same distance.
+Paper recipe: training pairs are the root's "train" split at `pair_distance` (splits.json of a
+simulated root, the KITTI split otherwise), un-augmented on disk and augmented per iteration;
+validation pairs are a fixed evenly spaced subset of the "val" split at the same distance.
+Product recipe (`TrainConfig.synthetic`): training pairs are simulated on demand (every sensor and
+distance, a new world each), validation is the fixed mixed set of `validation_pairs`.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ugp_core.config import get_config
-from ugp_core.data import PairDataset, split_sequences
+from ugp_core.config import UGPConfig, get_config
+from ugp_core.data import PairDataset, RegistrationPair, split_sequences
 
 from .checkpoint import LAST_CHECKPOINT, load_checkpoint
+from .export_weights import load_weights
 from .settings import TrainConfig, get_train_config
 from .trainer import Trainer, TrainingResult
 from .validation import PairSubset
@@ -28,6 +32,33 @@ def open_split_pairs(root: str | os.PathLike, split: str, distance: float) -> Pa
     return pairs
 
 
+def _pairs_and_info(train_config: TrainConfig, data_root: str | os.PathLike | None
+                    ) -> tuple[Sequence[RegistrationPair], Sequence[RegistrationPair], dict[str, Any]]:
+    """(training pairs, validation pairs, checkpoint "data" record) of a run."""
+    if train_config.synthetic is not None:
+        from ugp_core.data.synthetic_pairs import SyntheticPairs, validation_pairs
+
+        val_pairs = validation_pairs(worlds_per_sensor=train_config.val_worlds_per_sensor)
+        return SyntheticPairs(train_config.synthetic), val_pairs, {
+            "synthetic": train_config.synthetic.to_dict(), "num_train_pairs": None,
+            "num_val_pairs": len(val_pairs), "val_pairs": [p.sequence for p in val_pairs],
+        }
+    if data_root is None:
+        raise ValueError("no data root given and none stored in the checkpoint")
+    train_pairs = open_split_pairs(data_root, "train", train_config.pair_distance)
+    val_all = open_split_pairs(data_root, "val", train_config.pair_distance)
+    val_pairs = PairSubset(val_all, train_config.val_pairs)
+    return train_pairs, val_pairs, {
+        "root": str(Path(data_root).resolve()),
+        "pair_distance": train_config.pair_distance,
+        "train_sequences": [s.name for s in train_pairs.sequences],
+        "val_sequences": [s.name for s in val_all.sequences],
+        "num_train_pairs": len(train_pairs),
+        "num_val_pairs": len(val_pairs),
+        "val_pair_indices": val_pairs.indices.tolist(),
+    }
+
+
 def launch_training(
     run_dir: str | os.PathLike,
     data_root: str | os.PathLike | None = None,
@@ -36,8 +67,11 @@ def launch_training(
     overrides: dict[str, Any] | None = None,
     max_minutes: float | None = None,
     show_progress: bool = True,
+    recipe: str = "paper",
+    init_weights: str | os.PathLike | None = None,
 ) -> TrainingResult:
-    """Train `config_name` (model preset + its TrainConfig with `overrides`) into run_dir.
+    """Train `config_name` (model preset + its TrainConfig for `recipe`, with `overrides`) into
+    run_dir; a new run may start from the weights (and config) of a shipping file, init_weights.
 
     resume=True continues run_dir/last.pt; config and data root then default to the checkpoint's.
     """
@@ -50,26 +84,20 @@ def launch_training(
             data_root = checkpoint["progress"]["data"].get("root")
         config = None  # the trainer takes it from the checkpoint
     else:
-        if config_name is None or data_root is None:
-            raise ValueError("a new run needs a config name and a data root")
+        if config_name is None or (data_root is None and recipe == "paper"):
+            raise ValueError("a new run needs a config name and, for the paper recipe, a data root")
         config = get_config(config_name)
-        train_config = get_train_config(config_name)
+        train_config = get_train_config(config_name, recipe)
     train_config = train_config.replace(**overrides)
-    if data_root is None:
-        raise ValueError("no data root given and none stored in the checkpoint")
-    train_pairs = open_split_pairs(data_root, "train", train_config.pair_distance)
-    val_all = open_split_pairs(data_root, "val", train_config.pair_distance)
-    val_pairs = PairSubset(val_all, train_config.val_pairs)
-    data_info = {
-        "root": str(Path(data_root).resolve()),
-        "pair_distance": train_config.pair_distance,
-        "train_sequences": [s.name for s in train_pairs.sequences],
-        "val_sequences": [s.name for s in val_all.sequences],
-        "num_train_pairs": len(train_pairs),
-        "num_val_pairs": len(val_pairs),
-        "val_pair_indices": val_pairs.indices.tolist(),
-    }
+    initial_state = None
+    if init_weights is not None and checkpoint is None:
+        package = load_weights(init_weights)
+        config, initial_state = UGPConfig.from_dict(package["ugp_config"]), package["state_dict"]
+    train_pairs, val_pairs, data_info = _pairs_and_info(train_config, data_root)
+    if init_weights is not None and checkpoint is None:
+        data_info["init_weights"] = str(init_weights)
     trainer = Trainer(config, train_config, run_dir, train_pairs, val_pairs, data_info,
-                      checkpoint=checkpoint, show_progress=show_progress)
+                      checkpoint=checkpoint, show_progress=show_progress,
+                      initial_state=initial_state)
     del checkpoint  # the trainer holds its own copies of the state dicts
     return trainer.run(max_minutes=max_minutes)

@@ -56,7 +56,11 @@ class TrainingSteps(Dataset):
         return np.iinfo(np.int64).max
 
     def __getitem__(self, iteration: int) -> TrainingStep:
-        pair_index = pair_index_at(iteration, len(self.pairs), self.seed)
+        # An unbounded stream (SyntheticPairs) has no epochs: iteration k trains on its pair k.
+        if getattr(self.pairs, "indexed_by_iteration", False):
+            pair_index = int(iteration)
+        else:
+            pair_index = pair_index_at(iteration, len(self.pairs), self.seed)
         pair = self.pairs[pair_index]
         rng = augmentation_rng(iteration, self.seed)
         if self.augmentation is not None:

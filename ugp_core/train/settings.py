@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ugp_core.data.augment import AugmentConfig
+from ugp_core.data.synthetic_pairs import SyntheticPairConfig
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,10 @@ class TrainConfig:
     lr_decay_every: int = 1000  # iterations
     max_iterations: int = 100_000  # the run normally stops on --max-minutes first
     pair_distance: float = 10.0  # metres between the scans of a training pair (paper protocol)
+    # Set: train on pairs simulated on demand (ugp_core.data.synthetic_pairs: every sensor and
+    # distance, a new world each pair) and validate on its fixed mixed set, not on a data root.
+    synthetic: SyntheticPairConfig | None = None
+    val_worlds_per_sensor: int = 1  # synthetic: worlds of each sensor in the mixed validation
     # ugp_core.data.augment: full-circle yaw + small tilt + shift on one cloud, common scale
     # 0.8-1.2, clipped noise; the GT transform is updated exactly.
     augmentation: AugmentConfig = field(default_factory=AugmentConfig)
@@ -60,7 +65,9 @@ class TrainConfig:
         augmentation = dict(data.pop("augmentation"))
         augmentation["scale_range"] = tuple(augmentation["scale_range"])
         augmentation = AugmentConfig(**augmentation)
-        return cls(augmentation=augmentation, **data)
+        synthetic = data.pop("synthetic", None)
+        synthetic = None if synthetic is None else SyntheticPairConfig.from_dict(synthetic)
+        return cls(augmentation=augmentation, synthetic=synthetic, **data)
 
     def replace(self, **changes: Any) -> TrainConfig:
         """Copy with the given fields changed (None values are ignored: unset CLI options)."""
@@ -73,10 +80,20 @@ TRAIN_CONFIGS: dict[str, TrainConfig] = {
     "compact": TrainConfig(val_every=300),
     "paper": TrainConfig(val_every=1000),
 }
+# Data recipes: "paper" trains on a data root's train split at pair_distance (train at 10 m, test
+# at 10-40 m); "product" on the simulated stream of every sensor and distance we serve.
+RECIPES = ("paper", "product")
 
 
-def get_train_config(name: str) -> TrainConfig:
+def get_train_config(name: str, recipe: str = "paper") -> TrainConfig:
     """Training settings that go with the model config of the same name ("compact", "paper")."""
     if name not in TRAIN_CONFIGS:
         raise KeyError(f"unknown training config {name!r}; known: {sorted(TRAIN_CONFIGS)}")
-    return TRAIN_CONFIGS[name]
+    if recipe not in RECIPES:
+        raise KeyError(f"unknown data recipe {recipe!r}; known: {list(RECIPES)}")
+    config = TRAIN_CONFIGS[name]
+    if recipe == "product":
+        # 56 mixed validation pairs (7 sensors x 2 worlds x 10/20/30/40 m) take ~70 s on
+        # 2 idle cores: every 400 its (~25 min) costs ~5 % of the run.
+        config = config.replace(synthetic=SyntheticPairConfig(), val_every=400, val_worlds_per_sensor=2)
+    return config

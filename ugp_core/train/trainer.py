@@ -95,9 +95,11 @@ class Trainer:
         data_info: dict[str, Any] | None = None,
         checkpoint: dict[str, Any] | None = None,
         show_progress: bool = True,
+        initial_state: dict[str, torch.Tensor] | None = None,
     ) -> None:
         """config/train_config: a new run's settings; with `checkpoint` (a loaded last.pt) the run
-        resumes and both come from the checkpoint instead (config may then be None)."""
+        resumes and both come from the checkpoint instead (config may then be None).
+        initial_state: a new run's starting weights (a state dict of `config`'s model)."""
         self.run_dir = Path(run_dir)
         self.last_path = self.run_dir / LAST_CHECKPOINT
         self.best_path = self.run_dir / BEST_CHECKPOINT
@@ -138,6 +140,11 @@ class Trainer:
         self._session_start: float | None = None  # monotonic start of the running session
         if checkpoint is not None:
             self._restore(checkpoint)
+        elif initial_state is not None:
+            self.model.load_state_dict(initial_state)
+        # A run started from given weights validates them first: they are the baseline that
+        # best.pt must beat.
+        self._validate_first = checkpoint is None and initial_state is not None
 
     # -- checkpoints -------------------------------------------------------------------------
     def _restore(self, checkpoint: dict[str, Any]) -> None:
@@ -221,6 +228,9 @@ class Trainer:
         loss_ema = None
         with StopRequest() as stop:
             try:
+                if self._validate_first:
+                    records.append(self._validate(log, bar))
+                    self._validate_first = False
                 while True:
                     fetch_start = time.monotonic()
                     step = next(batches, None)
