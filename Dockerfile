@@ -14,10 +14,10 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 WORKDIR /app
 
 # Dependencies and code: only the `serve` extra (numpy, scipy, onnxruntime, fastapi, ...), never torch.
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY ugp_core ./ugp_core
 COPY service ./service
-RUN pip install ".[serve]" && rm -rf build ./*.egg-info
+RUN pip install -c constraints.txt ".[serve]" && rm -rf build ./*.egg-info
 
 # The exported model, produced by `ugp export` (not built here: the image has no torch).
 COPY models/ugp_compact.onnx /app/models/ugp_compact.onnx

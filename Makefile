@@ -2,22 +2,25 @@
 PY ?= python3.11
 VENV ?= .venv
 PIP := $(VENV)/bin/pip
+# Every install takes its exact versions from the lock (see `make lock`).
+LOCKED := -c constraints.txt
+EXTRAS := serve,sim,train,las,dev,ray,bench
 
-.PHONY: setup setup-dev serve demo test bench
+.PHONY: setup setup-dev serve test bench lock
 
 $(VENV)/bin/python:
 	$(PY) -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
+	$(PIP) install -q $(LOCKED) --upgrade pip
 
 # Service only: numpy, scipy, onnxruntime, fastapi (no torch).
 setup: $(VENV)/bin/python
-	$(PIP) install -q -e '.[serve]'
+	$(PIP) install -q $(LOCKED) -e '.[serve]'
 
 # Everything: training (torch==2.13.0 CPU), simulator (open3d-cpu), tests.
 setup-dev: $(VENV)/bin/python
 	@command -v apt-get >/dev/null && ! ldconfig -p | grep -q libusb-1.0 && \
 		(apt-get update -qq && apt-get install -y -qq libusb-1.0-0) || true
-	$(PIP) install -q -e '.[serve,sim,train,las,dev,ray]'
+	$(PIP) install -q $(LOCKED) -e '.[serve,sim,train,las,dev,ray]'
 
 serve: setup
 	$(VENV)/bin/ugp serve
@@ -27,3 +30,15 @@ test: setup-dev
 
 bench: setup-dev
 	$(VENV)/bin/python -m bench.run_all
+
+# Re-resolve the lock: a throw-away venv gets the newest versions pyproject's ranges allow for every
+# extra, and constraints.txt becomes its freeze. Run `make test` on the result before committing it.
+lock:
+	rm -rf .lock-venv
+	$(PY) -m venv .lock-venv
+	.lock-venv/bin/pip install -q --upgrade pip
+	.lock-venv/bin/pip install -q '.[$(EXTRAS)]'
+	{ sed -n '1,/^# Refresh/p' constraints.txt; .lock-venv/bin/pip freeze --all --exclude-editable | \
+		grep -v '^ugp '; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
+	rm -rf .lock-venv build

@@ -1,6 +1,10 @@
 """ONNX-vs-torch parity on real preprocessed clouds: the gate every export must pass.
 
-For each cloud: max |onnx - torch| of the superpoint and fine features (PARITY_TOLERANCE). For each
+For each cloud: max |onnx - torch| of the superpoint and of the fine features, relative to that
+output's scale max |torch| (PARITY_TOLERANCE). The scale matters: features of random or trained
+weights span 0.3 to 30, and float reassociation (another CPU's SIMD width and FMA, onnxruntime's
+kernels for its ISA, thread counts, graph optimisation levels) moves each output by a few 1e-6 of
+its scale, so an absolute bound passes on one host and fails on the next. For each
 consecutive pair of clouds: the superpoint correspondences (ugp_core.matching top-k, the
 model's matching config) computed from ONNX features equal those from torch features, except
 that pairs scored within TIE_BAND of the k-th score may swap in or out: with a large k the tail of
@@ -21,7 +25,12 @@ from ugp_core.model import UGP, CloudEncoder, encoder_arrays
 from ugp_core.pipeline.onnx_encoder import OnnxEncoder
 from ugp_core.preprocess import CloudInputs, preprocess_cloud
 
-PARITY_TOLERANCE = 1e-4  # max abs feature difference allowed
+# max |onnx - torch| / max |torch| allowed per output. Measured spread with the seeded random
+# compact model on the parity clouds: 1.4e-6..3.1e-6 (superpoint) and 0.9e-6..2.7e-6 (fine) over
+# onnxruntime graph optimisation disable/basic/extended/all x 1/2 intra-op threads x torch 1/2
+# threads on one host; 4.0e-6 / 3.7e-6 on an AMD EPYC host. A 1e-2 change of one attention weight
+# gives > 1e-2. The bound leaves 25x headroom over the largest reassociation seen.
+PARITY_TOLERANCE = 1e-4
 TIE_BAND = 1e-3  # relative: a swapped top-k member must score within this fraction of the k-th score
 
 
@@ -35,6 +44,14 @@ class CloudParity:
     num_points: list[int]  # per pyramid stage
     superpoint_max_abs: float
     fine_max_abs: float
+    superpoint_scale: float  # max |torch superpoint feature|
+    fine_scale: float  # max |torch fine feature|
+
+    @property
+    def max_relative(self) -> float:
+        """The larger of the two outputs' max |onnx - torch| / max |torch|."""
+        return max(self.superpoint_max_abs / max(self.superpoint_scale, np.finfo(np.float32).tiny),
+                   self.fine_max_abs / max(self.fine_scale, np.finfo(np.float32).tiny))
 
 
 @dataclass(frozen=True)
@@ -58,16 +75,22 @@ class ParityReport:
         return max(max(c.superpoint_max_abs, c.fine_max_abs) for c in self.clouds)
 
     @property
+    def max_relative(self) -> float:
+        return max(c.max_relative for c in self.clouds)
+
+    @property
     def passed(self) -> bool:
-        return self.max_abs <= self.tolerance and all(p.agree for p in self.pairs)
+        return self.max_relative <= self.tolerance and all(p.agree for p in self.pairs)
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "max_abs": self.max_abs, "passed": self.passed}
+        return {**asdict(self), "max_abs": self.max_abs, "max_relative": self.max_relative,
+                "passed": self.passed}
 
     def summary(self) -> str:
         lines = [
-            f"  {c.name}: points/stage {c.num_points}, max|d| superpoint {c.superpoint_max_abs:.2e}, "
-            f"fine {c.fine_max_abs:.2e}"
+            f"  {c.name}: points/stage {c.num_points}, max|d| superpoint {c.superpoint_max_abs:.2e} "
+            f"(scale {c.superpoint_scale:.2e}), fine {c.fine_max_abs:.2e} (scale {c.fine_scale:.2e}), "
+            f"relative {c.max_relative:.2e}"
             for c in self.clouds
         ]
         lines += [
@@ -123,6 +146,8 @@ def check_parity(
                 num_points=[int(p.shape[0]) for p in inputs.pyramid.points],
                 superpoint_max_abs=float(np.abs(onnx_features[0] - torch_features[0]).max()),
                 fine_max_abs=float(np.abs(onnx_features[1] - torch_features[1]).max()),
+                superpoint_scale=float(np.abs(torch_features[0]).max()),
+                fine_scale=float(np.abs(torch_features[1]).max()),
             )
         )
     if len({tuple(c.num_points) for c in report.clouds}) < 2:

@@ -6,8 +6,9 @@ from __future__ import annotations
 import os
 
 import pytest
+from ci_guard import require_module
 
-ray = pytest.importorskip("ray")
+ray = require_module("ray")
 
 from fake_registrar import FACTORY, TESTS_DIR, FakeRegistrar  # noqa: E402
 from test_batch_support import chain_manifest, write_synthetic_drive  # noqa: E402

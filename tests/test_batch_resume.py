@@ -38,22 +38,27 @@ def _count_lines(path: Path) -> int:
     return path.read_bytes().count(b"\n") if path.exists() else 0
 
 
-def _batch_process(manifest: Path, out: Path, delay_s: float) -> subprocess.Popen:
+def _batch_process(manifest: Path, out: Path, delay_s: float, sigint: object) -> subprocess.Popen:
+    """`ugp batch` in a child whose SIGINT disposition is `sigint` when it starts (SIG_DFL, or
+    SIG_IGN as a background job gets it), whatever this test process has."""
     env = os.environ | {"PYTHONPATH": str(TESTS_DIR), ENCODE_DELAY_ENV: str(delay_s)}
     command = [sys.executable, "-m", "ugp_core.cli", "batch", str(manifest), "--out", str(out),
                "--registrar-factory", FACTORY, "--no-progress"]
-    return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, sigint))
 
 
-@pytest.mark.parametrize("kill_signal", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
-def test_killed_run_resumes_to_the_uninterrupted_file(drive, tmp_path, kill_signal, capsys):
+@pytest.mark.parametrize(("kill_signal", "sigint"), [
+    (signal.SIGKILL, signal.SIG_DFL), (signal.SIGINT, signal.SIG_DFL), (signal.SIGINT, signal.SIG_IGN),
+], ids=["SIGKILL", "SIGINT", "SIGINT-parent-ignored"])
+def test_killed_run_resumes_to_the_uninterrupted_file(drive, tmp_path, kill_signal, sigint, capsys):
     root, _, manifest = drive
     reference = tmp_path / "reference.jsonl"
     assert main(["batch", str(manifest), "--out", str(reference), "--registrar-factory", FACTORY, "--no-progress"]) == 0
     capsys.readouterr()
 
     resumed = tmp_path / "resumed.jsonl"
-    process = _batch_process(manifest, resumed, delay_s=0.05)
+    process = _batch_process(manifest, resumed, delay_s=0.05, sigint=sigint)
     deadline = time.monotonic() + SUBPROCESS_TIMEOUT_S
     while _count_lines(resumed) < KILL_AFTER_LINES:
         assert process.poll() is None, process.communicate()

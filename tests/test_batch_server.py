@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ci_guard import require_module
 
-pytest.importorskip("fastapi")
+require_module("fastapi")
 
 from fake_registrar import FakeRegistrar  # noqa: E402
 from test_batch_support import chain_manifest, write_manifest, write_synthetic_drive  # noqa: E402

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ci_guard import require_module
 from scipy.spatial import cKDTree
 
-pytest.importorskip("open3d")
+require_module("open3d")
 
 from ugp_core.cli import main as ugp_main  # noqa: E402
 from ugp_core.data import SENSORS, KittiSequence, PairDataset  # noqa: E402

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
+from ci_guard import skip_outside_ci
 from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
 
 from export.checkpoint import file_sha256
@@ -27,7 +28,8 @@ EXPORT_COMMAND = ["--matching", "num_superpoint_correspondences=512"]  # as in m
 SAME_KEYS = ("ugp_config", "matching", "dustbin_score", "checkpoint_sha256", "model_version", "confidence",
              "input_names", "output_names", "voxel_size", "neighbor_limits", "opset", "training")
 
-pytestmark = pytest.mark.skipif(not (CHECKPOINT.exists() and COMMITTED.exists()), reason="no committed model")
+if not (CHECKPOINT.exists() and COMMITTED.exists()):
+    skip_outside_ci(f"no committed model ({CHECKPOINT}, {COMMITTED})")
 
 
 @pytest.fixture(scope="module")

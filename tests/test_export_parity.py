@@ -63,11 +63,12 @@ def metadata(exported):
 
 def test_parity_gate_passed_on_two_sizes(metadata):
     parity = metadata["parity"]
-    assert parity["passed"] and parity["max_abs"] <= PARITY_TOLERANCE
+    assert parity["passed"] and parity["max_relative"] <= PARITY_TOLERANCE
     sizes = [tuple(c["num_points"]) for c in parity["clouds"]]
     assert len(sizes) >= 2 and all(a != b for a, b in zip(sizes[0], sizes[1], strict=True))
     for cloud in parity["clouds"]:
-        assert cloud["superpoint_max_abs"] <= PARITY_TOLERANCE and cloud["fine_max_abs"] <= PARITY_TOLERANCE
+        for output in ("superpoint", "fine"):
+            assert cloud[f"{output}_max_abs"] <= PARITY_TOLERANCE * cloud[f"{output}_scale"]
     assert parity["pairs"] and all(p["agree"] and p["num_correspondences"] > 0 for p in parity["pairs"])
 
 
@@ -117,7 +118,7 @@ def test_parity_check_detects_a_model_that_differs(model, exported):
         next(other.attention.parameters()).add_(1e-2)
     clouds = [(f"az{a}", synthetic_scan_sample(11, a)) for a in (120, 160)]
     report = check_parity(other, exported[1], clouds)
-    assert not report.passed and report.max_abs > PARITY_TOLERANCE
+    assert not report.passed and report.max_relative > 100 * PARITY_TOLERANCE
     assert check_parity(model, exported[1], clouds).passed
 
 
@@ -138,7 +139,7 @@ def test_failed_parity_writes_nothing(model, tmp_path, monkeypatch):
         "export.export_model"
     )  # the package re-exports a same-named function
 
-    failing = ParityReport(clouds=[CloudParity("forced", [1, 1, 1, 1, 1], 1.0, 1.0)])
+    failing = ParityReport(clouds=[CloudParity("forced", [1, 1, 1, 1, 1], 1.0, 1.0, 1.0, 1.0)])
     monkeypatch.setattr(export_module, "check_parity", lambda *args: failing)
     clouds = [(f"az{a}", synthetic_scan_sample(11, a)) for a in (150, 120)]
     with pytest.raises(ParityError):
@@ -152,7 +153,7 @@ def test_matching_override_reaches_the_metadata_and_spares_the_callers_model(mod
 
     def record_parity(exported_model, path, clouds):
         seen.append(exported_model.config.matching)
-        return ParityReport(clouds=[CloudParity("stub", [1, 1, 1, 1, 1], 0.0, 0.0)])
+        return ParityReport(clouds=[CloudParity("stub", [1, 1, 1, 1, 1], 0.0, 0.0, 1.0, 1.0)])
 
     monkeypatch.setattr(export_module, "check_parity", record_parity)
     clouds = [(f"az{a}", synthetic_scan_sample(11, a)) for a in (150, 120)]

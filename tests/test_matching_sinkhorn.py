@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ci_guard import skip_outside_ci
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import logsumexp
@@ -160,7 +161,7 @@ def fixed_iteration_sinkhorn(tmp_path_factory):
         check=False,
     )
     if shown.returncode != 0:
-        pytest.skip(f"no git history with {FIXED_ITERATION_COMMIT[:7]}: {shown.stderr.strip()}")
+        skip_outside_ci(f"no git history with {FIXED_ITERATION_COMMIT[:7]}: {shown.stderr.strip()}")
     path = tmp_path_factory.mktemp("fixed_iteration") / "fixed_iteration_sinkhorn.py"
     path.write_text(shown.stdout)
     spec = importlib.util.spec_from_file_location(path.stem, path)

@@ -5,12 +5,12 @@ Skipped until ugp_core.pipeline.Registrar and models/ugp_compact.onnx exist (iss
 
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
+from ci_guard import require_module, skip_outside_ci
 
 from service.settings import Settings
 from test_service_support import json_body, live_server, metric, metric_values
@@ -20,10 +20,8 @@ MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "ugp_compact.onnx"
 NUM_PAIRS = 3
 PAIR_DISTANCE_M = 10.0
 
-pytestmark = pytest.mark.skipif(
-    importlib.util.find_spec("ugp_core.pipeline.registrar") is None or not MODEL_PATH.exists(),
-    reason="needs ugp_core.pipeline.Registrar and models/ugp_compact.onnx (issue 5)",
-)
+if not MODEL_PATH.exists():
+    skip_outside_ci(f"needs the committed model {MODEL_PATH}")
 
 
 @dataclass(frozen=True)
@@ -36,7 +34,7 @@ class SimulatedPair:
 @pytest.fixture(scope="module")
 def pairs() -> list[SimulatedPair]:
     """NUM_PAIRS 64-beam pairs ~10 m apart from one simulated urban drive (open3d ray casting)."""
-    pytest.importorskip("open3d")
+    require_module("open3d")
     from ugp_core.data import make_pair_indices, relative_transform
     from ugp_core.data.sequence import SimulatedDrive, SimulationSpec
 

@@ -93,12 +93,15 @@ def test_sigint_stops_after_the_step_and_checkpoints(tmp_path, data):
 
     trainer = Trainer(tiny_config(), BASE.replace(max_iterations=10), tmp_path,
                       InterruptingPairs(), val, checkpoint=None, show_progress=False)
+    # Whatever the disposition the suite started with (SIG_IGN under `nohup ... &`), the run
+    # handles SIGINT itself and puts the previous handler back.
+    before = signal.getsignal(signal.SIGINT)
     result = trainer.run()
     assert result.stopped_by == "SIGINT" and result.iteration == 2
     assert load_checkpoint(tmp_path / "last.pt")["iteration"] == 2
     finish = read_run_log(tmp_path / "log.jsonl")[-1]
     assert finish["message"] == "finish" and finish["stopped_by"] == "SIGINT"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_non_finite_gradient_skips_the_update(tmp_path, data):

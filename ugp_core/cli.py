@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 from ugp_core import __version__
@@ -30,7 +31,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def restore_ctrl_c() -> None:
+    """Make Ctrl-C raise KeyboardInterrupt again when the parent started us with SIGINT ignored.
+
+    A shell starts background jobs (`cmd &`, nohup) with SIGINT ignored, and Python then keeps it
+    ignored; a run later brought to the foreground could not be stopped cleanly. Every command's
+    Ctrl-C handling (training checkpoints, batch "rerun to resume") relies on the default."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def main(argv: list[str] | None = None) -> int:
+    restore_ctrl_c()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "func"):

@@ -88,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
         f"model {metadata['model_name']} {metadata['model_version']}, opset {metadata['opset']}, "
         f"dustbin {metadata['dustbin_score']:.4f}, confidence calibrated for: {calibrated or 'none'}"
     )
-    print(f"parity (tolerance {result.parity.tolerance:g}): max |onnx - torch| = {result.parity.max_abs:.2e}")
+    print(f"parity (relative tolerance {result.parity.tolerance:g}): max |onnx - torch| / max |torch| "
+          f"= {result.parity.max_relative:.2e} (max |onnx - torch| = {result.parity.max_abs:.2e})")
     print(result.parity.summary())
     return 0

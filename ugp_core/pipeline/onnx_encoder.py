@@ -10,6 +10,27 @@ import onnxruntime as ort
 from ugp_core.pipeline.model_metadata import ModelMetadata
 from ugp_core.preprocess import CloudInputs
 
+# onnxruntime graph optimisation levels by name. Every level computes the same function up to float
+# reassociation; UGP_ORT_GRAPH_OPTIMIZATION picks one for a whole process (the parity tests run
+# under each, as another CPU's kernels would reassociate differently).
+GRAPH_OPTIMIZATION_LEVELS = {
+    "disable": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
+    "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+    "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+    "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+}
+GRAPH_OPTIMIZATION_ENV = "UGP_ORT_GRAPH_OPTIMIZATION"
+THREADS_ENV = "UGP_ORT_THREADS"  # intra-op threads of sessions whose caller sets none
+
+
+def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLevel:
+    """The level called `name` (None: $UGP_ORT_GRAPH_OPTIMIZATION, default "all")."""
+    name = name or os.environ.get(GRAPH_OPTIMIZATION_ENV) or "all"
+    if name not in GRAPH_OPTIMIZATION_LEVELS:
+        raise ValueError(f"graph optimisation {name!r} (from {GRAPH_OPTIMIZATION_ENV} or the caller) "
+                         f"is not one of {sorted(GRAPH_OPTIMIZATION_LEVELS)}")
+    return GRAPH_OPTIMIZATION_LEVELS[name]
+
 
 def named_encoder_inputs(inputs: CloudInputs) -> dict[str, np.ndarray]:
     """Every encoder input by its ONNX name (ugp_core.model.ENCODER_INPUT_NAMES; export/ checks
@@ -35,13 +56,21 @@ class OnnxEncoder:
     """onnxruntime session of a UGP encoder export plus its parsed metadata. Thread-safe: one
     session serves concurrent `run` calls."""
 
-    def __init__(self, path: str | os.PathLike, num_threads: int | None = None):
+    def __init__(self, path: str | os.PathLike, num_threads: int | None = None,
+                 graph_optimization: str | None = None):
         """path: .onnx file written by export/; num_threads: onnxruntime intra-op threads
-        (None = onnxruntime's default, one per physical core)."""
+        (None: $UGP_ORT_THREADS, else onnxruntime's default, one per physical core);
+        graph_optimization: a key of GRAPH_OPTIMIZATION_LEVELS (None: $UGP_ORT_GRAPH_OPTIMIZATION,
+        default "all")."""
+        if num_threads is None and os.environ.get(THREADS_ENV):
+            try:
+                num_threads = int(os.environ[THREADS_ENV])
+            except ValueError:
+                raise ValueError(f"{THREADS_ENV}={os.environ[THREADS_ENV]!r} is not an integer") from None
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"num_threads must be >= 1 or None, got {num_threads}")
         options = ort.SessionOptions()
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        options.graph_optimization_level = graph_optimization_level(graph_optimization)
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         options.intra_op_num_threads = num_threads or 0
         # One graph runs at a time per call; parallelism comes from intra-op threads (and the

@@ -1,0 +1,128 @@
+"""The product recipe's data: beam tables, randomised sensors, ego occlusion, the simulated stream."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from ci_guard import require_module
+
+require_module("open3d")
+
+from scipy.spatial import cKDTree  # noqa: E402
+
+from ugp_core.data import SENSORS  # noqa: E402
+from ugp_core.data.raycast import ego_body_hits  # noqa: E402
+from ugp_core.data.sensor_variants import SensorVariation, randomized_sensor  # noqa: E402
+from ugp_core.data.sequence import SimulatedDrive, SimulationSpec  # noqa: E402
+from ugp_core.data.synthetic_pairs import (HELD_OUT_SENSORS, TRAIN_SENSORS,  # noqa: E402
+                                           SyntheticPairConfig, SyntheticPairs, frames_apart,
+                                           validation_pairs)
+from ugp_core.geometry.se3 import apply_transform, make_transform  # noqa: E402
+from ugp_core.train.settings import TrainConfig, get_train_config  # noqa: E402
+
+
+def _share_within(pair, radius: float = 0.3) -> float:
+    """Share of source points off the ground with a target point within radius under the GT."""
+    structure = pair.source[pair.source[:, 2] > -1.0]
+    distances, _ = cKDTree(pair.target).query(apply_transform(structure, pair.transform),
+                                              distance_upper_bound=radius)
+    return float(np.mean(distances < radius))
+
+
+@pytest.mark.parametrize("name", ["vlp32c", "os1-64", "os1-128", "pandar64"])
+def test_new_beam_tables_span_their_datasheet_fields(name):
+    sensor = SENSORS[name]
+    elevations = np.asarray(sensor.elevations_deg)
+    assert np.all(np.diff(elevations) < 0)  # top beam first, no duplicates
+    expected = {"vlp32c": (32, 15.0, -25.0), "os1-64": (64, 16.6, -16.6),
+                "os1-128": (128, 22.5, -22.5), "pandar64": (64, 15.0, -25.0)}[name]
+    assert (sensor.num_beams, elevations.max(), elevations.min()) == expected
+
+
+def test_non_uniform_tables_are_dense_near_the_horizon():
+    # band: the lower beam of each gap lies in it (the gap above 2.0 deg is already sparse)
+    for name, band in (("pandar64", (-6.0, 1.9)), ("vlp32c", (-4.0, 1.5))):
+        gaps = -np.diff(np.asarray(SENSORS[name].elevations_deg))
+        centre = np.asarray(SENSORS[name].elevations_deg[1:])
+        inside = (centre >= band[0]) & (centre <= band[1])
+        assert gaps[inside].max() < 0.5 < gaps[~inside].max()
+
+
+def test_randomized_sensors_stay_in_their_ranges_and_are_deterministic():
+    variation = SensorVariation()
+    base = SENSORS["hdl64"]
+    variants = [randomized_sensor(base, np.random.default_rng(k)) for k in range(40)]
+    assert randomized_sensor(base, np.random.default_rng(3)) == variants[3]
+    heights = [v.mount_height for v in variants]
+    assert min(heights) >= variation.mount_height[0] and max(heights) <= variation.mount_height[1]
+    assert max(np.abs(v.mount_tilt_deg).max() for v in variants) <= variation.max_tilt_deg
+    assert {v.num_beams for v in variants} == {32, 64}  # halved or kept
+    for v in variants:
+        assert len(v.beam_loss()) == v.num_beams and v.ego_box[2] < v.mount_height
+    assert len({v.azimuth_resolution_deg for v in variants}) == len(variants)
+
+
+def test_ego_body_hides_steep_rays_only():
+    sensor = SENSORS["hdl64"]
+    down = np.array([[0.0, 0.0, -1.0]])
+    level = np.array([[1.0, 0.0, 0.0]])
+    steep_forward = np.array([[np.cos(np.radians(24.8)), 0.0, -np.sin(np.radians(24.8))]])
+    steep_sideways = np.array([[0.0, np.cos(np.radians(24.8)), -np.sin(np.radians(24.8))]])
+    hits = ego_body_hits(np.concatenate([down, level, steep_forward, steep_sideways]), sensor)
+    # The bonnet (2.25 m ahead, 0.53 m below) hides a -24.8 deg beam; 0.9 m to the side it clears.
+    assert hits.tolist() == [True, False, True, False]
+
+
+def test_range_quantisation_and_dead_beams_reach_the_scan():
+    base = SENSORS["os1-64"]
+    dead = tuple(1.0 if b % 8 == 0 else 0.0 for b in range(base.num_beams))
+    sensor = randomized_sensor(base, np.random.default_rng(0), SensorVariation(
+        keep_every_other_beam=0.0, fov_scale=(1.0, 1.0), fov_shift_deg=(0.0, 0.0),
+        range_resolutions=(0.05,), weak_beam_share=(0.0, 0.0)))
+    sensor = type(sensor)(**{**sensor.__dict__, "beam_dropout": dead, "mount_tilt_deg": (0.0, 0.0)})
+    drive = SimulatedDrive(SimulationSpec("urban", "os1-64", 2, 5), sensor=sensor)
+    scan = drive.scan(0)
+    ranges = np.linalg.norm(scan.points.astype(np.float64), axis=1)
+    assert np.abs(ranges / 0.05 - np.round(ranges / 0.05)).max() < 1e-3  # float32 rounding only
+    assert not np.isin(scan.ring, np.arange(0, base.num_beams, 8)).any() and len(scan.ring) > 10_000
+
+
+def test_frames_apart_takes_the_first_frame_far_enough():
+    poses = np.stack([make_transform(np.eye(3), (x, 0.0, 0.0)) for x in np.arange(0.0, 30.0, 1.5)])
+    for seed in range(5):
+        i, j = frames_apart(poses, 10.0, np.random.default_rng(seed))
+        gap = poses[j][0, 3] - poses[i][0, 3]
+        assert 10.0 <= gap < 11.5
+    # A drive shorter than the distance gives its two ends.
+    assert frames_apart(poses, 100.0, np.random.default_rng(0)) == (0, len(poses) - 1)
+
+
+def test_stream_pairs_are_deterministic_varied_and_correct():
+    pairs = SyntheticPairs()
+    first, again = pairs[7], pairs[7]
+    np.testing.assert_array_equal(first.source, again.source)
+    np.testing.assert_array_equal(first.transform, again.transform)
+    drawn = [pairs[k] for k in range(6)]
+    low, high = SyntheticPairConfig().distance_range
+    assert all(low - 2.0 <= p.distance <= high + 2.0 for p in drawn)
+    assert len({len(p.source) for p in drawn}) == len(drawn)
+    near = min(drawn, key=lambda p: p.distance)
+    assert _share_within(near) >= 0.4
+
+
+def test_validation_set_covers_every_sensor_and_distance_once_per_world():
+    pairs = validation_pairs(sensors=("hdl32", "os1-64"), distances=(10.0, 30.0))
+    assert [p.sequence for p in pairs] == ["val-hdl32-0-10m", "val-hdl32-0-30m",
+                                            "val-os1-64-1-10m", "val-os1-64-1-30m"]
+    assert all(abs(p.distance - d) < 2.0 for p, d in zip(pairs, (10, 30, 10, 30), strict=True))
+    assert _share_within(pairs[0]) >= 0.4
+    assert set(HELD_OUT_SENSORS).isdisjoint(TRAIN_SENSORS)
+
+
+def test_product_recipe_round_trips_through_the_checkpoint_dict():
+    config = get_train_config("compact", "product")
+    assert config.synthetic == SyntheticPairConfig()
+    assert TrainConfig.from_dict(config.to_dict()) == config
+    assert TrainConfig.from_dict(get_train_config("compact").to_dict()).synthetic is None
+    with pytest.raises(KeyError):
+        get_train_config("compact", "nope")
