@@ -24,7 +24,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--data", required=True,
-                        help="a KITTI-layout root, a folder of them per sensor (ugp dataset), or a nuScenes folder")
+                        help="a KITTI-layout root, a folder of them per sensor (ugp dataset), a nuScenes "
+                        "folder, or a scan folder of your own drive (poses.txt + scans/, see docs/evaluation.md)")
     parser.add_argument("--protocol", required=True, choices=PROTOCOL_NAMES)
     parser.add_argument("--distances", type=float, nargs="+", default=None,
                         help="distance splits in m (default: the protocol's, 10 20 30 40 or 10)")
@@ -76,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
     if args.protocol == "cross-sensor" and "sensor" in metadata:
         title += f"; model trained on {metadata['sensor']}"
     notes = [f"{label}: no such test data under {data}" for label, chosen in evaluation.data.items() if chosen is None]
+    notes += [f"{count} pairs at {distance:g} m left out: their ground truth failed the ICP pose check"
+              for distance, count in evaluation.dropped_pairs.items() if count]
     if all(record.get("pir") is None for record in records):
         notes.append(PIR_NOTE)
     table, paths = write_report(

@@ -8,7 +8,9 @@ nuScenes folders.
   ROOT/hdl32): the cross-sensor protocol uses each; other protocols need --sensor when there is
   more than one;
 - a nuScenes folder (ROOT/v1.0-*/scene.json): a 32-beam test set of the given scenes (default:
-  the mini split's val scenes for v1.0-mini, else every scene).
+  the mini split's val scenes for v1.0-mini, else every scene);
+- a scan folder (ROOT/poses.txt + scans in any readable format, ugp_core.data.scan_folder), or a
+  folder of them: one drive each, grouped by sensor; their pairs' poses are checked by ICP.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 
 from ugp_core.data import LidarSequence, KittiSequence, nuscenes_sequences, read_splits
 from ugp_core.data.nuscenes import NUSCENES_MINI_SPLITS
+from ugp_core.data.scan_folder import ScanFolderSequence, is_scan_folder
 
 REAL_KITTI_SENSOR = "hdl64"  # a KITTI-layout root with no simulation metadata is real KITTI
 NUSCENES_SENSOR = "hdl32"  # nuScenes' LIDAR_TOP is a Velodyne HDL-32E
@@ -70,9 +73,24 @@ def nuscenes_test_data(root: Path, sequences: Sequence[str] | None = None) -> Te
     return TestData(root.name, NUSCENES_SENSOR, tuple(nuscenes_sequences(root, version, sequences)))
 
 
+def scan_folder_test_data(folders: Sequence[Path], sequences: Sequence[str] | None) -> dict[str, TestData]:
+    """sensor -> TestData of the scan folders (those named in `sequences`, if given)."""
+    drives = [ScanFolderSequence(path) for path in folders if sequences is None or path.name in sequences]
+    if not drives:
+        raise FileNotFoundError(f"no scan folder named {list(sequences or [])}")
+    by_sensor: dict[str, list[ScanFolderSequence]] = {}
+    for drive in drives:
+        by_sensor.setdefault(drive.sensor, []).append(drive)
+    return {sensor: TestData(sensor, sensor, tuple(group)) for sensor, group in by_sensor.items()}
+
+
 def open_test_data(root: str | Path, sequences: Sequence[str] | None = None) -> dict[str, TestData]:
     """sensor -> test data found under root (see module docstring). Raises FileNotFoundError."""
     root = Path(root)
+    if is_scan_folder(root):
+        return scan_folder_test_data([root], sequences)
+    if root.is_dir() and any(is_scan_folder(path) for path in root.iterdir()):
+        return scan_folder_test_data(sorted(p for p in root.iterdir() if is_scan_folder(p)), sequences)
     if _is_kitti_root(root):
         data = kitti_test_data(root, sequences)
         return {data.sensor: data}
@@ -85,7 +103,8 @@ def open_test_data(root: str | Path, sequences: Sequence[str] | None = None) -> 
         data = kitti_test_data(child, sequences)
         found[data.sensor] = data
     if not found:
-        raise FileNotFoundError(f"{root}: neither a KITTI-layout root, a folder of them, nor a nuScenes folder")
+        raise FileNotFoundError(f"{root}: neither a KITTI-layout root, a folder of them, a nuScenes "
+                                "folder, nor a scan folder (poses.txt + scans)")
     return found
 
 

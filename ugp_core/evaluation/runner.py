@@ -8,6 +8,9 @@ Encodings of clean scans are cached by (sequence, frame) across pairs and splits
 encoded once per evaluation however many pairs use it. Noisy and sparse variants draw their
 corruption per pair (ugp_core.data.PairDataset), so those scans are encoded per pair.
 
+Drives whose poses are estimates (a scan folder: SLAM output) keep only the pairs whose ground truth
+passes the ICP check of ugp_core.evaluation.pose_check; the others are left out, and counted.
+
 PIR comes from the registration's superpoint matches and the two encodings' patches (0.6 m,
 ugp_core.metrics.patch_inlier_ratio, as in training validation). A registrar whose results carry
 no superpoint matches, or whose encodings have no patches, gets pir = None (the table says n/a).
@@ -27,6 +30,7 @@ from ugp_core.batch.results import RUN_FIELD, ResultsFile
 from ugp_core.data.pairs import PairDataset
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.evaluation.datasets import TestData, select_test_data
+from ugp_core.evaluation.pose_check import check_ground_truth
 from ugp_core.evaluation.protocols import Condition, Protocol
 from ugp_core.evaluation.tables import distance_label
 from ugp_core.metrics import inlier_ratio, is_registered, patch_inlier_ratio, registration_errors
@@ -125,6 +129,23 @@ class ProtocolEvaluation:
         self.cache: EncodingCache[Any] = EncodingCache(int(config.cache_mb * MIB))
         # Resolved up front so that an ambiguous choice fails before any registration.
         self.data = {condition.label: select_test_data(test_data, condition.sensor, sensor) for condition in protocol.conditions}
+        self._ground_truth_ok: dict[tuple[str, int, int], bool] = {}
+        self.dropped_pairs: dict[float, int] = {}  # distance -> pairs left out by the pose check
+
+    def _checked(self, dataset: PairDataset) -> list[int]:
+        """Items of `dataset` whose ground truth can be used: all of them unless a sequence's poses
+        are estimates, whose pairs must pass check_ground_truth (results kept across splits)."""
+        items = []
+        for item, (s, i, j) in enumerate(dataset.index):
+            sequence = dataset.sequences[s]
+            if getattr(sequence, "poses_are_estimates", False):
+                key = (sequence.name, i, j)
+                if key not in self._ground_truth_ok:
+                    self._ground_truth_ok[key] = check_ground_truth(dataset.ground_truth(item)).consistent()
+                if not self._ground_truth_ok[key]:
+                    continue
+            items.append(item)
+        return items
 
     def _encode(self, points: np.ndarray, key: str | None) -> Any:
         if key is None:
@@ -139,7 +160,9 @@ class ProtocolEvaluation:
                 continue
             for distance in self.config.distances:
                 dataset = PairDataset(data.sequences, distance, variant=condition.variant, seed=self.config.seed)
-                items = evenly_spaced(len(dataset), self.config.max_pairs)
+                usable = self._checked(dataset)
+                self.dropped_pairs[distance] = len(dataset) - len(usable)
+                items = [usable[k] for k in evenly_spaced(len(usable), self.config.max_pairs)]
                 jobs += [(condition, distance, data.name, dataset, item) for item in items]
         return jobs
 
