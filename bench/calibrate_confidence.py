@@ -6,6 +6,10 @@ Evaluate the stored parameters on the test split (issue 5 acceptance: >= 95 % of
 registrations ok, >= 90 % of the wrong or impossible ones not ok, on 50 pairs + 20 non-overlapping):
     .venv/bin/python -m bench.calibrate_confidence --model models/ugp_compact.onnx --split test --evaluate
 
+Fit on the product's mix instead (every training sensor and hdl32, 5-40 m, simulated on demand
+in worlds of their own; --split test draws other worlds):
+    .venv/bin/python -m bench.calibrate_confidence --model models/ugp_compact.onnx --data synthetic
+
 Pairs: --num-pairs registration pairs at --distance m (GeoTransformer protocol, evenly spaced over
 the split), labelled correct when RRE < 5 deg and RTE < 2 m; plus --num-negative non-overlapping
 pairs (scans of two different sequences = different simulated worlds), impossible by construction.
@@ -105,6 +109,47 @@ def collect(
     return samples
 
 
+# World seeds of the synthetic calibration pairs, by split: disjoint from training (1e7 + k) and
+# from the training validation set (2e7 + k).
+SYNTHETIC_WORLD_SEEDS = {"val": 30_000_000, "test": 40_000_000}
+
+
+def collect_synthetic(registrar: Registrar, split: str, num_pairs: int, num_negative: int,
+                      estimator: str) -> Samples:
+    """Samples from simulated pairs of every sensor (the training ones and the held-out hdl32) at
+    5-40 m; a negative pairs the source of pair k with the target of pair k + 1 (other worlds)."""
+    from dataclasses import replace
+
+    from ugp_core.data.synthetic_pairs import HELD_OUT_SENSORS, SyntheticPairConfig, SyntheticPairs
+
+    if split not in SYNTHETIC_WORLD_SEEDS:
+        raise SystemExit(f"synthetic calibration has splits {sorted(SYNTHETIC_WORLD_SEEDS)}, not {split!r}")
+    base = SyntheticPairConfig()
+    config = replace(base, sensors=base.sensors + HELD_OUT_SENSORS,
+                     world_seed_base=SYNTHETIC_WORLD_SEEDS[split])
+    stream = SyntheticPairs(config)
+    samples = Samples([], [], [])
+    count = max(num_pairs, num_negative + 1)
+    encodings = []
+    for k in tqdm(range(count), desc=f"register synthetic {split} pairs ({estimator})", unit="pair"):
+        pair = stream[k]
+        source, target = registrar.encode(pair.source), registrar.encode(pair.target)
+        if k <= num_negative:  # only the negatives need them again
+            encodings.append((source, target))
+        if k < num_pairs:
+            result, features = registrar.match_with_features(source, target, estimator)
+            rre, rte = registration_errors(result.transform, pair.transform)
+            samples.features.append(features)
+            samples.kinds.append("correct" if is_registered(rre, rte) else "wrong")
+            samples.confidences.append(result.confidence)
+    for k in range(num_negative):
+        result, features = registrar.match_with_features(encodings[k][0], encodings[k + 1][1], estimator)
+        samples.features.append(features)
+        samples.kinds.append("impossible")
+        samples.confidences.append(result.confidence)
+    return samples
+
+
 def auc(scores: np.ndarray, labels: np.ndarray) -> float:
     """Probability that a correct registration scores above a wrong one (ties count half)."""
     positive, negative = scores[labels], scores[~labels]
@@ -177,7 +222,8 @@ def write_parameters(model_path: Path, estimator: str, model: ConfidenceModel, w
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Calibrate or evaluate the confidence / ok flag of a model.")
     parser.add_argument("--model", required=True, help="exported ONNX model")
-    parser.add_argument("--data", default="data/sim/hdl64", help="KITTI-layout root with splits.json")
+    parser.add_argument("--data", default="data/sim/hdl64",
+                        help="KITTI-layout root with splits.json, or 'synthetic' (every sensor, 5-40 m)")
     parser.add_argument("--split", default="val", help="split to use (default val; test with --evaluate)")
     parser.add_argument("--distance", type=float, default=10.0, help="pair distance in m (default 10)")
     parser.add_argument("--num-pairs", type=int, default=50)
@@ -192,20 +238,18 @@ def main(argv: list[str] | None = None) -> int:
 
     model_path = Path(args.model)
     registrar = Registrar(model_path, num_threads=args.threads)
-    samples = collect(
-        registrar,
-        Path(args.data),
-        args.split,
-        args.distance,
-        args.num_pairs,
-        args.num_negative,
-        args.estimator,
-    )
+    synthetic = args.data == "synthetic"
+    if synthetic:
+        samples = collect_synthetic(registrar, args.split, args.num_pairs, args.num_negative, args.estimator)
+    else:
+        samples = collect(registrar, Path(args.data), args.split, args.distance, args.num_pairs,
+                          args.num_negative, args.estimator)
+    distances = "5-40 m, every sensor" if synthetic else f"{args.distance:g} m"
     features, labels = np.array(samples.features), samples.labels
     counts = {k: samples.kinds.count(k) for k in ("correct", "wrong", "impossible")}
     num_overlapping = counts["correct"] + counts["wrong"]
     print(
-        f"{args.split}: {num_overlapping} pairs at {args.distance:g} m, "
+        f"{args.split}: {num_overlapping} pairs at {distances}, "
         f"RR {100 * counts['correct'] / num_overlapping:.1f} %; "
         f"{counts['impossible']} non-overlapping pairs"
     )
@@ -250,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
         _print_rates(f"{NUM_FOLDS}-fold cross-validated", cv, counts)
     provenance = (
         f"bench/calibrate_confidence.py on {Path(args.data).name}/{args.split}: {counts['correct']} correct, "
-        f"{counts['wrong']} wrong ({args.distance:g} m pairs), {counts['impossible']} non-overlapping; "
+        f"{counts['wrong']} wrong ({distances} pairs), {counts['impossible']} non-overlapping; "
         f"AUC {separation:.3f}; in-sample ok rates {json.dumps({k: round(v, 3) for k, v in in_sample.items()})}"
     )
     model = ConfidenceModel(intercept, weights, threshold, calibrated=True, provenance=provenance)

@@ -4,7 +4,8 @@ Poses from SLAM or GNSS/INS are estimates: a loop-closure jump or a drifting seg
 "ground truth" that a correct registration would be scored against wrongly. Point-to-plane ICP on
 0.3 m voxel means, started at the ground truth, settles on the nearby consistent alignment (point
 to point would slide along the scan rings, whose yaw it barely constrains); a pair whose ICP
-correction exceeds a bound (or that ICP cannot align at all) is dropped.
+correction exceeds a bound (or that ICP cannot align at all) is dropped: its ground truth is
+either wrong or cannot be confirmed, and neither can score a registration.
 """
 
 from __future__ import annotations
@@ -22,7 +23,11 @@ from ugp_core.metrics import registration_errors
 ICP_VOXEL = 0.3  # m
 ICP_RADII = (1.0, 0.5, 0.3)  # m: correspondence distance, coarse to fine, ICP_ITERATIONS each
 ICP_ITERATIONS = 15
-MIN_FITNESS = 0.2  # share of source voxels within the last radius of a target voxel
+# Share of source voxels within the last radius of a target voxel below which ICP found nothing
+# to align. Measured on MulRan OS1-64 keyframes (0.3 m voxels): pairs whose poses ICP confirms
+# (corrections <= 0.4 deg / 0.1 m) reach 0.27-0.52 at 10-13 m and 0.15-0.29 at 20-26 m; where
+# ICP cannot confirm them the landscape is flat and it wanders by degrees and metres at 0.02-0.1.
+MIN_FITNESS = 0.05
 NORMAL_NEIGHBOURS = 10
 
 
