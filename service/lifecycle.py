@@ -53,7 +53,8 @@ def warm_up(registrar: RegistrarLike, config: WarmupConfig = WarmupConfig()) -> 
 def load_registrar(settings: Settings) -> RegistrarLike:
     from ugp_core.pipeline import Registrar  # onnxruntime loads here, not at import of the app
 
-    return Registrar(model_path=settings.model_path, num_threads=settings.num_threads)
+    return Registrar(model_path=settings.model_path, num_threads=settings.num_threads,
+                     max_superpoints=settings.max_superpoints)
 
 
 @dataclass

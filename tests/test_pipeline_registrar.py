@@ -254,3 +254,26 @@ def test_pipeline_imports_no_torch(model_path, pair, tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def _lattice(per_side: int, spacing_m: float = 5.0) -> np.ndarray:
+    """(per_side**3, 3) float32 points on a cubic lattice: every point its own coarse voxel."""
+    axis = np.arange(per_side) * spacing_m
+    return np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+
+
+def test_too_many_superpoints_are_refused_before_the_encoder(model_path, monkeypatch):
+    """A 12^3 lattice 5 m apart (1728 points, 67 KB as JSON) forms 1728 superpoints; encoding it
+    would take gigabytes (M x M embeddings), so it is refused, naming the limit, before encoding."""
+    registrar = Registrar(model_path, num_threads=1)
+    calls = []
+    monkeypatch.setattr(registrar._encoder, "run", lambda inputs: calls.append(inputs))
+    with pytest.raises(InvalidPointCloud) as info:
+        registrar.encode(_lattice(12), field="source")
+    error = info.value
+    assert error.field == "source" and "1728 superpoints" in error.problem
+    assert f"at most {registrar.max_superpoints} superpoints" in error.allowed and calls == []
+    small = Registrar(model_path, num_threads=1, max_superpoints=100)
+    with pytest.raises(InvalidPointCloud, match="at most 100 superpoints"):
+        small.encode(_lattice(5))  # 125 superpoints
+    assert small.encode(_lattice(4)).superpoints.shape[0] == 64

@@ -113,3 +113,17 @@ def test_a_scan_shared_by_two_pairs_is_encoded_once(pairs, registrar):
     assert a["cache"] == {"source_hit": False, "target_hit": False}
     assert b["cache"] == {"source_hit": True, "target_hit": False}
     assert metric(values, "ugp_encoding_cache_misses_total") - before == 3
+
+
+def test_a_lattice_of_too_many_superpoints_gets_422_not_gigabytes(pairs, registrar):
+    """Issue 15's 67 KB request: a 12^3 lattice of points 5 m apart as JSON. It forms 1728
+    superpoints; the answer names the field and the limit, and the server keeps serving."""
+    axis = np.arange(12) * 5.0
+    lattice = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    with live_server(Settings(), registrar) as server:
+        refused = server.client.post("/register", json=json_body(lattice, xyz(pairs[0].target_bin)))
+        assert refused.status_code == 422, refused.text
+        error = refused.json()["error"]
+        assert error["field"] == "source.points" and "1728 superpoints" in error["problem"]
+        assert "at most 1024 superpoints" in error["allowed"]
+        assert server.client.post("/register", files=bin_parts(pairs[0])).status_code == 200

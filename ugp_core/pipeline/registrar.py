@@ -38,6 +38,11 @@ from ugp_core.preprocess import preprocess_cloud
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[2] / "models" / "ugp_compact.onnx"
 
 PointSource = np.ndarray | str | os.PathLike
+# The attention's geometric embedding holds M x M x d floats per layer: the encoder's memory grows
+# with the square of the superpoint count M. Measured with the compact model (one thread): a
+# 512-superpoint cloud peaks at +0.33 GB, 1000 at +1.2 GB; LiDAR scans form 150-600 (simulated
+# 64/128-beam and real OS1-64 scans). Beyond this bound a cloud is refused before the encoder.
+MAX_SUPERPOINTS = 1024
 
 
 @contextmanager
@@ -54,12 +59,17 @@ class Registrar:
     """Registers LiDAR scans with an exported UGP encoder (onnxruntime, CPU).
 
     model_path: .onnx file from `ugp export` (None: the bundled models/ugp_compact.onnx);
-    num_threads: onnxruntime intra-op threads (None: onnxruntime's default).
+    num_threads: onnxruntime intra-op threads (None: onnxruntime's default);
+    max_superpoints: clouds forming more superpoints are refused before the encoder (its memory
+    grows with their square, see MAX_SUPERPOINTS).
     Attributes: metadata (dict, every decoded ONNX metadata key), config (UGPConfig),
     min_points (smallest point count that can form the superpoint level), model_path.
     """
 
-    def __init__(self, model_path: str | os.PathLike | None = None, num_threads: int | None = None):
+    def __init__(self, model_path: str | os.PathLike | None = None, num_threads: int | None = None,
+                 max_superpoints: int = MAX_SUPERPOINTS):
+        if max_superpoints < 1:
+            raise ValueError(f"max_superpoints must be >= 1, got {max_superpoints}")
         path = Path(model_path) if model_path is not None else DEFAULT_MODEL_PATH
         if not path.is_file():
             raise FileNotFoundError(
@@ -75,6 +85,7 @@ class Registrar:
         # too small an extent is refused after voxelisation (see encode).
         self.min_superpoints = self.config.model.angle_k + 1
         self.min_points = self.min_superpoints
+        self.max_superpoints = int(max_superpoints)
         pyramid = self.config.preprocess.pyramid
         self._coarse_voxel = pyramid.voxel(pyramid.num_stages - 1)
         # register() prepares its two clouds side by side; idle threads cost nothing.
@@ -107,6 +118,13 @@ class Registrar:
                 field,
                 f"the cloud spans only {num_superpoints} coarse voxels of {self._coarse_voxel:g} m",
                 f"a cloud covering at least {self.min_superpoints} coarse voxels",
+            )
+        if num_superpoints > self.max_superpoints:
+            raise InvalidPointCloud.build(
+                field,
+                f"the cloud forms {num_superpoints} superpoints (occupied coarse voxels of "
+                f"{self._coarse_voxel:g} m)",
+                f"at most {self.max_superpoints} superpoints (a LiDAR scan forms 150-600)",
             )
         with _timed(timings, "encode"):
             superpoint_features, fine_features = self._encoder.run(inputs)
