@@ -116,3 +116,16 @@ def test_dataset_builder_writes_splits_and_resumes(tmp_path):
     stamp = scan.stat().st_mtime_ns
     generate_dataset(tmp_path, preset, ("vlp16",), progress=False)
     assert scan.stat().st_mtime_ns == stamp  # complete sequences are not simulated again
+
+
+def test_dataset_of_chosen_splits_lists_only_the_complete_ones(tmp_path):
+    from ugp_core.data.dataset_builder import generate_dataset
+    from ugp_core.data.splits import PRESETS, read_splits
+
+    preset = PRESETS["small"]
+    roots = generate_dataset(tmp_path, preset, ("vlp16",), progress=False, splits=("test",))
+    root = roots["vlp16"]
+    assert read_splits(root) == {"test": preset.split("test")}
+    assert sorted(p.name for p in (root / "sequences").iterdir()) == preset.split("test")
+    with pytest.raises(ValueError, match="unknown splits"):
+        generate_dataset(tmp_path, preset, ("vlp16",), progress=False, splits=("dev",))

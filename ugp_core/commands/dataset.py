@@ -21,6 +21,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("out", help="output folder; one KITTI-layout root per sensor inside")
     parser.add_argument("--preset", default="standard", help="standard (default) or small")
     parser.add_argument("--sensors", nargs="+", default=["hdl64"], help="sensor models (default hdl64)")
+    parser.add_argument("--splits", nargs="+", default=["train", "val", "test"],
+                        choices=("train", "val", "test"), help="which splits to simulate (default all)")
     parser.set_defaults(func=run)
 
 
@@ -36,6 +38,6 @@ def run(args: argparse.Namespace) -> int:
     from ugp_core.data.dataset_builder import generate_dataset
 
     preset = PRESETS[args.preset]
-    for sensor, root in generate_dataset(args.out, preset, tuple(args.sensors)).items():
+    for sensor, root in generate_dataset(args.out, preset, tuple(args.sensors), splits=tuple(args.splits)).items():
         print(f"{sensor}: {len(preset.plans)} sequences in {root} (splits in {root / 'splits.json'})")
     return 0

@@ -76,13 +76,16 @@ def run(args: argparse.Namespace) -> int:
     title = f"{protocol.title} on {described}"
     if args.protocol == "cross-sensor" and "sensor" in metadata:
         title += f"; model trained on {metadata['sensor']}"
-    notes = [f"{label}: no such test data under {data}" for label, chosen in evaluation.data.items() if chosen is None]
+    # Rows are the conditions with data (cross-sensor: the sensors present); the rest are named.
+    rows = [condition.label for condition in protocol.conditions if evaluation.data[condition.label] is not None]
+    missing = [label for label, chosen in evaluation.data.items() if chosen is None]
+    notes = [f"no test data under {data} for: {', '.join(missing)}"] if missing else []
     notes += [f"{count} pairs at {distance:g} m left out: their ground truth failed the ICP pose check"
               for distance, count in evaluation.dropped_pairs.items() if count]
     if all(record.get("pir") is None for record in records):
         notes.append(PIR_NOTE)
     table, paths = write_report(
-        records, [condition.label for condition in protocol.conditions], distances, title, out, notes,
+        records, rows, distances, title, out, notes,
         metadata={"protocol": args.protocol, "data": str(data), "model": _json_metadata(metadata)},
     )
     print((out / "table.md").read_text(), end="")

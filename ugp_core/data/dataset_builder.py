@@ -23,19 +23,27 @@ def _complete(directory: Path, spec: SimulationSpec) -> bool:
 
 
 def generate_dataset(out: str | os.PathLike, preset: DatasetPreset, sensors: tuple[str, ...],
-                     progress: bool = True) -> dict[str, Path]:
-    """Simulate every sequence of a preset for each sensor into OUT/<sensor>/ (KITTI layout +
-    splits.json + dataset.json). Sequences already complete with the same spec are skipped."""
+                     progress: bool = True, splits: tuple[str, ...] = SPLIT_NAMES) -> dict[str, Path]:
+    """Simulate every sequence of a preset's `splits` for each sensor into OUT/<sensor>/ (KITTI
+    layout + splits.json + dataset.json). Sequences already complete with the same spec are
+    skipped; splits.json lists the splits whose sequences are all complete."""
+    unknown = sorted(set(splits) - set(SPLIT_NAMES))
+    if unknown:
+        raise ValueError(f"unknown splits {unknown}; expected some of {list(SPLIT_NAMES)}")
     roots = {}
     for sensor in sensors:
         root = Path(out) / sensor
         root.mkdir(parents=True, exist_ok=True)
+        complete: dict[str, bool] = {}
         for plan in preset.plans:
             spec = SimulationSpec(plan.style, sensor, plan.num_frames, plan.world_seed)
-            if not _complete(root / "sequences" / plan.sequence, spec):
+            done = _complete(root / "sequences" / plan.sequence, spec)
+            if not done and plan.split in splits:
                 write_kitti_sequence(root, plan.sequence, spec, progress=progress)
-        (root / SPLITS_FILE).write_text(
-            json.dumps({split: preset.split(split) for split in SPLIT_NAMES}, indent=2) + "\n")
+                done = True
+            complete[plan.split] = complete.get(plan.split, True) and done
+        (root / SPLITS_FILE).write_text(json.dumps(
+            {split: preset.split(split) for split in SPLIT_NAMES if complete.get(split)}, indent=2) + "\n")
         (root / "dataset.json").write_text(json.dumps(
             {"preset": preset.name, "sensor": sensor, "sequences": [asdict(p) for p in preset.plans]},
             indent=2) + "\n")

@@ -3,13 +3,13 @@ distance splits (table columns).
 
 - cross-distance: the model as trained, tested at 10/20/30/40 m (train at 10 m is the model's
   business; the table shows how it generalises).
-- cross-sensor: one row per test sensor (hdl64 = 64-beam KITTI-like, hdl32 = 32-beam
-  nuScenes-like) at 10 m, as the paper's cross-dataset tables; the model's training sensor is
-  named in the title when its metadata says.
+- cross-sensor: one row per test sensor found in the data (hdl64 = 64-beam KITTI-like, hdl32 =
+  32-beam nuScenes-like, as the paper's cross-dataset tables, then every other simulated sensor)
+  at 10 m; the model's training sensor is named in the title when its metadata says.
 - noise: Gaussian point noise sigma 0.01/0.03/0.05 m clipped at 3 sigma, both clouds.
 - sparse: farthest point sampling of both clouds to 5000 points.
 - estimator: LGR vs RANSAC on the same correspondences.
-Noise and sparse variants come from ugp_core.data (the data engineer's PAPER_VARIANTS).
+Noise and sparse variants come from ugp_core.data (PAPER_VARIANTS).
 """
 
 from __future__ import annotations
@@ -18,9 +18,12 @@ from dataclasses import dataclass
 
 from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.data.augment import PAPER_VARIANTS, RobustnessVariant
+from ugp_core.data.sensors import SENSORS
 
 PAPER_DISTANCES = (10.0, 20.0, 30.0, 40.0)
 CROSS_SENSOR_DISTANCES = (10.0,)
+# The paper's two sensors first, then the others in table order.
+CROSS_SENSORS = ("hdl64", "hdl32") + tuple(s for s in SENSORS if s not in ("hdl64", "hdl32"))
 
 
 @dataclass(frozen=True)
@@ -45,8 +48,8 @@ PROTOCOLS: dict[str, Protocol] = {
         Protocol("cross-distance", "Cross-distance generalisation", (Condition("UGP"),), PAPER_DISTANCES),
         Protocol(
             "cross-sensor",
-            "Cross-sensor generalisation (32-beam <-> 64-beam)",
-            (Condition("test on hdl64", sensor="hdl64"), Condition("test on hdl32", sensor="hdl32")),
+            "Cross-sensor generalisation",
+            tuple(Condition(f"test on {sensor}", sensor=sensor) for sensor in CROSS_SENSORS),
             CROSS_SENSOR_DISTANCES,
         ),
         Protocol(
