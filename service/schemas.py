@@ -142,15 +142,15 @@ class ErrorDetail(BaseModel):
         "'body', or 'service' for refusals that are not the client's fault.",
         examples=["source.points"],
     )
-    problem: str = Field(description="What is wrong with it.", examples=["too few points: 12"])
-    allowed: str = Field(description="What would be accepted.", examples=["at least 1024 points"])
+    problem: str = Field(description="What is wrong with it.", examples=["too few points: 2"])
+    allowed: str = Field(description="What would be accepted.", examples=["at least 4 points"])
 
 
 class ErrorResponse(BaseModel):
     """The body of every 4xx and 5xx answer."""
 
     error: ErrorDetail = Field(
-        examples=[{"field": "source.points", "problem": "too few points: 12", "allowed": "at least 1024 points"}]
+        examples=[{"field": "source.points", "problem": "too few points: 2", "allowed": "at least 4 points"}]
     )
 
 
@@ -166,7 +166,7 @@ class ReadyResponse(BaseModel):
 class ModelResponse(BaseModel):
     name: str = Field(description="Model name.", examples=["ugp_compact"])
     version: str = Field(description="Model version.", examples=["0.1.0"])
-    min_points: int = Field(description="Fewest points per cloud the pipeline accepts.", examples=[1024])
+    min_points: int = Field(description="Fewest points per cloud the pipeline accepts.", examples=[4])
     max_points: int = Field(description="Most points per cloud this service accepts.", examples=[500000])
     metadata: dict[str, Any] = Field(
         description="Everything stored with the model: config, training data, checkpoint hash, ...",

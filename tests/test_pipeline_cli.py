@@ -15,7 +15,7 @@ from ugp_core.geometry import apply_transform, make_transform, rotation_about_z
 from ugp_core.io import read_points, write_points
 from ugp_core.pipeline import Registrar
 
-RESULT_KEYS = {"transform", "ok", "confidence", "inliers", "num_correspondences", "timings_ms"}
+RESULT_KEYS = {"transform", "ok", "confidence", "inliers", "num_correspondences", "estimator", "timings_ms"}
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +47,7 @@ def test_json_output_is_exactly_the_result_object(model_path, scan_files, capsys
     transform = np.array(result["transform"])
     assert transform.shape == (4, 4) and np.isfinite(transform).all()
     assert isinstance(result["ok"], bool) and 0.0 <= result["confidence"] <= 1.0
+    assert result["estimator"] == "ransac"  # the default, named in the answer
     assert set(result["timings_ms"]) == {"read", "preprocess", "encode", "match", "estimate", "total"}
     assert result["timings_ms"]["read"] > 0
     # The same clouds through the library give the same transform (formats read losslessly).

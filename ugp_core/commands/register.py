@@ -1,7 +1,7 @@
 """`ugp register SOURCE TARGET`: register two scan files with the ONNX pipeline (no torch).
 
 --json prints exactly the result object of Registration.to_dict(): transform, ok, confidence,
-inliers, num_correspondences, timings_ms. Exit status 2 for unreadable or unusable input.
+inliers, num_correspondences, estimator, timings_ms. Exit status 2 for unreadable or unusable input.
 """
 
 from __future__ import annotations

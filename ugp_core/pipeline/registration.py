@@ -33,7 +33,7 @@ class Registration:
 
     def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
-        num_correspondences, timings_ms; plus "correspondences" ((C, 6) nested lists) when asked
+        num_correspondences, estimator, timings_ms; plus "correspondences" ((C, 6) nested lists) when asked
         and available."""
         result: dict[str, Any] = {
             "transform": np.asarray(self.transform, dtype=np.float64).tolist(),
@@ -41,6 +41,7 @@ class Registration:
             "confidence": float(self.confidence),
             "inliers": int(self.inliers),
             "num_correspondences": int(self.num_correspondences),
+            "estimator": self.estimator,
             "timings_ms": {stage: float(ms) for stage, ms in self.timings_ms.items()},
         }
         if include_correspondences and self.correspondences is not None:
