@@ -109,4 +109,5 @@ def test_sparse_samples_5000_points(tmp_path):
 def test_estimator_protocol_passes_each_estimator(sensors_root, tmp_path):
     records = _evaluate("estimator", sensors_root / "hdl32", FakeRegistrar(), tmp_path / "p.jsonl", distances=(10.0,),
                         max_pairs=2)
-    assert [(r["condition"], r["estimator"]) for r in records] == [("UGP+LGR", "lgr")] * 2 + [("UGP+RANSAC", "ransac")] * 2
+    assert [(r["condition"], r["estimator"]) for r in records] == (
+        [("UGP+LGR", "lgr")] * 2 + [("UGP+RANSAC", "ransac")] * 2 + [("UGP+SC2", "sc2")] * 2)

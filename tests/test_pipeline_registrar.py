@@ -25,7 +25,7 @@ from ugp_core.pipeline import Encoding, InvalidPointCloud, Registrar, Registrati
 
 SCENE = 21
 TRANSFORM = make_transform(rotation_about_z(np.deg2rad(20.0)), np.array([3.0, -2.0, 0.2]))
-RESULT_KEYS = {"transform", "ok", "confidence", "inliers", "num_correspondences", "timings_ms"}
+RESULT_KEYS = {"transform", "ok", "confidence", "inliers", "num_correspondences", "estimator", "timings_ms"}
 
 
 @pytest.fixture(scope="module")

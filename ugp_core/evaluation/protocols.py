@@ -8,7 +8,7 @@ distance splits (table columns).
   at 10 m; the model's training sensor is named in the title when its metadata says.
 - noise: Gaussian point noise sigma 0.01/0.03/0.05 m clipped at 3 sigma, both clouds.
 - sparse: farthest point sampling of both clouds to 5000 points.
-- estimator: LGR vs RANSAC on the same correspondences.
+- estimator: LGR vs RANSAC vs SC^2 on the same correspondences.
 Noise and sparse variants come from ugp_core.data (PAPER_VARIANTS).
 """
 
@@ -69,8 +69,9 @@ PROTOCOLS: dict[str, Protocol] = {
         ),
         Protocol(
             "estimator",
-            "Estimator: LGR vs RANSAC",
-            (Condition("UGP+LGR", estimator="lgr"), Condition("UGP+RANSAC", estimator="ransac")),
+            "Estimator: LGR vs RANSAC vs SC2",
+            (Condition("UGP+LGR", estimator="lgr"), Condition("UGP+RANSAC", estimator="ransac"),
+             Condition("UGP+SC2", estimator="sc2")),
             PAPER_DISTANCES,
         ),
     )

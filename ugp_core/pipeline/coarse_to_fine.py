@@ -24,6 +24,7 @@ from ugp_core.matching import (
     local_to_global_registration,
     log_optimal_transport,
     ransac_registration,
+    sc2_registration,
     superpoint_correspondences,
 )
 from ugp_core.pipeline.encoding import Encoding
@@ -91,6 +92,15 @@ def estimate_transform(
             correspondences.tgt_points,
             inlier_threshold=matching.acceptance_radius,
             seed=RANSAC_SEED,
+        )
+        return transform, int(np.count_nonzero(inlier_mask))
+    if estimator == "sc2":
+        transform, inlier_mask = sc2_registration(
+            correspondences.src_points,
+            correspondences.tgt_points,
+            correspondences.scores,
+            inlier_threshold=matching.acceptance_radius,
+            compatibility_threshold=2.0 * matching.acceptance_radius,
         )
         return transform, int(np.count_nonzero(inlier_mask))
     raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")

@@ -82,7 +82,7 @@ class ModelMetadata:
     output_names: tuple[str, ...]
     name: str
     version: str
-    confidence: dict[str, ConfidenceModel]  # per estimator ("lgr", "ransac")
+    confidence: dict[str, ConfidenceModel]  # per estimator (config.ESTIMATORS)
     values: dict[str, Any]  # every decoded key, for display (GET /v1/model)
 
     def confidence_model(self, estimator: str) -> ConfidenceModel:

@@ -14,7 +14,7 @@ class Registration:
     ok: confidence >= the model's calibrated threshold (see ugp_core.pipeline.confidence).
     confidence: float in [0, 1]. inliers: correspondences within the acceptance radius under
     `transform`. num_correspondences: point correspondences fed to the estimator.
-    timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr" or "ransac".
+    timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr", "ransac" or "sc2".
     correspondences: (C, 6) float32 [source xyz, target xyz] when requested, else None.
     superpoint_matches: (P, 2) int64 [source, target] superpoint indices into the two encodings
     (the coarse matches the correspondences come from) when correspondences are requested, else
