@@ -87,3 +87,17 @@ def test_an_unreadable_middle_line_is_refused(tmp_path):
     with pytest.raises(ResultsFileError, match="r.jsonl:2"):
         ResultsFile(path).load()
     assert path.read_text().count("\n") == 3
+
+
+def test_done_record_takes_a_registration_to_dict_as_documented():
+    from ugp_core.batch.manifest import PairSpec
+    from ugp_core.batch.records import done_record
+    from ugp_core.pipeline.registration import Registration
+
+    truth = np.eye(4)
+    truth[0, 3] = 10.0
+    registration = Registration(transform=truth, ok=True, confidence=0.9, inliers=120,
+                                num_correspondences=800, timings_ms={"total": 5.0}, estimator="sc2")
+    record = done_record(PairSpec("a-b", "a.bin", "b.bin", truth), registration.to_dict(), {})
+    assert (record["estimator"], record["inliers"], record["registered"]) == ("sc2", 120, True)
+    assert record["rre"] == 0.0 and record["rte"] == 0.0
