@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ugp_core.matching.inliers import squared_residuals
+
 # A weight total at or below this counts as "no correspondences": the solver returns identity
 # instead of an arbitrary rotation from the SVD of a zero matrix.
 WEIGHT_SUM_EPS = 1e-12
@@ -118,3 +120,26 @@ def segment_weighted_kabsch(
     covariance = segment_sum(outer.reshape(-1, 9)).reshape(num_segments, 3, 3)
 
     return _transforms_from_covariance(covariance, src_centroid, tgt_centroid, valid)
+
+
+def refit_on_inliers(transform: np.ndarray, src: np.ndarray, tgt: np.ndarray, inlier_threshold: float,
+                     max_refits: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares refits of `transform` (4, 4) on its inliers (residual < inlier_threshold) of
+    src[i] <-> tgt[i] (C, 3), until the inlier set stops changing (at most max_refits).
+
+    A fixed point, not a fixed count: two nearly equal correspondence sets (e.g. from encoders
+    that differ by float rounding) whose best hypotheses differ then still end at the same
+    transform, where a fixed number of refits left them ~1e-2 apart.
+    Returns (transform (4, 4) float64, inlier_mask (C,) bool)."""
+    threshold_sq = float(inlier_threshold) ** 2
+    transform = np.asarray(transform, np.float64)
+    inliers = squared_residuals(transform, src, tgt) < threshold_sq
+    for _ in range(max_refits):
+        if np.count_nonzero(inliers) < 3:
+            break
+        transform = weighted_kabsch(src[inliers], tgt[inliers])
+        refitted = squared_residuals(transform, src, tgt) < threshold_sq
+        if np.array_equal(refitted, inliers):
+            break
+        inliers = refitted
+    return transform, inliers

@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from ugp_core.matching.inliers import count_inliers, squared_residuals
-from ugp_core.matching.kabsch import weighted_kabsch
+from ugp_core.matching.inliers import count_inliers
+from ugp_core.matching.kabsch import refit_on_inliers, weighted_kabsch
 
 SAMPLE_SIZE = 3
 
@@ -98,18 +98,4 @@ def ransac_registration(
             best_transform, best_count = hypotheses[best], int(counts[best])
             required = _required_iterations(best_count / num_corr, confidence)
 
-    transform = best_transform
-    threshold_sq = float(inlier_threshold) ** 2
-    inliers = squared_residuals(transform, src, tgt) < threshold_sq
-    # Refit to a fixed point: two nearly equal correspondence sets (e.g. from encoders that differ
-    # by float rounding) whose best samples differ then still end at the same transform, where a
-    # fixed number of refits left them ~1e-2 apart.
-    for _ in range(max_refits):
-        if np.count_nonzero(inliers) < SAMPLE_SIZE:
-            break
-        transform = weighted_kabsch(src[inliers], tgt[inliers])
-        refitted = squared_residuals(transform, src, tgt) < threshold_sq
-        if np.array_equal(refitted, inliers):
-            break
-        inliers = refitted
-    return transform, inliers
+    return refit_on_inliers(best_transform, src, tgt, inlier_threshold, max_refits)

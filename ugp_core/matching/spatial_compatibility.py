@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ugp_core.matching.inliers import count_inliers, squared_residuals
-from ugp_core.matching.kabsch import weighted_kabsch
+from ugp_core.matching.inliers import count_inliers
+from ugp_core.matching.kabsch import refit_on_inliers, weighted_kabsch
 
 MIN_CORRESPONDENCES = 3
 
@@ -82,16 +82,4 @@ def sc2_registration(
     members = np.concatenate([candidates[seeds][:, None], partners], axis=1)  # (S, size + 1)
     hypotheses = weighted_kabsch(src[kept][members], tgt[kept][members])
     counts = count_inliers(hypotheses, src, tgt, inlier_threshold)
-    transform = hypotheses[int(np.argmax(counts))]
-
-    threshold_sq = float(inlier_threshold) ** 2
-    inliers = squared_residuals(transform, src, tgt) < threshold_sq
-    for _ in range(max_refits):  # to a fixed point, as RANSAC's refit
-        if np.count_nonzero(inliers) < MIN_CORRESPONDENCES:
-            break
-        transform = weighted_kabsch(src[inliers], tgt[inliers])
-        refitted = squared_residuals(transform, src, tgt) < threshold_sq
-        if np.array_equal(refitted, inliers):
-            break
-        inliers = refitted
-    return transform, inliers
+    return refit_on_inliers(hypotheses[int(np.argmax(counts))], src, tgt, inlier_threshold, max_refits)

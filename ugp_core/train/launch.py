@@ -89,12 +89,11 @@ def launch_training(
         config = get_config(config_name)
         train_config = get_train_config(config_name, recipe)
     train_config = train_config.replace(**overrides)
+    train_pairs, val_pairs, data_info = _pairs_and_info(train_config, data_root)
     initial_state = None
     if init_weights is not None and checkpoint is None:
         package = load_weights(init_weights)
         config, initial_state = UGPConfig.from_dict(package["ugp_config"]), package["state_dict"]
-    train_pairs, val_pairs, data_info = _pairs_and_info(train_config, data_root)
-    if init_weights is not None and checkpoint is None:
         data_info["init_weights"] = str(init_weights)
     trainer = Trainer(config, train_config, run_dir, train_pairs, val_pairs, data_info,
                       checkpoint=checkpoint, show_progress=show_progress,
