@@ -46,7 +46,11 @@ def _apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def patch_correspondences(
-    rng: np.random.Generator, transform: np.ndarray, num_corr: int, num_patches: int, outlier_ratio: float
+    rng: np.random.Generator,
+    transform: np.ndarray,
+    num_corr: int,
+    num_patches: int,
+    outlier_ratio: float,
 ) -> Correspondences:
     sizes = rng.multinomial(num_corr, np.full(num_patches, 1.0 / num_patches))
     budget = round((1.0 - outlier_ratio) * num_corr)
@@ -106,19 +110,34 @@ def main(argv: list[str] | None = None) -> int:
 
     rng = np.random.default_rng(0)
     transform = _transform(rng)
-    lgr_corr = patch_correspondences(rng, transform, num_corr=5000, num_patches=256, outlier_ratio=0.7)
+    lgr_corr = patch_correspondences(
+        rng, transform, num_corr=5000, num_patches=256, outlier_ratio=0.7
+    )
     scores = rng.normal(size=(256, 64, 64)).astype(np.float32)
     row_masks, col_masks = rng.random((256, 64)) > 0.1, rng.random((256, 64)) > 0.1
-    ransac_src, ransac_tgt = clustered_correspondences(rng, transform, num_corr=3000, outlier_ratio=0.9)
+    ransac_src, ransac_tgt = clustered_correspondences(
+        rng, transform, num_corr=3000, outlier_ratio=0.9
+    )
 
     workloads: list[tuple[str, Callable[[], object]]] = [
-        ("LGR 5000 corr / 256 patches (70% outliers)", lambda: local_to_global_registration(lgr_corr)),
-        ("Sinkhorn 256 x 65 x 65, 100 it", lambda: log_optimal_transport(scores, 1.0, 100, row_masks, col_masks)),
-        ("RANSAC 5000 corr (70% outliers)", lambda: ransac_registration(lgr_corr.src_points, lgr_corr.tgt_points)),
+        (
+            "LGR 5000 corr / 256 patches (70% outliers)",
+            lambda: local_to_global_registration(lgr_corr),
+        ),
+        (
+            "Sinkhorn 256 x 65 x 65, 100 it",
+            lambda: log_optimal_transport(scores, 1.0, 100, row_masks, col_masks),
+        ),
+        (
+            "RANSAC 5000 corr (70% outliers)",
+            lambda: ransac_registration(lgr_corr.src_points, lgr_corr.tgt_points),
+        ),
         ("RANSAC 3000 corr (90% outliers)", lambda: ransac_registration(ransac_src, ransac_tgt)),
     ]
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
-    print(f"numpy {np.__version__}, {os.cpu_count()} CPUs, OPENBLAS_NUM_THREADS={threads}, {args.runs} runs")
+    print(
+        f"numpy {np.__version__}, {os.cpu_count()} CPUs, OPENBLAS_NUM_THREADS={threads}, {args.runs} runs"
+    )
     for name, fn in workloads:
         median, p90, cpu = time_ms(fn, args.runs)
         print(f"{name:46s} median {median:7.2f} ms  p90 {p90:7.2f} ms  (CPU median {cpu:7.2f} ms)")

@@ -48,7 +48,12 @@ def main() -> None:
         pair = dataset[int(index)]
         src = preprocess_cloud(pair.source, config.preprocess)
         tgt = preprocess_cloud(pair.target, config.preprocess)
-        batch = make_pair_batch(src, tgt, pair.transform, build_pair_supervision(src, tgt, pair.transform, config.loss, rng))
+        batch = make_pair_batch(
+            src,
+            tgt,
+            pair.transform,
+            build_pair_supervision(src, tgt, pair.transform, config.loss, rng),
+        )
         for repeat in range(args.repeats + 1):  # the first run warms allocator caches
             wall, cpu = time.perf_counter(), time.process_time()
             losses = criterion(model(batch), batch)

@@ -32,11 +32,17 @@ from ugp_core.evaluation.tables import build_table, distance_label, render_markd
 OURS = "UGP (ours)"
 
 
-def register_timed(method: Any, source: np.ndarray, target: np.ndarray, estimator: str) -> tuple[Any, float]:
+def register_timed(
+    method: Any, source: np.ndarray, target: np.ndarray, estimator: str
+) -> tuple[Any, float]:
     """(registration, seconds) for a cold pair: both encodings and the match."""
     start = time.perf_counter()
-    registration = method.match(method.encode(source), method.encode(target), estimator=estimator,
-                                return_correspondences=True)
+    registration = method.match(
+        method.encode(source),
+        method.encode(target),
+        estimator=estimator,
+        return_correspondences=True,
+    )
     return registration, time.perf_counter() - start
 
 
@@ -50,20 +56,30 @@ def seconds_table(seconds: dict[str, list[float]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--data", required=True, help="test data (as ugp eval --data)")
-    parser.add_argument("--sensor", default=None, help="which sensor's data when --data holds several")
+    parser.add_argument(
+        "--sensor", default=None, help="which sensor's data when --data holds several"
+    )
     parser.add_argument("--sequences", nargs="+", default=None)
     parser.add_argument("--distances", type=float, nargs="+", default=list(PAPER_DISTANCES))
-    parser.add_argument("--max-pairs", type=int, default=20, help="pairs per distance split (evenly spaced)")
-    parser.add_argument("--peers", nargs="+", default=list(PEER_FACTORIES), choices=list(PEER_FACTORIES))
+    parser.add_argument(
+        "--max-pairs", type=int, default=20, help="pairs per distance split (evenly spaced)"
+    )
+    parser.add_argument(
+        "--peers", nargs="+", default=list(PEER_FACTORIES), choices=list(PEER_FACTORIES)
+    )
     parser.add_argument("--model", default=None, help="our ONNX model (default: the bundled one)")
     parser.add_argument("--registrar-factory", default=None, metavar="MODULE:CALLABLE")
     parser.add_argument("--out", default=None, help="folder for peers.md, peers.json, pairs.jsonl")
     args = parser.parse_args(argv)
 
     data = select_test_data(open_test_data(args.data, args.sequences), None, args.sensor)
-    methods: dict[str, Any] = {OURS: RegistrarSpec(model_path=args.model, factory=args.registrar_factory).build()}
+    methods: dict[str, Any] = {
+        OURS: RegistrarSpec(model_path=args.model, factory=args.registrar_factory).build()
+    }
     for key in args.peers:
         peer = PEER_FACTORIES[key]()
         methods[peer.name] = peer
@@ -78,14 +94,23 @@ def main(argv: list[str] | None = None) -> int:
         pair = dataset[item]
         pair_name = f"{pair.sequence}/{pair.source_index:06d}-{pair.target_index:06d}"
         for name, method in methods.items():
-            registration, elapsed = register_timed(method, pair.source, pair.target, estimators.get(name, "ransac"))
+            registration, elapsed = register_timed(
+                method, pair.source, pair.target, estimators.get(name, "ransac")
+            )
             seconds[name].append(elapsed)
-            record = evaluation_record(f"{name}@{distance_label(distance)}m/{pair_name}", Condition(name), distance,
-                                       pair, registration)
+            record = evaluation_record(
+                f"{name}@{distance_label(distance)}m/{pair_name}",
+                Condition(name),
+                distance,
+                pair,
+                registration,
+            )
             record["run"]["seconds"] = elapsed
             records.append(record)
 
-    title = f"UGP and peers on {data.name} ({data.sensor}: {', '.join(s.name for s in data.sequences)})"
+    title = (
+        f"UGP and peers on {data.name} ({data.sensor}: {', '.join(s.name for s in data.sequences)})"
+    )
     table = build_table(records, list(methods), args.distances, title)
     report = render_markdown(table) + "\n" + seconds_table(seconds)
     print(report, end="")
@@ -94,7 +119,9 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "peers.md").write_text(report)
         medians = {name: float(np.median(values)) for name, values in seconds.items()}
-        (out / "peers.json").write_text(json.dumps(table.to_dict() | {"median_seconds_per_pair": medians}, indent=2) + "\n")
+        (out / "peers.json").write_text(
+            json.dumps(table.to_dict() | {"median_seconds_per_pair": medians}, indent=2) + "\n"
+        )
         with open(out / "pairs.jsonl", "w") as handle:
             for record in records:
                 handle.write(json.dumps(record, sort_keys=True) + "\n")

@@ -90,7 +90,16 @@ def _model_path(requested: str | None, directory: Path) -> tuple[Path, str]:
         return DEFAULT_MODEL_PATH, "bundled"
     path = directory / "ugp_random_compact.onnx"
     subprocess.run(
-        [sys.executable, "-m", "ugp_core.cli", "export", "--random-init", "compact", "--out", str(path)],
+        [
+            sys.executable,
+            "-m",
+            "ugp_core.cli",
+            "export",
+            "--random-init",
+            "compact",
+            "--out",
+            str(path),
+        ],
         check=True,
         stdout=subprocess.DEVNULL,
     )
@@ -106,7 +115,9 @@ def _median_ms(function, repeats: int) -> float:
     return statistics.median(times)
 
 
-def _torch_vs_onnx(registrar, points: np.ndarray, threads: int, repeats: int) -> tuple[float, float]:
+def _torch_vs_onnx(
+    registrar, points: np.ndarray, threads: int, repeats: int
+) -> tuple[float, float]:
     """Median encode ms (onnxruntime, torch) of one preprocessed cloud, same thread count."""
     import torch
 
@@ -133,7 +144,10 @@ def _paired_end_to_end(registrar, baseline, pair, repeats: int) -> tuple[float, 
     of the per-round ratios baseline / registrar)."""
     baseline.register(*pair)  # warm-up, as the model had one
     rounds = [
-        (registrar.register(*pair).timings_ms["total"], baseline.register(*pair).timings_ms["total"])
+        (
+            registrar.register(*pair).timings_ms["total"],
+            baseline.register(*pair).timings_ms["total"],
+        )
         for _ in range(repeats)
     ]
     model_ms, baseline_ms = (statistics.median(column) for column in zip(*rounds))
@@ -142,18 +156,26 @@ def _paired_end_to_end(registrar, baseline, pair, repeats: int) -> tuple[float, 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", help="ONNX model (default: bundled, else an untrained compact export)")
+    parser.add_argument(
+        "--model", help="ONNX model (default: bundled, else an untrained compact export)"
+    )
     parser.add_argument(
         "--data",
         default=str(DEFAULT_DATA),
         help="KITTI-layout root with splits.json (default data/sim/hdl64)",
     )
     parser.add_argument(
-        "--threads", type=int, default=2, help="onnxruntime (and torch) intra-op threads (default 2)"
+        "--threads",
+        type=int,
+        default=2,
+        help="onnxruntime (and torch) intra-op threads (default 2)",
     )
-    parser.add_argument("--repeats", type=int, default=9, help="runs per measurement (median reported)")
     parser.add_argument(
-        "--baseline-model", help="ONNX model to compare end to end with, run for run (see docstring)"
+        "--repeats", type=int, default=9, help="runs per measurement (median reported)"
+    )
+    parser.add_argument(
+        "--baseline-model",
+        help="ONNX model to compare end to end with, run for run (see docstring)",
     )
     args = parser.parse_args(argv)
 
@@ -166,7 +188,9 @@ def main(argv: list[str] | None = None) -> int:
         model_path, model_kind = _model_path(args.model, scratch)
         registrar = Registrar(model_path, num_threads=args.threads)
         points = [read_points(p) for p in pair]
-        print(f"model: {model_path} ({model_kind}, {registrar.model_name} {registrar.model_version})")
+        print(
+            f"model: {model_path} ({model_kind}, {registrar.model_name} {registrar.model_version})"
+        )
         print(f"pair: {pair[0]} ({len(points[0])} points) -> {pair[1]} ({len(points[1])} points)")
         print(
             f"threads: {args.threads}, repeats: {args.repeats}, load average before: {os.getloadavg()[0]:.2f}"
@@ -191,7 +215,11 @@ def main(argv: list[str] | None = None) -> int:
 
     print("\nend-to-end register(source.bin, target.bin), median ms per stage:")
     for stage in STAGES:
-        note = " (sum over both clouds, prepared concurrently)" if stage in ("read", "preprocess", "encode") else ""
+        note = (
+            " (sum over both clouds, prepared concurrently)"
+            if stage in ("read", "preprocess", "encode")
+            else ""
+        )
         print(f"  {stage:<10} {medians[stage]:8.1f}{note}")
     verdict = lambda value, target: "ok" if value <= target else "OVER TARGET"  # noqa: E731
     print(

@@ -37,7 +37,8 @@ def _features(points: np.ndarray):
     cloud = cloud.voxel_down_sample(VOXEL)
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS, max_nn=30))
     fpfh = o3d.pipelines.registration.compute_fpfh_feature(
-        cloud, o3d.geometry.KDTreeSearchParamHybrid(radius=FEATURE_RADIUS, max_nn=100))
+        cloud, o3d.geometry.KDTreeSearchParamHybrid(radius=FEATURE_RADIUS, max_nn=100)
+    )
     return cloud, fpfh
 
 
@@ -48,11 +49,20 @@ def fpfh_ransac(source: np.ndarray, target: np.ndarray, seed: int = 0) -> np.nda
     src, src_fpfh = _features(source)
     tgt, tgt_fpfh = _features(target)
     result = registration.registration_ransac_based_on_feature_matching(
-        src, tgt, src_fpfh, tgt_fpfh, False, DISTANCE_THRESHOLD,
-        registration.TransformationEstimationPointToPoint(False), 3,
-        [registration.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-         registration.CorrespondenceCheckerBasedOnDistance(DISTANCE_THRESHOLD)],
-        registration.RANSACConvergenceCriteria(RANSAC_ITERATIONS, RANSAC_CONFIDENCE))
+        src,
+        tgt,
+        src_fpfh,
+        tgt_fpfh,
+        False,
+        DISTANCE_THRESHOLD,
+        registration.TransformationEstimationPointToPoint(False),
+        3,
+        [
+            registration.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+            registration.CorrespondenceCheckerBasedOnDistance(DISTANCE_THRESHOLD),
+        ],
+        registration.RANSACConvergenceCriteria(RANSAC_ITERATIONS, RANSAC_CONFIDENCE),
+    )
     return np.asarray(result.transformation)
 
 
@@ -68,9 +78,13 @@ def throughput(num_scans: int) -> None:
         counts.append(len(drive.scan(index).points))
         times.append(time.perf_counter() - start)
     median = float(np.median(times))
-    print(f"world generation ({plan.style}, {drive.world.mesh.num_triangles} triangles): {world_seconds:.2f} s")
-    print(f"hdl64 scan: median {median * 1000:.1f} ms over {num_scans} scans -> {1 / median:.1f} scans/s "
-          f"(median {int(np.median(counts))} points of {drive.sensor.rays_per_scan} rays)")
+    print(
+        f"world generation ({plan.style}, {drive.world.mesh.num_triangles} triangles): {world_seconds:.2f} s"
+    )
+    print(
+        f"hdl64 scan: median {median * 1000:.1f} ms over {num_scans} scans -> {1 / median:.1f} scans/s "
+        f"(median {int(np.median(counts))} points of {drive.sensor.rays_per_scan} rays)"
+    )
 
 
 class _Scans:
@@ -91,14 +105,20 @@ def test_sequences(root: str | None, sensor: str) -> list[_Scans]:
     sequences = []
     for plan in PRESETS["standard"].plans:
         if plan.split == "test":
-            drive = SimulatedDrive(SimulationSpec(plan.style, sensor, plan.num_frames, plan.world_seed))
-            sequences.append(_Scans(plan.sequence, drive.poses, lambda i, d=drive: d.scan(i).points))
+            drive = SimulatedDrive(
+                SimulationSpec(plan.style, sensor, plan.num_frames, plan.world_seed)
+            )
+            sequences.append(
+                _Scans(plan.sequence, drive.poses, lambda i, d=drive: d.scan(i).points)
+            )
     return sequences
 
 
 def registration_recall(sequences: list[_Scans], distance: float, max_pairs: int) -> None:
     pairs = [(s, i, j) for s in sequences for i, j in make_pair_indices(s.poses, distance)]
-    chosen = np.unique(np.linspace(0, len(pairs) - 1, min(max_pairs, len(pairs))).round().astype(int))
+    chosen = np.unique(
+        np.linspace(0, len(pairs) - 1, min(max_pairs, len(pairs))).round().astype(int)
+    )
     registered, rres, rtes = [], [], []
     for k in tqdm(chosen, desc=f"FPFH+RANSAC @ {distance:g} m", unit="pair"):
         sequence, i, j = pairs[k]
@@ -109,17 +129,23 @@ def registration_recall(sequences: list[_Scans], distance: float, max_pairs: int
         rtes.append(rte)
         registered.append(is_registered(rre, rte))
     share = float(np.mean(registered))
-    print(f"FPFH+RANSAC @ {distance:g} m: {share * 100:.1f} % registered ({int(np.sum(registered))}/{len(chosen)} "
-          f"of {len(pairs)} test pairs), median RRE {np.median(rres):.2f} deg, median RTE {np.median(rtes):.2f} m")
+    print(
+        f"FPFH+RANSAC @ {distance:g} m: {share * 100:.1f} % registered ({int(np.sum(registered))}/{len(chosen)} "
+        f"of {len(pairs)} test pairs), median RRE {np.median(rres):.2f} deg, median RTE {np.median(rtes):.2f} m"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--pairs", type=int, default=25, help="pairs per distance (evenly spread)")
     parser.add_argument("--distances", type=float, nargs="+", default=[10.0, 30.0])
     parser.add_argument("--scans", type=int, default=20, help="scans for the throughput median")
     parser.add_argument("--sensor", default="hdl64")
-    parser.add_argument("--root", help="KITTI-layout dataset (its test split) instead of simulating")
+    parser.add_argument(
+        "--root", help="KITTI-layout dataset (its test split) instead of simulating"
+    )
     args = parser.parse_args(argv)
     throughput(args.scans)
     sequences = test_sequences(args.root, args.sensor)

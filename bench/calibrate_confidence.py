@@ -77,7 +77,9 @@ def collect(
     if len(dataset) == 0:
         raise SystemExit(f"{root} {split}: no pairs at {distance} m")
     if num_negative and len(sequences) < 2:
-        raise SystemExit(f"{root} {split}: non-overlapping pairs need >= 2 sequences (different worlds)")
+        raise SystemExit(
+            f"{root} {split}: non-overlapping pairs need >= 2 sequences (different worlds)"
+        )
     encodings: dict[tuple[int, int], object] = {}
 
     def encode(s: int, frame: int):
@@ -91,7 +93,9 @@ def collect(
     for kind, i in tqdm(jobs, desc=f"register {split} pairs ({estimator})", unit="pair"):
         if kind == "pair":
             s, source, target = dataset.index[i]
-            result, features = registrar.match_with_features(encode(s, source), encode(s, target), estimator)
+            result, features = registrar.match_with_features(
+                encode(s, source), encode(s, target), estimator
+            )
             rre, rte = registration_errors(result.transform, dataset.ground_truth(i).transform)
             label = "correct" if is_registered(rre, rte) else "wrong"
         else:  # sequence a's frame vs sequence b's frame, a != b: different worlds
@@ -114,8 +118,9 @@ def collect(
 SYNTHETIC_WORLD_SEEDS = {"val": 30_000_000, "test": 40_000_000}
 
 
-def collect_synthetic(registrar: Registrar, split: str, num_pairs: int, num_negative: int,
-                      estimator: str) -> Samples:
+def collect_synthetic(
+    registrar: Registrar, split: str, num_pairs: int, num_negative: int, estimator: str
+) -> Samples:
     """Samples from simulated pairs of every sensor (the training ones and the held-out hdl32) at
     5-40 m; a negative pairs the source of pair k with the target of pair k + 1 (other worlds)."""
     from dataclasses import replace
@@ -123,15 +128,20 @@ def collect_synthetic(registrar: Registrar, split: str, num_pairs: int, num_nega
     from ugp_core.data.synthetic_pairs import HELD_OUT_SENSORS, SyntheticPairConfig, SyntheticPairs
 
     if split not in SYNTHETIC_WORLD_SEEDS:
-        raise SystemExit(f"synthetic calibration has splits {sorted(SYNTHETIC_WORLD_SEEDS)}, not {split!r}")
+        raise SystemExit(
+            f"synthetic calibration has splits {sorted(SYNTHETIC_WORLD_SEEDS)}, not {split!r}"
+        )
     base = SyntheticPairConfig()
-    config = replace(base, sensors=base.sensors + HELD_OUT_SENSORS,
-                     world_seed_base=SYNTHETIC_WORLD_SEEDS[split])
+    config = replace(
+        base, sensors=base.sensors + HELD_OUT_SENSORS, world_seed_base=SYNTHETIC_WORLD_SEEDS[split]
+    )
     stream = SyntheticPairs(config)
     samples = Samples([], [], [])
     count = max(num_pairs, num_negative + 1)
     encodings = []
-    for k in tqdm(range(count), desc=f"register synthetic {split} pairs ({estimator})", unit="pair"):
+    for k in tqdm(
+        range(count), desc=f"register synthetic {split} pairs ({estimator})", unit="pair"
+    ):
         pair = stream[k]
         source, target = registrar.encode(pair.source), registrar.encode(pair.target)
         if k <= num_negative:  # only the negatives need them again
@@ -143,7 +153,9 @@ def collect_synthetic(registrar: Registrar, split: str, num_pairs: int, num_nega
             samples.kinds.append("correct" if is_registered(rre, rte) else "wrong")
             samples.confidences.append(result.confidence)
     for k in range(num_negative):
-        result, features = registrar.match_with_features(encodings[k][0], encodings[k + 1][1], estimator)
+        result, features = registrar.match_with_features(
+            encodings[k][0], encodings[k + 1][1], estimator
+        )
         samples.features.append(features)
         samples.kinds.append("impossible")
         samples.confidences.append(result.confidence)
@@ -198,7 +210,9 @@ def _print_rates(title: str, shares: dict[str, float], counts: dict[str, int]) -
     print(f"{title}: " + ", ".join(parts))
 
 
-def write_parameters(model_path: Path, estimator: str, model: ConfidenceModel, write_model: bool) -> Path:
+def write_parameters(
+    model_path: Path, estimator: str, model: ConfidenceModel, write_model: bool
+) -> Path:
     json_path = model_path.with_name(model_path.stem + CONFIDENCE_SUFFIX)
     stored = json.loads(json_path.read_text()) if json_path.exists() else {}
     stored[estimator] = model.to_dict()
@@ -220,19 +234,34 @@ def write_parameters(model_path: Path, estimator: str, model: ConfidenceModel, w
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="Calibrate or evaluate the confidence / ok flag of a model.")
+    parser = argparse.ArgumentParser(
+        description="Calibrate or evaluate the confidence / ok flag of a model."
+    )
     parser.add_argument("--model", required=True, help="exported ONNX model")
-    parser.add_argument("--data", default="data/sim/hdl64",
-                        help="KITTI-layout root with splits.json, or 'synthetic' (every sensor, 5-40 m)")
-    parser.add_argument("--split", default="val", help="split to use (default val; test with --evaluate)")
-    parser.add_argument("--distance", type=float, default=10.0, help="pair distance in m (default 10)")
+    parser.add_argument(
+        "--data",
+        default="data/sim/hdl64",
+        help="KITTI-layout root with splits.json, or 'synthetic' (every sensor, 5-40 m)",
+    )
+    parser.add_argument(
+        "--split", default="val", help="split to use (default val; test with --evaluate)"
+    )
+    parser.add_argument(
+        "--distance", type=float, default=10.0, help="pair distance in m (default 10)"
+    )
     parser.add_argument("--num-pairs", type=int, default=50)
-    parser.add_argument("--num-negative", type=int, default=20, help="non-overlapping pairs (default 20)")
+    parser.add_argument(
+        "--num-negative", type=int, default=20, help="non-overlapping pairs (default 20)"
+    )
     parser.add_argument("--estimator", choices=ESTIMATORS, default=DEFAULT_ESTIMATOR)
     parser.add_argument("--threads", type=int, default=None, help="onnxruntime threads")
-    parser.add_argument("--evaluate", action="store_true", help="only evaluate the model's stored parameters")
     parser.add_argument(
-        "--no-write-model", action="store_true", help="write only the JSON, leave the ONNX file as is"
+        "--evaluate", action="store_true", help="only evaluate the model's stored parameters"
+    )
+    parser.add_argument(
+        "--no-write-model",
+        action="store_true",
+        help="write only the JSON, leave the ONNX file as is",
     )
     args = parser.parse_args(argv)
 
@@ -240,10 +269,19 @@ def main(argv: list[str] | None = None) -> int:
     registrar = Registrar(model_path, num_threads=args.threads)
     synthetic = args.data == "synthetic"
     if synthetic:
-        samples = collect_synthetic(registrar, args.split, args.num_pairs, args.num_negative, args.estimator)
+        samples = collect_synthetic(
+            registrar, args.split, args.num_pairs, args.num_negative, args.estimator
+        )
     else:
-        samples = collect(registrar, Path(args.data), args.split, args.distance, args.num_pairs,
-                          args.num_negative, args.estimator)
+        samples = collect(
+            registrar,
+            Path(args.data),
+            args.split,
+            args.distance,
+            args.num_pairs,
+            args.num_negative,
+            args.estimator,
+        )
     distances = "5-40 m, every sensor" if synthetic else f"{args.distance:g} m"
     features, labels = np.array(samples.features), samples.labels
     counts = {k: samples.kinds.count(k) for k in ("correct", "wrong", "impossible")}
@@ -256,7 +294,9 @@ def main(argv: list[str] | None = None) -> int:
     for kind in counts:
         rows = features[np.array(samples.kinds) == kind]
         if len(rows):
-            means = ", ".join(f"{n} {v:.3f}" for n, v in zip(FEATURE_NAMES, rows.mean(axis=0), strict=True))
+            means = ", ".join(
+                f"{n} {v:.3f}" for n, v in zip(FEATURE_NAMES, rows.mean(axis=0), strict=True)
+            )
             print(f"  {kind:<10} mean features: {means}")
 
     if args.evaluate:
@@ -268,7 +308,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"AUC {auc(confidences, labels):.3f}")
         shares = rates(confidences, samples.kinds, stored.threshold)
         _print_rates(f"at threshold {stored.threshold:.3f}", shares, counts)
-        rejected = 1 - np.mean(confidences[~labels] >= stored.threshold) if (~labels).any() else float("nan")
+        rejected = (
+            1 - np.mean(confidences[~labels] >= stored.threshold)
+            if (~labels).any()
+            else float("nan")
+        )
         accepted = shares.get("correct", float("nan"))
         passed = accepted >= TARGET_RECALL and rejected >= TARGET_REJECTION
         print(
@@ -286,8 +330,14 @@ def main(argv: list[str] | None = None) -> int:
     confidences = np.array([model.confidence(f) for f in features])
     separation = auc(confidences, labels)
     in_sample = rates(confidences, samples.kinds, threshold)
-    cv_ok = cross_validated_ok(features, labels) if min(labels.sum(), (~labels).sum()) >= NUM_FOLDS else None
-    _print_rates(f"fit: AUC {separation:.3f}, threshold {threshold:.3f}, in-sample", in_sample, counts)
+    cv_ok = (
+        cross_validated_ok(features, labels)
+        if min(labels.sum(), (~labels).sum()) >= NUM_FOLDS
+        else None
+    )
+    _print_rates(
+        f"fit: AUC {separation:.3f}, threshold {threshold:.3f}, in-sample", in_sample, counts
+    )
     if cv_ok is not None:
         kinds = np.array(samples.kinds)
         cv = {k: float(cv_ok[kinds == k].mean()) for k in counts if counts[k]}
@@ -299,7 +349,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     model = ConfidenceModel(intercept, weights, threshold, calibrated=True, provenance=provenance)
     json_path = write_parameters(model_path, args.estimator, model, not args.no_write_model)
-    print(f"wrote {json_path}" + ("" if args.no_write_model else f" and the metadata of {model_path}"))
+    print(
+        f"wrote {json_path}" + ("" if args.no_write_model else f" and the metadata of {model_path}")
+    )
     print(
         "weights: "
         + ", ".join(f"{n} {w:+.3f}" for n, w in zip(FEATURE_NAMES, weights, strict=True))

@@ -65,10 +65,16 @@ def simulated_pairs(num_pairs: int, distance: float, seed: int) -> list[Pair]:
     # Planning is cheap and only the paired frames are ray-cast: plan for slow driving
     # (0.4 m a frame at 10 Hz) so the drive surely holds num_pairs pairs.
     frames_per_pair = int(distance / 0.4) + 1
-    drive = SimulatedDrive(SimulationSpec(style="urban", sensor="hdl64", num_frames=num_pairs * frames_per_pair, seed=seed))
+    drive = SimulatedDrive(
+        SimulationSpec(
+            style="urban", sensor="hdl64", num_frames=num_pairs * frames_per_pair, seed=seed
+        )
+    )
     indices = make_pair_indices(drive.poses, distance)[:num_pairs]
     if len(indices) < num_pairs:
-        raise SystemExit(f"the simulated drive gave {len(indices)} pairs at {distance} m, wanted {num_pairs}")
+        raise SystemExit(
+            f"the simulated drive gave {len(indices)} pairs at {distance} m, wanted {num_pairs}"
+        )
     pairs = []
     for i, j in indices:
         source, target = drive.scan(i).xyzi(), drive.scan(j).xyzi()
@@ -96,7 +102,18 @@ def start_server(args: argparse.Namespace, port: int) -> subprocess.Popen:
         UGP_QUEUE_WAIT_LIMIT_S=str(args.queue_wait),
         UGP_CACHE_MEMORY_MB=str(args.cache_mb),
     )
-    command = [sys.executable, "-m", "ugp_core.cli", "serve", "--host", LOOPBACK, "--port", str(port), "--log-level", "warning"]
+    command = [
+        sys.executable,
+        "-m",
+        "ugp_core.cli",
+        "serve",
+        "--host",
+        LOOPBACK,
+        "--port",
+        str(port),
+        "--log-level",
+        "warning",
+    ]
     if args.model:
         command += ["--model", str(args.model)]
     return subprocess.Popen(command, env=env)
@@ -132,8 +149,15 @@ def peak_rss_mib(pid: int) -> float:
     raise RuntimeError("no VmHWM in /proc status")
 
 
-def run_client(index: int, url: str, pairs: list[Pair], references: list[np.ndarray], deadline: float,
-               tolerance: float, outcome: Outcome) -> None:
+def run_client(
+    index: int,
+    url: str,
+    pairs: list[Pair],
+    references: list[np.ndarray],
+    deadline: float,
+    tolerance: float,
+    outcome: Outcome,
+) -> None:
     with httpx.Client(base_url=url, timeout=REQUEST_TIMEOUT_S) as client:
         turn = index
         while time.monotonic() < deadline:
@@ -163,7 +187,11 @@ def run_client(index: int, url: str, pairs: list[Pair], references: list[np.ndar
 
 def cache_counters(url: str) -> dict[str, float]:
     text = httpx.get(f"{url}/metrics", timeout=10.0).text
-    wanted = ("ugp_encoding_cache_hits_total", "ugp_encoding_cache_misses_total", "ugp_overload_refusals_total")
+    wanted = (
+        "ugp_encoding_cache_hits_total",
+        "ugp_encoding_cache_misses_total",
+        "ugp_overload_refusals_total",
+    )
     counters: dict[str, float] = {}
     for line in text.splitlines():
         name = line.split("{")[0].split(" ")[0]
@@ -177,13 +205,17 @@ def main() -> int:
     parser.add_argument("--clients", type=int, default=16)
     parser.add_argument("--duration", type=float, default=30.0, help="seconds of load")
     parser.add_argument("--pairs", type=int, default=6)
-    parser.add_argument("--distance", type=float, default=10.0, help="metres between the scans of a pair")
+    parser.add_argument(
+        "--distance", type=float, default=10.0, help="metres between the scans of a pair"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-concurrent", type=int, default=1)
     parser.add_argument("--max-queued", type=int, default=2)
     parser.add_argument("--queue-wait", type=float, default=2.0)
     parser.add_argument("--cache-mb", type=float, default=0.0)
-    parser.add_argument("--tolerance", type=float, default=1e-3, help="max |T - reference| entry of a 200")
+    parser.add_argument(
+        "--tolerance", type=float, default=1e-3, help="max |T - reference| entry of a 200"
+    )
     parser.add_argument("--model", type=Path, default=None)
     parser.add_argument("--json", type=Path, default=None, help="also write the report here")
     args = parser.parse_args()
@@ -203,7 +235,10 @@ def main() -> int:
         outcome = Outcome()
         deadline = time.monotonic() + args.duration
         clients = [
-            threading.Thread(target=run_client, args=(i, url, pairs, references, deadline, args.tolerance, outcome))
+            threading.Thread(
+                target=run_client,
+                args=(i, url, pairs, references, deadline, args.tolerance, outcome),
+            )
             for i in range(args.clients)
         ]
         start = time.monotonic()
@@ -215,7 +250,17 @@ def main() -> int:
         report = {
             "clients": args.clients,
             "duration_s": round(elapsed, 1),
-            "settings": {k: getattr(args, k) for k in ("max_concurrent", "max_queued", "queue_wait", "cache_mb", "pairs", "distance")},
+            "settings": {
+                k: getattr(args, k)
+                for k in (
+                    "max_concurrent",
+                    "max_queued",
+                    "queue_wait",
+                    "cache_mb",
+                    "pairs",
+                    "distance",
+                )
+            },
             "responses_200": len(outcome.latencies_200),
             "responses_503": len(outcome.latencies_503),
             "other_statuses": outcome.other_statuses,

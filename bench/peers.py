@@ -45,38 +45,62 @@ class FPFHEncoding:
 class FPFHRansacPeer:
     """Open3D FPFH features + RANSAC on feature correspondences."""
 
-    def __init__(self, max_iterations: int, voxel_size: float = VOXEL_SIZE_M, seed: int = 0) -> None:
+    def __init__(
+        self, max_iterations: int, voxel_size: float = VOXEL_SIZE_M, seed: int = 0
+    ) -> None:
         import open3d as o3d
 
         self.o3d = o3d
         self.max_iterations = max_iterations
         self.voxel_size = voxel_size
         self.seed = seed
-        self.name = f"FPFH+RANSAC {max_iterations // 1000}k" if max_iterations < 1_000_000 else (
-            f"FPFH+RANSAC {max_iterations // 1_000_000}M")
+        self.name = (
+            f"FPFH+RANSAC {max_iterations // 1000}k"
+            if max_iterations < 1_000_000
+            else (f"FPFH+RANSAC {max_iterations // 1_000_000}M")
+        )
 
     def encode(self, points: np.ndarray) -> FPFHEncoding:
         """points: (N, 3) float32 -> voxelised cloud with normals and FPFH features."""
         o3d = self.o3d
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
         cloud = cloud.voxel_down_sample(self.voxel_size)
-        cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(
-            radius=NORMAL_RADIUS_VOXELS * self.voxel_size, max_nn=NORMAL_MAX_NEIGHBORS))
+        cloud.estimate_normals(
+            o3d.geometry.KDTreeSearchParamHybrid(
+                radius=NORMAL_RADIUS_VOXELS * self.voxel_size, max_nn=NORMAL_MAX_NEIGHBORS
+            )
+        )
         features = o3d.pipelines.registration.compute_fpfh_feature(
-            cloud, o3d.geometry.KDTreeSearchParamHybrid(radius=FPFH_RADIUS_VOXELS * self.voxel_size,
-                                                        max_nn=FPFH_MAX_NEIGHBORS))
+            cloud,
+            o3d.geometry.KDTreeSearchParamHybrid(
+                radius=FPFH_RADIUS_VOXELS * self.voxel_size, max_nn=FPFH_MAX_NEIGHBORS
+            ),
+        )
         return FPFHEncoding(cloud, features, len(cloud.points))
 
-    def match(self, source: FPFHEncoding, target: FPFHEncoding, estimator: str = "ransac",
-              return_correspondences: bool = False) -> Registration:
+    def match(
+        self,
+        source: FPFHEncoding,
+        target: FPFHEncoding,
+        estimator: str = "ransac",
+        return_correspondences: bool = False,
+    ) -> Registration:
         registration = self.o3d.pipelines.registration
         self.o3d.utility.random.seed(self.seed)
         start = time.perf_counter()
         result = registration.registration_ransac_based_on_feature_matching(
-            source.cloud, target.cloud, source.features, target.features, True, RANSAC_DISTANCE_M,
-            registration.TransformationEstimationPointToPoint(False), 3,
-            [registration.CorrespondenceCheckerBasedOnEdgeLength(RANSAC_EDGE_LENGTH_RATIO),
-             registration.CorrespondenceCheckerBasedOnDistance(RANSAC_DISTANCE_M)],
+            source.cloud,
+            target.cloud,
+            source.features,
+            target.features,
+            True,
+            RANSAC_DISTANCE_M,
+            registration.TransformationEstimationPointToPoint(False),
+            3,
+            [
+                registration.CorrespondenceCheckerBasedOnEdgeLength(RANSAC_EDGE_LENGTH_RATIO),
+                registration.CorrespondenceCheckerBasedOnDistance(RANSAC_DISTANCE_M),
+            ],
             registration.RANSACConvergenceCriteria(self.max_iterations, RANSAC_CONFIDENCE),
         )
         inlier_pairs = np.asarray(result.correspondence_set)
@@ -119,8 +143,13 @@ class KissMatcherPeer:
     def encode(self, points: np.ndarray) -> PointsEncoding:
         return PointsEncoding(np.ascontiguousarray(points, dtype=np.float32))
 
-    def match(self, source: PointsEncoding, target: PointsEncoding, estimator: str = "kiss",
-              return_correspondences: bool = False) -> Registration:
+    def match(
+        self,
+        source: PointsEncoding,
+        target: PointsEncoding,
+        estimator: str = "kiss",
+        return_correspondences: bool = False,
+    ) -> Registration:
         km = self.kiss_matcher
         matcher = km.KISSMatcher(km.KISSMatcherConfig(self.voxel_size))
         start = time.perf_counter()

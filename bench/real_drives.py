@@ -35,9 +35,13 @@ class RealDrive:
 
 
 DRIVES = (
-    RealDrive("mulran-riverside02", "daxuanzi515/Fast-LIO2_SC-SLAM",
-              "output/new_Riverside02_bag_281/Scans", "output/new_Riverside02_bag_281/optimized_poses.txt",
-              "os1-64"),
+    RealDrive(
+        "mulran-riverside02",
+        "daxuanzi515/Fast-LIO2_SC-SLAM",
+        "output/new_Riverside02_bag_281/Scans",
+        "output/new_Riverside02_bag_281/optimized_poses.txt",
+        "os1-64",
+    ),
 )
 
 
@@ -58,15 +62,25 @@ def write_drive(drive: RealDrive, mirror: Path, out: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--mirror", action="append", default=[], metavar="OWNER/NAME=GIT_DIR",
-                        help="where a repository's git directory is (repeatable)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--mirror",
+        action="append",
+        default=[],
+        metavar="OWNER/NAME=GIT_DIR",
+        help="where a repository's git directory is (repeatable)",
+    )
     parser.add_argument("--out", type=Path, default=Path("realdata"))
     args = parser.parse_args(argv)
     mirrors = dict(item.split("=", 1) for item in args.mirror)
     missing = [d.repository for d in DRIVES if d.repository not in mirrors]
     if missing:
-        print(f"real_drives: no --mirror for {', '.join(missing)}; those drives are skipped", file=sys.stderr)
+        print(
+            f"real_drives: no --mirror for {', '.join(missing)}; those drives are skipped",
+            file=sys.stderr,
+        )
     for drive in DRIVES:
         if drive.repository in mirrors:
             print(write_drive(drive, Path(mirrors[drive.repository]), args.out))

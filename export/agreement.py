@@ -28,10 +28,16 @@ TRANSFORM_TOLERANCE = 1e-3  # max abs difference of the 4x4 entries (rotation, m
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="ONNX pipeline vs torch path on registration pairs.")
-    parser.add_argument("--checkpoint", required=True, help="the checkpoint the ONNX model was exported from")
+    parser = argparse.ArgumentParser(
+        description="ONNX pipeline vs torch path on registration pairs."
+    )
+    parser.add_argument(
+        "--checkpoint", required=True, help="the checkpoint the ONNX model was exported from"
+    )
     parser.add_argument("--model", required=True, help="exported ONNX model")
-    parser.add_argument("--data", default="data/sim/hdl64", help="KITTI-layout root with splits.json")
+    parser.add_argument(
+        "--data", default="data/sim/hdl64", help="KITTI-layout root with splits.json"
+    )
     parser.add_argument("--split", default="test")
     parser.add_argument("--distance", type=float, default=10.0)
     parser.add_argument("--num-pairs", type=int, default=20)

@@ -38,7 +38,11 @@ def load_checkpoint_model(path: str | os.PathLike) -> LoadedCheckpoint:
     path = Path(path)
     try:
         package = load_weights(path)
-        state_dict, config_dict, training = package["state_dict"], package["ugp_config"], package["summary"]
+        state_dict, config_dict, training = (
+            package["state_dict"],
+            package["ugp_config"],
+            package["summary"],
+        )
     except Exception as weights_error:  # noqa: BLE001 - any failure means "not this format"
         try:
             checkpoint = load_checkpoint(path)
@@ -48,7 +52,10 @@ def load_checkpoint_model(path: str | os.PathLike) -> LoadedCheckpoint:
                 f"({checkpoint_error})"
             ) from checkpoint_error
         state_dict, config_dict = checkpoint["model"], checkpoint["ugp_config"]
-        training = {"iteration": int(checkpoint["iteration"]), "progress": checkpoint.get("progress", {})}
+        training = {
+            "iteration": int(checkpoint["iteration"]),
+            "progress": checkpoint.get("progress", {}),
+        }
     model = UGP(UGPConfig.from_dict(config_dict))
     model.load_state_dict(state_dict)
     return LoadedCheckpoint(model=model.eval(), sha256=file_sha256(path), training=training)

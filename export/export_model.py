@@ -101,7 +101,10 @@ def export_model(
         training=training if training is not None else {"trained": False},
         confidence=confidence or {},
     )
-    proto.producer_name, proto.doc_string = "ugp export", f"UGP per-cloud encoder ({model.config.name})"
+    proto.producer_name, proto.doc_string = (
+        "ugp export",
+        f"UGP per-cloud encoder ({model.config.name})",
+    )
     set_metadata(proto, values)
     onnx.checker.check_model(proto, full_check=True)
 
@@ -133,7 +136,9 @@ def export_checkpoint(
 ) -> ExportResult:
     """Export a models/*.pt weights file or a training checkpoint (see export_model)."""
     loaded = load_checkpoint_model(checkpoint)
-    calibration = Path(confidence_file) if confidence_file is not None else confidence_path(checkpoint)
+    calibration = (
+        Path(confidence_file) if confidence_file is not None else confidence_path(checkpoint)
+    )
     confidence = read_confidence(calibration) if calibration.is_file() else None
     return export_model(
         loaded.model,

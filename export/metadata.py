@@ -59,8 +59,14 @@ def build_metadata(
         keys.KEY_OUTPUT_NAMES: output_names,
         keys.KEY_MODEL_NAME: f"ugp-{config.name}",
         keys.KEY_MODEL_VERSION: f"{ugp_core.__version__}+{identity[:12]}",
-        keys.KEY_CONFIDENCE: {estimator: model.to_dict() for estimator, model in confidence.items()},
-        keys.KEY_EXPORTER: {"exporter": EXPORTER, "torch": torch.__version__, "onnx": onnx.__version__},
+        keys.KEY_CONFIDENCE: {
+            estimator: model.to_dict() for estimator, model in confidence.items()
+        },
+        keys.KEY_EXPORTER: {
+            "exporter": EXPORTER,
+            "torch": torch.__version__,
+            "onnx": onnx.__version__,
+        },
     }
 
 

@@ -128,7 +128,9 @@ def _negative_or_minus_zero(g, value):
     """Sign bit of value: x < 0, or x == 0 with 1 / x == -inf (x = -0.0)."""
     zero = g.op("CastLike", g.op("Constant", value_t=torch.tensor(0.0)), value)
     one = g.op("CastLike", g.op("Constant", value_t=torch.tensor(1.0)), value)
-    minus_zero = g.op("And", g.op("Equal", value, zero), g.op("Less", g.op("Div", one, value), zero))
+    minus_zero = g.op(
+        "And", g.op("Equal", value, zero), g.op("Less", g.op("Div", one, value), zero)
+    )
     return g.op("Or", g.op("Less", value, zero), minus_zero)
 
 
@@ -142,7 +144,9 @@ def exact_atan2(g, y, x):
     signed_pi = g.op("Where", y_negative, g.op("Neg", pi), pi)
     y_is_zero = g.op("Equal", y, zero)
     # y / x is NaN for 0 / 0; divide by 1 there instead and fix the value below.
-    safe_x = g.op("Where", y_is_zero, g.op("CastLike", g.op("Constant", value_t=torch.tensor(1.0)), x), x)
+    safe_x = g.op(
+        "Where", y_is_zero, g.op("CastLike", g.op("Constant", value_t=torch.tensor(1.0)), x), x
+    )
     principal = g.op("Atan", g.op("Div", y, safe_x))
     general = g.op("Where", x_negative, g.op("Add", principal, signed_pi), principal)
     on_x_axis = g.op("Where", x_negative, signed_pi, y)

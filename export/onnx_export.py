@@ -20,7 +20,13 @@ import onnx
 import torch
 
 from export.numerics import exact_atan2_symbolic, onnx_compatible_copy
-from ugp_core.model import ENCODER_INPUT_NAMES, ENCODER_OUTPUT_NAMES, UGP, CloudEncoder, encoder_arrays
+from ugp_core.model import (
+    ENCODER_INPUT_NAMES,
+    ENCODER_OUTPUT_NAMES,
+    UGP,
+    CloudEncoder,
+    encoder_arrays,
+)
 from ugp_core.pipeline.onnx_encoder import named_encoder_inputs
 from ugp_core.preprocess import CloudInputs
 
@@ -68,7 +74,9 @@ def check_input_names(inputs: CloudInputs) -> None:
         )
     for name, array in zip(ENCODER_INPUT_NAMES, arrays, strict=True):
         if named[name].dtype != array.dtype or not np.array_equal(named[name], array):
-            raise RuntimeError(f"pipeline input {name!r} differs from ugp_core.model.encoder_arrays")
+            raise RuntimeError(
+                f"pipeline input {name!r} differs from ugp_core.model.encoder_arrays"
+            )
 
 
 def written_opset(proto: onnx.ModelProto) -> int:
@@ -85,7 +93,9 @@ def _check_dynamic_inputs(proto: onnx.ModelProto) -> None:
         for axis, name in axes.get(value.name, {}).items():
             dim = value.type.tensor_type.shape.dim[axis]
             if dim.dim_param != name:
-                raise RuntimeError(f"{value.name} axis {axis} is not dynamic ({dim}); expected {name!r}")
+                raise RuntimeError(
+                    f"{value.name} axis {axis} is not dynamic ({dim}); expected {name!r}"
+                )
 
 
 def _bypass_initializer_identities(proto: onnx.ModelProto) -> None:
@@ -99,9 +109,15 @@ def _bypass_initializer_identities(proto: onnx.ModelProto) -> None:
     alias = {
         node.output[0]: node.input[0]
         for node in proto.graph.node
-        if node.op_type == "Identity" and node.input[0] in initializers and node.output[0] not in graph_outputs
+        if node.op_type == "Identity"
+        and node.input[0] in initializers
+        and node.output[0] not in graph_outputs
     }
-    kept = [node for node in proto.graph.node if not (node.op_type == "Identity" and node.output[0] in alias)]
+    kept = [
+        node
+        for node in proto.graph.node
+        if not (node.op_type == "Identity" and node.output[0] in alias)
+    ]
     for node in kept:
         for i, name in enumerate(node.input):
             node.input[i] = alias.get(name, name)
@@ -112,7 +128,10 @@ def _bypass_initializer_identities(proto: onnx.ModelProto) -> None:
 def _declare_feature_widths(proto: onnx.ModelProto, model: UGP) -> None:
     """Shape inference loses the superpoint width through F.normalize (a symbolic name comes
     out); the widths are fixed by the config, so declare them on the graph outputs."""
-    widths = {"superpoint_feats": model.config.model.coarse_dim, "fine_feats": model.config.model.fine_dim}
+    widths = {
+        "superpoint_feats": model.config.model.coarse_dim,
+        "fine_feats": model.config.model.fine_dim,
+    }
     for value in proto.graph.output:
         dim = value.type.tensor_type.shape.dim[1]
         dim.Clear()

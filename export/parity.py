@@ -31,7 +31,9 @@ from ugp_core.preprocess import CloudInputs, preprocess_cloud
 # threads on one host; 4.0e-6 / 3.7e-6 on an AMD EPYC host. A 1e-2 change of one attention weight
 # gives > 1e-2. The bound leaves 25x headroom over the largest reassociation seen.
 PARITY_TOLERANCE = 1e-4
-TIE_BAND = 1e-3  # relative: a swapped top-k member must score within this fraction of the k-th score
+TIE_BAND = (
+    1e-3  # relative: a swapped top-k member must score within this fraction of the k-th score
+)
 
 
 class ParityError(RuntimeError):
@@ -50,8 +52,10 @@ class CloudParity:
     @property
     def max_relative(self) -> float:
         """The larger of the two outputs' max |onnx - torch| / max |torch|."""
-        return max(self.superpoint_max_abs / max(self.superpoint_scale, np.finfo(np.float32).tiny),
-                   self.fine_max_abs / max(self.fine_scale, np.finfo(np.float32).tiny))
+        return max(
+            self.superpoint_max_abs / max(self.superpoint_scale, np.finfo(np.float32).tiny),
+            self.fine_max_abs / max(self.fine_scale, np.finfo(np.float32).tiny),
+        )
 
 
 @dataclass(frozen=True)
@@ -83,8 +87,12 @@ class ParityReport:
         return self.max_relative <= self.tolerance and all(p.agree for p in self.pairs)
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "max_abs": self.max_abs, "max_relative": self.max_relative,
-                "passed": self.passed}
+        return {
+            **asdict(self),
+            "max_abs": self.max_abs,
+            "max_relative": self.max_relative,
+            "passed": self.passed,
+        }
 
     def summary(self) -> str:
         lines = [
@@ -95,14 +103,21 @@ class ParityReport:
         ]
         lines += [
             f"  top-{p.num_correspondences} superpoint matches {p.source}->{p.target}: "
-            + ("identical" if p.identical else f"agree ({p.swapped} near-ties swapped or reordered)" if p.agree else "DIFFERENT")
+            + (
+                "identical"
+                if p.identical
+                else f"agree ({p.swapped} near-ties swapped or reordered)"
+                if p.agree
+                else "DIFFERENT"
+            )
             for p in self.pairs
         ]
         return "\n".join(lines)
 
 
 def _compare_selections(
-    first: tuple[np.ndarray, np.ndarray, np.ndarray], second: tuple[np.ndarray, np.ndarray, np.ndarray]
+    first: tuple[np.ndarray, np.ndarray, np.ndarray],
+    second: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> PairParity:
     """Two top-k selections (src_idx (k,) int64, tgt_idx (k,) int64, scores (k,) float32, as
     superpoint_correspondences returns them) -> their PairParity (names left empty)."""
@@ -110,7 +125,9 @@ def _compare_selections(
     pair_sets = [set(zip(sel[0].tolist(), sel[1].tolist(), strict=True)) for sel in (first, second)]
     swapped, agree = 0, True
     for (src, tgt, scores), other in ((first, pair_sets[1]), (second, pair_sets[0])):
-        only_here = np.array([pair not in other for pair in zip(src.tolist(), tgt.tolist(), strict=True)], bool)
+        only_here = np.array(
+            [pair not in other for pair in zip(src.tolist(), tgt.tolist(), strict=True)], bool
+        )
         swapped += int(only_here.sum())
         if only_here.any():  # scores are sorted descending: scores[-1] is this side's k-th score
             agree &= bool(np.all(scores[only_here] <= scores[-1] * (1.0 + TIE_BAND)))
@@ -119,7 +136,9 @@ def _compare_selections(
 
 @torch.no_grad()
 def _torch_features(model: UGP, inputs: CloudInputs) -> tuple[np.ndarray, np.ndarray]:
-    superpoint, fine = CloudEncoder(model).eval()(*(torch.from_numpy(a) for a in encoder_arrays(inputs)))
+    superpoint, fine = CloudEncoder(model).eval()(
+        *(torch.from_numpy(a) for a in encoder_arrays(inputs))
+    )
     return superpoint.numpy(), fine.numpy()
 
 
@@ -154,7 +173,9 @@ def check_parity(
         raise ValueError("parity clouds must differ in size")
     matching = config.matching
 
-    def top_k(src: CloudInputs, tgt: CloudInputs, src_features: np.ndarray, tgt_features: np.ndarray):
+    def top_k(
+        src: CloudInputs, tgt: CloudInputs, src_features: np.ndarray, tgt_features: np.ndarray
+    ):
         return superpoint_correspondences(
             src_features,
             tgt_features,
@@ -169,5 +190,7 @@ def check_parity(
     ):
         onnx_pairs = top_k(src, tgt, src_onnx[0], tgt_onnx[0])
         torch_pairs = top_k(src, tgt, src_torch[0], tgt_torch[0])
-        report.pairs.append(replace(_compare_selections(torch_pairs, onnx_pairs), source=src_name, target=tgt_name))
+        report.pairs.append(
+            replace(_compare_selections(torch_pairs, onnx_pairs), source=src_name, target=tgt_name)
+        )
     return report

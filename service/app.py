@@ -44,7 +44,10 @@ def create_app(settings: Settings | None = None, registrar: RegistrarLike | None
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         state.limiter = InferenceLimiter(
-            settings.max_concurrent_inferences, settings.max_queued_requests, settings.queue_wait_limit_s, metrics
+            settings.max_concurrent_inferences,
+            settings.max_queued_requests,
+            settings.queue_wait_limit_s,
+            metrics,
         )
         loading = asyncio.create_task(state.start(registrar))
         try:
@@ -53,7 +56,12 @@ def create_app(settings: Settings | None = None, registrar: RegistrarLike | None
             loading.cancel()
             state.limiter.close()
 
-    app = FastAPI(title="UGP registration service", version=__version__, description=DESCRIPTION, lifespan=lifespan)
+    app = FastAPI(
+        title="UGP registration service",
+        version=__version__,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
     app.state.ugp = state
     app.state.metrics = metrics
     install_error_handlers(app, ALLOWED_BY_FIELD)

@@ -19,7 +19,9 @@ api_key_header = APIKeyHeader(
 )
 
 
-async def require_api_key(request: Request, given: Annotated[str | None, Security(api_key_header)]) -> None:
+async def require_api_key(
+    request: Request, given: Annotated[str | None, Security(api_key_header)]
+) -> None:
     expected = request.app.state.ugp.settings.api_key
     if expected is None:
         return

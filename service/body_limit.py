@@ -59,7 +59,11 @@ class BodySizeLimitMiddleware:
 
     async def _refuse(self, send: Send, problem: str) -> None:
         body = json.dumps(
-            error_body("body", f"request too large: {problem}", f"at most {self.max_body_bytes} bytes (UGP_MAX_REQUEST_BYTES)")
+            error_body(
+                "body",
+                f"request too large: {problem}",
+                f"at most {self.max_body_bytes} bytes (UGP_MAX_REQUEST_BYTES)",
+            )
         ).encode()
         await send(
             {

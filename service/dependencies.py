@@ -25,7 +25,10 @@ State = Annotated[ServiceState, Depends(get_state)]
 def get_registrar(state: State) -> RegistrarLike:
     if not state.ready or state.registrar is None:
         raise ApiError(
-            503, "service", f"not ready: {state.detail}", "retry once GET /readyz answers ready",
+            503,
+            "service",
+            f"not ready: {state.detail}",
+            "retry once GET /readyz answers ready",
             headers={"Retry-After": str(NOT_READY_RETRY_AFTER_S)},
         )
     return state.registrar
@@ -35,4 +38,6 @@ def get_registration_service(
     state: State, registrar: Annotated[RegistrarLike, Depends(get_registrar)]
 ) -> RegistrationService:
     assert state.limiter is not None  # created by the lifespan, before any request
-    return RegistrationService(registrar, state.cache, state.limiter, state.metrics, state.settings.max_points)
+    return RegistrationService(
+        registrar, state.cache, state.limiter, state.metrics, state.settings.max_points
+    )

@@ -44,7 +44,9 @@ def error_body(field: str, problem: str, allowed: str) -> dict[str, Any]:
 
 def error_response(error: ApiError) -> JSONResponse:
     return JSONResponse(
-        error_body(error.field, error.problem, error.allowed), status_code=error.status_code, headers=error.headers
+        error_body(error.field, error.problem, error.allowed),
+        status_code=error.status_code,
+        headers=error.headers,
     )
 
 
@@ -76,7 +78,9 @@ def validation_error(
     problem = str(first["msg"])
     if len(errors) > 1:
         problem += f" (and {len(errors) - 1} more errors)"
-    return ApiError(status_code, field_path(first["loc"]), problem, _allowed_for(first, allowed_by_field))
+    return ApiError(
+        status_code, field_path(first["loc"]), problem, _allowed_for(first, allowed_by_field)
+    )
 
 
 def install_error_handlers(app: FastAPI, allowed_by_field: Mapping[str, str]) -> None:
@@ -103,7 +107,8 @@ def install_error_handlers(app: FastAPI, allowed_by_field: Mapping[str, str]) ->
         logger.exception("unhandled error on %s %s", request.method, request.url.path)
         request.app.state.metrics.unhandled_errors.inc()
         return JSONResponse(
-            error_body("service", "internal error", "retry later; the error is logged"), status_code=500
+            error_body("service", "internal error", "retry later; the error is logged"),
+            status_code=500,
         )
 
     app.add_exception_handler(ApiError, on_api_error)

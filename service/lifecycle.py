@@ -39,7 +39,9 @@ def synthetic_pair(num_points: int, config: WarmupConfig) -> tuple[np.ndarray, n
     half = config.extent_m / 2
     source = rng.uniform((-half, -half, 0.0), (half, half, config.height_m), size=(num_points, 3))
     yaw = np.deg2rad(config.yaw_deg)
-    rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+    rotation = np.array(
+        [[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
+    )
     target = source @ rotation.T + np.array([config.shift_m, 0.0, 0.0])
     return source.astype(np.float32), target.astype(np.float32)
 
@@ -53,8 +55,11 @@ def warm_up(registrar: RegistrarLike, config: WarmupConfig = WarmupConfig()) -> 
 def load_registrar(settings: Settings) -> RegistrarLike:
     from ugp_core.pipeline import Registrar  # onnxruntime loads here, not at import of the app
 
-    return Registrar(model_path=settings.model_path, num_threads=settings.num_threads,
-                     max_superpoints=settings.max_superpoints)
+    return Registrar(
+        model_path=settings.model_path,
+        num_threads=settings.num_threads,
+        max_superpoints=settings.max_superpoints,
+    )
 
 
 @dataclass
@@ -73,7 +78,11 @@ class ServiceState:
     async def start(self, registrar: RegistrarLike | None) -> None:
         """Load (unless injected) and warm up in a thread; sets ready or failed."""
         try:
-            self.registrar = registrar if registrar is not None else await asyncio.to_thread(load_registrar, self.settings)
+            self.registrar = (
+                registrar
+                if registrar is not None
+                else await asyncio.to_thread(load_registrar, self.settings)
+            )
             self.detail = "warming up"
             await asyncio.to_thread(warm_up, self.registrar)
         except Exception as exc:
@@ -83,4 +92,6 @@ class ServiceState:
             return
         self.ready = True
         self.detail = "ready"
-        logger.info("model ready: %s", {k: self.registrar.metadata.get(k) for k in ("name", "version")})
+        logger.info(
+            "model ready: %s", {k: self.registrar.metadata.get(k) for k in ("name", "version")}
+        )

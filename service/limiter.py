@@ -34,21 +34,30 @@ class Overloaded(ApiError):
             "queue_wait": "busy: no inference slot freed within the queue wait limit",
         }
         super().__init__(
-            503, "service", problems[reason], f"retry after {retry_after_s} s, or another replica",
+            503,
+            "service",
+            problems[reason],
+            f"retry after {retry_after_s} s, or another replica",
             headers={"Retry-After": str(retry_after_s)},
         )
         self.reason = reason
 
 
 class InferenceLimiter:
-    def __init__(self, max_concurrent: int, max_queued: int, queue_wait_s: float, metrics: ServiceMetrics) -> None:
+    def __init__(
+        self, max_concurrent: int, max_queued: int, queue_wait_s: float, metrics: ServiceMetrics
+    ) -> None:
         self._max_admitted = max_concurrent + max_queued
         self._queue_wait_s = queue_wait_s
         self._slots = asyncio.Semaphore(max_concurrent)
-        self._executor = ThreadPoolExecutor(max_workers=max_concurrent, thread_name_prefix="ugp-inference")
+        self._executor = ThreadPoolExecutor(
+            max_workers=max_concurrent, thread_name_prefix="ugp-inference"
+        )
         # One companion thread per slot: a running job may hand it one piece of its own work (the
         # second scan's encoding), so a lone request uses two cores and the bound stays per job.
-        self._companions = ThreadPoolExecutor(max_workers=max_concurrent, thread_name_prefix="ugp-companion")
+        self._companions = ThreadPoolExecutor(
+            max_workers=max_concurrent, thread_name_prefix="ugp-companion"
+        )
         self._admitted = 0  # touched only on the event loop thread
         self._last_inference_s = 0.0
         self._metrics = metrics
@@ -116,5 +125,7 @@ class InferenceLimiter:
 def _call_soon_if_open(loop: asyncio.AbstractEventLoop, callback: Callable[[], object]) -> None:
     try:
         loop.call_soon_threadsafe(callback)
-    except RuntimeError:  # the loop closed at shutdown while the job ran: its slot no longer matters
+    except (
+        RuntimeError
+    ):  # the loop closed at shutdown while the job ran: its slot no longer matters
         pass

@@ -19,7 +19,9 @@ from ugp_core.pipeline.cache import CacheStats
 
 # Seconds; spans a cached match (tens of ms) to a cold 64-beam pair on 2 cores (about a second) and queueing.
 LATENCY_BUCKETS_S = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
-UNMATCHED_ROUTE = "unmatched"  # one label for every unknown path, so scanners cannot blow up cardinality
+UNMATCHED_ROUTE = (
+    "unmatched"  # one label for every unknown path, so scanners cannot blow up cardinality
+)
 
 
 class _CacheCollector(Collector):
@@ -28,12 +30,24 @@ class _CacheCollector(Collector):
 
     def collect(self) -> Iterable[Metric]:
         stats = self._read_stats()
-        yield CounterMetricFamily("ugp_encoding_cache_hits", "Encodings served from the cache.", value=stats.hits)
-        yield CounterMetricFamily("ugp_encoding_cache_misses", "Encodings computed (cache misses).", value=stats.misses)
-        yield CounterMetricFamily("ugp_encoding_cache_evictions", "Encodings evicted.", value=stats.evictions)
-        yield GaugeMetricFamily("ugp_encoding_cache_entries", "Encodings stored.", value=stats.entries)
-        yield GaugeMetricFamily("ugp_encoding_cache_bytes", "Bytes of stored encodings.", value=stats.bytes)
-        yield GaugeMetricFamily("ugp_encoding_cache_max_bytes", "Cache memory bound.", value=stats.max_bytes)
+        yield CounterMetricFamily(
+            "ugp_encoding_cache_hits", "Encodings served from the cache.", value=stats.hits
+        )
+        yield CounterMetricFamily(
+            "ugp_encoding_cache_misses", "Encodings computed (cache misses).", value=stats.misses
+        )
+        yield CounterMetricFamily(
+            "ugp_encoding_cache_evictions", "Encodings evicted.", value=stats.evictions
+        )
+        yield GaugeMetricFamily(
+            "ugp_encoding_cache_entries", "Encodings stored.", value=stats.entries
+        )
+        yield GaugeMetricFamily(
+            "ugp_encoding_cache_bytes", "Bytes of stored encodings.", value=stats.bytes
+        )
+        yield GaugeMetricFamily(
+            "ugp_encoding_cache_max_bytes", "Cache memory bound.", value=stats.max_bytes
+        )
 
 
 class ServiceMetrics:
@@ -42,29 +56,48 @@ class ServiceMetrics:
     def __init__(self, read_cache_stats: Callable[[], CacheStats]) -> None:
         self.registry = CollectorRegistry(auto_describe=True)
         self.requests = Counter(
-            "ugp_http_requests", "HTTP requests by route and status.", ["route", "method", "status"], registry=self.registry
+            "ugp_http_requests",
+            "HTTP requests by route and status.",
+            ["route", "method", "status"],
+            registry=self.registry,
         )
         self.request_seconds = Histogram(
-            "ugp_http_request_duration_seconds", "HTTP request latency by route.", ["route"],
-            buckets=LATENCY_BUCKETS_S, registry=self.registry,
+            "ugp_http_request_duration_seconds",
+            "HTTP request latency by route.",
+            ["route"],
+            buckets=LATENCY_BUCKETS_S,
+            registry=self.registry,
         )
         self.stage_seconds = Histogram(
-            "ugp_stage_duration_seconds", "Latency of each registration stage.", ["stage"],
-            buckets=LATENCY_BUCKETS_S, registry=self.registry,
+            "ugp_stage_duration_seconds",
+            "Latency of each registration stage.",
+            ["stage"],
+            buckets=LATENCY_BUCKETS_S,
+            registry=self.registry,
         )
-        self.in_flight = Gauge("ugp_http_requests_in_flight", "HTTP requests being served.", registry=self.registry)
+        self.in_flight = Gauge(
+            "ugp_http_requests_in_flight", "HTTP requests being served.", registry=self.registry
+        )
         self.inferences_running = Gauge(
-            "ugp_inferences_running", "Registrations being computed in the pool.", registry=self.registry
+            "ugp_inferences_running",
+            "Registrations being computed in the pool.",
+            registry=self.registry,
         )
         self.requests_admitted = Gauge(
-            "ugp_inference_requests_admitted", "Registration requests admitted (waiting or running).", registry=self.registry
+            "ugp_inference_requests_admitted",
+            "Registration requests admitted (waiting or running).",
+            registry=self.registry,
         )
         self.overload_refusals = Counter(
-            "ugp_overload_refusals", "Requests refused with 503 because the pool was busy.", ["reason"],
+            "ugp_overload_refusals",
+            "Requests refused with 503 because the pool was busy.",
+            ["reason"],
             registry=self.registry,
         )
         self.unhandled_errors = Counter(
-            "ugp_unhandled_errors", "Requests that reached the catch-all 500 handler.", registry=self.registry
+            "ugp_unhandled_errors",
+            "Requests that reached the catch-all 500 handler.",
+            registry=self.registry,
         )
         self.registry.register(_CacheCollector(read_cache_stats))
 
@@ -103,7 +136,9 @@ class MetricsMiddleware:
         finally:
             self.metrics.in_flight.dec()
             route = self._route_label(scope)
-            self.metrics.requests.labels(route=route, method=scope["method"], status=str(status)).inc()
+            self.metrics.requests.labels(
+                route=route, method=scope["method"], status=str(status)
+            ).inc()
             self.metrics.request_seconds.labels(route=route).observe(time.perf_counter() - start)
 
     def _route_label(self, scope: Scope) -> str:

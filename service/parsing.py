@@ -32,8 +32,8 @@ _POINTS_TEXT = "a list of [x, y, z] rows of finite numbers"
 # What each field accepts, for the "allowed" part of validation errors (longest matching path wins).
 ALLOWED_BY_FIELD: dict[str, str] = {
     "": "a JSON object with source, target and optionally estimator, return_correspondences",
-    "source": "an object {\"points\": [[x, y, z], ...]}",
-    "target": "an object {\"points\": [[x, y, z], ...]}",
+    "source": 'an object {"points": [[x, y, z], ...]}',
+    "target": 'an object {"points": [[x, y, z], ...]}',
     "source.points": _POINTS_TEXT,
     "target.points": _POINTS_TEXT,
     "estimator": f"one of {', '.join(ESTIMATORS)}",
@@ -52,7 +52,9 @@ class RegisterJob:
     target: np.ndarray  # (M, 3) float32
     estimator: str
     return_correspondences: bool
-    field_of: dict[str, str]  # part -> the field name to report for that cloud ("source.points" or "source")
+    field_of: dict[
+        str, str
+    ]  # part -> the field name to report for that cloud ("source.points" or "source")
 
 
 async def read_register_request(request: Request) -> RegisterJob:
@@ -62,7 +64,10 @@ async def read_register_request(request: Request) -> RegisterJob:
     if media_type == "multipart/form-data":
         return await _read_multipart(request)
     raise ApiError(
-        415, "Content-Type", f"unsupported media type {media_type or '(none)'!r}", " or ".join(MEDIA_TYPES)
+        415,
+        "Content-Type",
+        f"unsupported media type {media_type or '(none)'!r}",
+        " or ".join(MEDIA_TYPES),
     )
 
 
@@ -97,11 +102,15 @@ async def _read_json(request: Request) -> RegisterJob:
 
 def _form_value(adapter: TypeAdapter[Any], value: Any, field: str) -> Any:
     if not isinstance(value, str):
-        raise ApiError(422, field, "must be a plain form field, not a file", ALLOWED_BY_FIELD[field])
+        raise ApiError(
+            422, field, "must be a plain form field, not a file", ALLOWED_BY_FIELD[field]
+        )
     try:
         return adapter.validate_python(value)
     except ValidationError as exc:
-        raise ApiError(422, field, exc.errors(include_url=False)[0]["msg"], ALLOWED_BY_FIELD[field]) from None
+        raise ApiError(
+            422, field, exc.errors(include_url=False)[0]["msg"], ALLOWED_BY_FIELD[field]
+        ) from None
 
 
 def _format_of(part: str, upload: UploadFile, format_field: str | None) -> str:
@@ -109,7 +118,9 @@ def _format_of(part: str, upload: UploadFile, format_field: str | None) -> str:
         return format_field
     if not upload.filename:
         raise ApiError(
-            422, part, "the file has no name to take its format from",
+            422,
+            part,
+            "the file has no name to take its format from",
             f"a filename ending in one of {_FORMATS_TEXT}, or the format field",
         )
     try:
@@ -135,14 +146,23 @@ def _decode_cloud(part: str, data: bytes, format: str, filename: str | None) -> 
 async def _read_multipart(request: Request) -> RegisterJob:
     try:
         # Counting the clouds among the plain fields too lets a cloud sent as text get its own 422.
-        form = await request.form(max_files=len(CLOUD_PARTS), max_fields=len(CLOUD_PARTS + FORM_PARAMETERS))
+        form = await request.form(
+            max_files=len(CLOUD_PARTS), max_fields=len(CLOUD_PARTS + FORM_PARAMETERS)
+        )
     except StarletteHTTPException as exc:  # malformed multipart, too many parts
-        raise ApiError(400, "body", f"malformed multipart body: {exc.detail}", "multipart/form-data with files source and target") from None
+        raise ApiError(
+            400,
+            "body",
+            f"malformed multipart body: {exc.detail}",
+            "multipart/form-data with files source and target",
+        ) from None
     try:
         for name in form.keys():
             if name not in CLOUD_PARTS + FORM_PARAMETERS:
                 raise ApiError(
-                    422, name or "(unnamed form field)", "unknown form field",
+                    422,
+                    name or "(unnamed form field)",
+                    "unknown form field",
                     f"fields {', '.join(CLOUD_PARTS + FORM_PARAMETERS)}",
                 )
             if len(form.getlist(name)) > 1:
@@ -153,14 +173,22 @@ async def _read_multipart(request: Request) -> RegisterJob:
             format_field = raw.lower().lstrip(".")
             if format_field not in SUPPORTED_FORMATS:
                 raise ApiError(422, "format", f"unknown format {raw!r}", ALLOWED_BY_FIELD["format"])
-        estimator = _form_value(_ESTIMATOR, form["estimator"], "estimator") if "estimator" in form else DEFAULT_ESTIMATOR
+        estimator = (
+            _form_value(_ESTIMATOR, form["estimator"], "estimator")
+            if "estimator" in form
+            else DEFAULT_ESTIMATOR
+        )
         flag = form.get("return_correspondences")
-        return_correspondences = _form_value(_FLAG, flag, "return_correspondences") if flag is not None else False
+        return_correspondences = (
+            _form_value(_FLAG, flag, "return_correspondences") if flag is not None else False
+        )
         clouds = {}
         for part in CLOUD_PARTS:
             upload = form.get(part)
             if not isinstance(upload, UploadFile):
-                problem = "missing file" if upload is None else "must be a file part (with a filename)"
+                problem = (
+                    "missing file" if upload is None else "must be a file part (with a filename)"
+                )
                 raise ApiError(422, part, problem, f"a {_FORMATS_TEXT} file")
             fmt = _format_of(part, upload, format_field)
             data = await upload.read()

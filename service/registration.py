@@ -65,7 +65,11 @@ class RegistrationService:
             self._metrics.observe_stage("parse", parse_s)
             computed, waited_s = await self._limiter.run(lambda: self._compute(job, keys))
             self._metrics.observe_stage("queue_wait", waited_s)
-        timings = {"parse": parse_s * MS_PER_S, "queue_wait": waited_s * MS_PER_S, **computed.timings_ms}
+        timings = {
+            "parse": parse_s * MS_PER_S,
+            "queue_wait": waited_s * MS_PER_S,
+            **computed.timings_ms,
+        }
         timings["total"] = (time.perf_counter() - start) * MS_PER_S
         return self._response(job, computed, timings)
 
@@ -110,7 +114,9 @@ class RegistrationService:
         for stage, ms in registration.timings_ms.items():
             self._metrics.observe_stage(f"match.{stage}", ms / MS_PER_S)
         timings["match"] = match_s * MS_PER_S
-        timings.update({f"match.{stage}": float(ms) for stage, ms in registration.timings_ms.items()})
+        timings.update(
+            {f"match.{stage}": float(ms) for stage, ms in registration.timings_ms.items()}
+        )
         return _Computed(registration, hits, timings)
 
     def _encode(self, points: np.ndarray, key: str, field: str) -> tuple[Any, bool]:
@@ -132,7 +138,9 @@ class RegistrationService:
             allowed = getattr(exc, "allowed", None) or "a scan the pipeline can encode"
             raise ApiError(422, field, f"cannot be encoded: {problem}", allowed) from None
 
-    def _response(self, job: RegisterJob, computed: _Computed, timings_ms: dict[str, float]) -> RegisterResponse:
+    def _response(
+        self, job: RegisterJob, computed: _Computed, timings_ms: dict[str, float]
+    ) -> RegisterResponse:
         registration = computed.registration
         transform = np.asarray(registration.transform, dtype=np.float64)
         # The fields of `ugp register --json` (Registration.to_dict), typed, plus the service's own.
@@ -151,5 +159,7 @@ class RegistrationService:
             cache=CacheInfo(source_hit=computed.hits["source"], target_hit=computed.hits["target"]),
         )
         if job.return_correspondences and registration.correspondences is not None:
-            payload["correspondences"] = np.asarray(registration.correspondences, dtype=np.float64).tolist()
+            payload["correspondences"] = np.asarray(
+                registration.correspondences, dtype=np.float64
+            ).tolist()
         return RegisterResponse.model_validate(payload)

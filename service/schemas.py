@@ -20,7 +20,9 @@ Estimator = Literal[ESTIMATORS]  # type: ignore[valid-type]
 # Clouds must be in a local frame (sensor, or a map tile's origin): float32 resolves 1 cm only up
 # to about 1e5 m, and coordinates far beyond make the pose estimate numerically meaningless.
 MAX_ABS_COORDINATE_M = 1e5
-Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_ABS_COORDINATE_M, le=MAX_ABS_COORDINATE_M)]
+Coordinate = Annotated[
+    float, Field(allow_inf_nan=False, ge=-MAX_ABS_COORDINATE_M, le=MAX_ABS_COORDINATE_M)
+]
 Point = tuple[Coordinate, Coordinate, Coordinate]
 
 _EXAMPLE_POINTS = [[12.31, -4.02, -1.71], [12.52, -3.96, -1.70], [13.07, -3.51, -1.69]]
@@ -64,9 +66,12 @@ class RegisterJSONRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     source: PointCloudIn = Field(
-        description="The scan to move into the target's frame.", examples=[{"points": _EXAMPLE_POINTS}]
+        description="The scan to move into the target's frame.",
+        examples=[{"points": _EXAMPLE_POINTS}],
     )
-    target: PointCloudIn = Field(description="The reference scan.", examples=[{"points": _EXAMPLE_TARGET_POINTS}])
+    target: PointCloudIn = Field(
+        description="The reference scan.", examples=[{"points": _EXAMPLE_TARGET_POINTS}]
+    )
     estimator: Estimator = ESTIMATOR_FIELD
     return_correspondences: bool = RETURN_CORRESPONDENCES_FIELD
 
@@ -78,7 +83,9 @@ class RegisterMultipartRequest(BaseModel):
         description="Source scan file: .bin (KITTI float32 x,y,z,i), .npy, .pcd, .ply, .las/.laz.",
         examples=["000000.bin"],
     )
-    target: bytes = Field(description="Target scan file, same formats as source.", examples=["000001.bin"])
+    target: bytes = Field(
+        description="Target scan file, same formats as source.", examples=["000001.bin"]
+    )
     # A form field cannot be null: absent means "from the filename", so null is kept out of the schema.
     format: FormatName | SkipJsonSchema[None] = Field(
         default=None,
@@ -95,8 +102,12 @@ class ModelInfo(BaseModel):
 
 
 class CacheInfo(BaseModel):
-    source_hit: bool = Field(description="The source encoding came from the encoding cache.", examples=[False])
-    target_hit: bool = Field(description="The target encoding came from the encoding cache.", examples=[True])
+    source_hit: bool = Field(
+        description="The source encoding came from the encoding cache.", examples=[False]
+    )
+    target_hit: bool = Field(
+        description="The target encoding came from the encoding cache.", examples=[True]
+    )
 
 
 Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -111,28 +122,45 @@ class RegisterResponse(BaseModel):
         examples=[_EXAMPLE_TRANSFORM],
     )
     rotation: Annotated[list[Row3], Field(min_length=3, max_length=3)] = Field(
-        description="The 3x3 rotation block of transform.", examples=[[row[:3] for row in _EXAMPLE_TRANSFORM[:3]]]
+        description="The 3x3 rotation block of transform.",
+        examples=[[row[:3] for row in _EXAMPLE_TRANSFORM[:3]]],
     )
     translation: Row3 = Field(
-        description="The translation column of transform, metres.", examples=[[row[3] for row in _EXAMPLE_TRANSFORM[:3]]]
+        description="The translation column of transform, metres.",
+        examples=[[row[3] for row in _EXAMPLE_TRANSFORM[:3]]],
     )
-    ok: bool = Field(description="The registration is trustworthy (calibrated on validation pairs).", examples=[True])
-    confidence: float = Field(ge=0.0, le=1.0, description="Calibrated confidence in [0, 1].", examples=[0.97])
-    inliers: int = Field(ge=0, description="Correspondences consistent with transform.", examples=[412])
-    num_correspondences: int = Field(ge=0, description="Point correspondences found.", examples=[1024])
+    ok: bool = Field(
+        description="The registration is trustworthy (calibrated on validation pairs).",
+        examples=[True],
+    )
+    confidence: float = Field(
+        ge=0.0, le=1.0, description="Calibrated confidence in [0, 1].", examples=[0.97]
+    )
+    inliers: int = Field(
+        ge=0, description="Correspondences consistent with transform.", examples=[412]
+    )
+    num_correspondences: int = Field(
+        ge=0, description="Point correspondences found.", examples=[1024]
+    )
     timings_ms: dict[str, float] = Field(
         description="Milliseconds per pipeline stage of this request.",
         examples=[{"parse": 35.2, "encode_source": 210.4, "encode_target": 0.0, "match": 96.1}],
     )
-    estimator: Estimator = Field(description="The estimator that produced transform.", examples=[DEFAULT_ESTIMATOR])
+    estimator: Estimator = Field(
+        description="The estimator that produced transform.", examples=[DEFAULT_ESTIMATOR]
+    )
     correspondences: list[Annotated[list[float], Field(min_length=6, max_length=6)]] | None = Field(
         default=None,
         description="Present when requested: rows [xs, ys, zs, xt, yt, zt].",
         examples=[[[12.31, -4.02, -1.71, 7.64, -4.47, -1.69]]],
     )
-    model: ModelInfo = Field(description="The model that answered.", examples=[{"name": "ugp_compact", "version": "0.1.0"}])
+    model: ModelInfo = Field(
+        description="The model that answered.",
+        examples=[{"name": "ugp_compact", "version": "0.1.0"}],
+    )
     cache: CacheInfo = Field(
-        description="Whether each encoding was served from the cache.", examples=[{"source_hit": False, "target_hit": True}]
+        description="Whether each encoding was served from the cache.",
+        examples=[{"source_hit": False, "target_hit": True}],
     )
 
 
@@ -150,7 +178,13 @@ class ErrorResponse(BaseModel):
     """The body of every 4xx and 5xx answer."""
 
     error: ErrorDetail = Field(
-        examples=[{"field": "source.points", "problem": "too few points: 2", "allowed": "at least 4 points"}]
+        examples=[
+            {
+                "field": "source.points",
+                "problem": "too few points: 2",
+                "allowed": "at least 4 points",
+            }
+        ]
     )
 
 
@@ -166,8 +200,12 @@ class ReadyResponse(BaseModel):
 class ModelResponse(BaseModel):
     name: str = Field(description="Model name.", examples=["ugp_compact"])
     version: str = Field(description="Model version.", examples=["0.1.0"])
-    min_points: int = Field(description="Fewest points per cloud the pipeline accepts.", examples=[4])
-    max_points: int = Field(description="Most points per cloud this service accepts.", examples=[500000])
+    min_points: int = Field(
+        description="Fewest points per cloud the pipeline accepts.", examples=[4]
+    )
+    max_points: int = Field(
+        description="Most points per cloud this service accepts.", examples=[500000]
+    )
     metadata: dict[str, Any] = Field(
         description="Everything stored with the model: config, training data, checkpoint hash, ...",
         examples=[{"name": "ugp_compact", "version": "0.1.0", "voxel_size": 0.3}],

@@ -18,38 +18,57 @@ MIB = 1024 * 1024
 class Settings(BaseSettings):
     # env_ignore_empty: `UGP_API_KEY=` (empty) means "no key", not "the empty key".
     model_config = SettingsConfigDict(
-        env_prefix="UGP_", extra="ignore", frozen=True, env_ignore_empty=True, protected_namespaces=()
+        env_prefix="UGP_",
+        extra="ignore",
+        frozen=True,
+        env_ignore_empty=True,
+        protected_namespaces=(),
     )
 
     model_path: Path | None = Field(
-        default=None, description="ONNX model file; unset: the bundled model (models/ugp_compact.onnx)."
+        default=None,
+        description="ONNX model file; unset: the bundled model (models/ugp_compact.onnx).",
     )
     num_threads: int | None = Field(
-        default=None, ge=1, description="onnxruntime intra-op threads per inference; unset: onnxruntime's default (all cores)."
+        default=None,
+        ge=1,
+        description="onnxruntime intra-op threads per inference; unset: onnxruntime's default (all cores).",
     )
     max_points: int = Field(default=500_000, ge=1, description="Most points accepted per cloud.")
     max_superpoints: int = Field(
-        default=1024, ge=1,
+        default=1024,
+        ge=1,
         description="Most superpoints (occupied 4.8 m voxels) a cloud may form; the encoder's memory "
         "grows with their square (422 beyond).",
     )
     max_request_bytes: int = Field(
-        default=64 * MIB, ge=1024, description="Largest request body, counted while it streams in (413 beyond)."
+        default=64 * MIB,
+        ge=1024,
+        description="Largest request body, counted while it streams in (413 beyond).",
     )
     max_concurrent_inferences: int = Field(
-        default=1, ge=1, description="Registrations computed at the same time (the inference pool size)."
+        default=1,
+        ge=1,
+        description="Registrations computed at the same time (the inference pool size).",
     )
     max_queued_requests: int = Field(
-        default=4, ge=0, description="Requests allowed to wait for a pool slot; more are refused at once with 503."
+        default=4,
+        ge=0,
+        description="Requests allowed to wait for a pool slot; more are refused at once with 503.",
     )
     queue_wait_limit_s: float = Field(
-        default=5.0, gt=0, description="Longest wait for a pool slot before answering 503 with Retry-After."
+        default=5.0,
+        gt=0,
+        description="Longest wait for a pool slot before answering 503 with Retry-After.",
     )
     cache_memory_mb: float = Field(
-        default=512.0, ge=0, description="Memory bound of the encoding cache in MiB (0 disables it)."
+        default=512.0,
+        ge=0,
+        description="Memory bound of the encoding cache in MiB (0 disables it).",
     )
     api_key: SecretStr | None = Field(
-        default=None, description="When set, every route but /healthz and /readyz requires header X-API-Key."
+        default=None,
+        description="When set, every route but /healthz and /readyz requires header X-API-Key.",
     )
 
     @property

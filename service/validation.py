@@ -19,19 +19,25 @@ def check_cloud(points: np.ndarray, field: str, min_points: int, max_points: int
     if count == 0:
         raise ApiError(422, field, "empty cloud", f"at least {min_points} points")
     if count > max_points:
-        raise ApiError(422, field, f"too many points: {count}", f"at most {max_points} points (UGP_MAX_POINTS)")
+        raise ApiError(
+            422, field, f"too many points: {count}", f"at most {max_points} points (UGP_MAX_POINTS)"
+        )
     finite_rows = np.isfinite(points).all(axis=1)
     if not finite_rows.all():
         first = int(np.flatnonzero(~finite_rows)[0])
         raise ApiError(
-            422, field, f"non-finite coordinate (NaN or inf, or beyond float32 range) in row {first}",
+            422,
+            field,
+            f"non-finite coordinate (NaN or inf, or beyond float32 range) in row {first}",
             "finite numbers within float32 range",
         )
     far_rows = (np.abs(points) > MAX_ABS_COORDINATE_M).any(axis=1)
     if far_rows.any():
         first = int(np.flatnonzero(far_rows)[0])
         raise ApiError(
-            422, field, f"coordinate beyond {MAX_ABS_COORDINATE_M:g} m in row {first}",
+            422,
+            field,
+            f"coordinate beyond {MAX_ABS_COORDINATE_M:g} m in row {first}",
             f"|x|, |y|, |z| <= {MAX_ABS_COORDINATE_M:g} m: a local frame (subtract the map origin)",
         )
     if count < min_points:

@@ -20,8 +20,9 @@ IN_CI = os.environ.get("CI", "").lower() == "true"
 def skip_outside_ci(reason: str) -> None:
     """Skip the test (or the module, at import time) outside CI; fail it under CI."""
     if IN_CI:
-        pytest.fail(f"{reason} (CI=true: a missing prerequisite is a failure, not a skip)",
-                    pytrace=False)
+        pytest.fail(
+            f"{reason} (CI=true: a missing prerequisite is a failure, not a skip)", pytrace=False
+        )
     pytest.skip(reason, allow_module_level=True)
 
 

@@ -61,12 +61,20 @@ class FakeRegistrar:
     """
 
     def __init__(
-        self, encode_delay_s: float = 0.0, min_points: int = FAKE_MIN_POINTS, release: threading.Event | None = None
+        self,
+        encode_delay_s: float = 0.0,
+        min_points: int = FAKE_MIN_POINTS,
+        release: threading.Event | None = None,
     ) -> None:
         self.encode_delay_s = encode_delay_s
         self.min_points = min_points
         self.release = release
-        self.metadata = {"name": "fake-kabsch", "version": "test", "voxel_size": np.float32(0.3), "limits": np.arange(3)}
+        self.metadata = {
+            "name": "fake-kabsch",
+            "version": "test",
+            "voxel_size": np.float32(0.3),
+            "limits": np.arange(3),
+        }
         self.encode_calls = 0
         self.encodes_running = 0
         self.most_encodes_running = 0  # the largest number of encodes that overlapped in time
@@ -95,7 +103,11 @@ class FakeRegistrar:
         return FakeEncoding(np.asarray(points, np.float32).copy())
 
     def match(
-        self, source: FakeEncoding, target: FakeEncoding, estimator: str = DEFAULT_ESTIMATOR, return_correspondences: bool = False
+        self,
+        source: FakeEncoding,
+        target: FakeEncoding,
+        estimator: str = DEFAULT_ESTIMATOR,
+        return_correspondences: bool = False,
     ) -> Registration:
         start = time.perf_counter()
         count = min(len(source.points), len(target.points))
@@ -112,7 +124,9 @@ class FakeRegistrar:
             num_correspondences=count,
             timings_ms={"estimate": (time.perf_counter() - start) * 1000.0},
             estimator=estimator,
-            correspondences=np.hstack([src, tgt]).astype(np.float32) if return_correspondences else None,
+            correspondences=np.hstack([src, tgt]).astype(np.float32)
+            if return_correspondences
+            else None,
         )
 
 

@@ -21,7 +21,9 @@ def lidar_like_transform(rng, yaw, max_tilt_deg=5.0, max_translation=50.0):
     """Any yaw, small roll/pitch, translation of norm up to max_translation."""
     tilt = rng.uniform(-max_tilt_deg, max_tilt_deg, 2)
     transform = np.eye(4)
-    transform[:3, :3] = Rotation.from_euler("zyx", [np.degrees(yaw), *tilt], degrees=True).as_matrix()
+    transform[:3, :3] = Rotation.from_euler(
+        "zyx", [np.degrees(yaw), *tilt], degrees=True
+    ).as_matrix()
     direction = rng.normal(size=3)
     transform[:3, 3] = direction / np.linalg.norm(direction) * rng.uniform(0.0, max_translation)
     return transform
@@ -36,7 +38,9 @@ def rotation_error_deg(a, b):
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
 
-def patch_structured_correspondences(rng, transform, num_corr=3000, num_patches=64, outlier_ratio=0.7, noise=0.015):
+def patch_structured_correspondences(
+    rng, transform, num_corr=3000, num_patches=64, outlier_ratio=0.7, noise=0.015
+):
     """Correspondences grouped in patches the way coarse-to-fine matching produces them.
 
     Correct patch pairs: points from one local source region; most map through `transform`
@@ -73,7 +77,9 @@ def patch_structured_correspondences(rng, transform, num_corr=3000, num_patches=
     return corr, np.concatenate(inlier_parts)
 
 
-def clustered_correspondences(rng, transform, num_corr=3000, outlier_ratio=0.9, num_clusters=10, noise=0.015):
+def clustered_correspondences(
+    rng, transform, num_corr=3000, outlier_ratio=0.9, num_clusters=10, noise=0.015
+):
     """Inliers in a few local clusters (as matched patches give them), noisy by `noise` per axis;
     outliers pair a random source point with a random target point of the scene. Shuffled.
     Returns (src (C,3) float32, tgt (C,3) float32, inlier mask (C,) bool)."""
@@ -87,4 +93,8 @@ def clustered_correspondences(rng, transform, num_corr=3000, outlier_ratio=0.9, 
     order = rng.permutation(num_corr)
     src = np.concatenate([inlier_src, outlier_src])[order]
     tgt = np.concatenate([inlier_tgt, outlier_tgt])[order]
-    return src.astype(np.float32), tgt.astype(np.float32), (np.arange(num_corr) < num_inliers)[order]
+    return (
+        src.astype(np.float32),
+        tgt.astype(np.float32),
+        (np.arange(num_corr) < num_inliers)[order],
+    )

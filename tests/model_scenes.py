@@ -15,7 +15,13 @@ import pytest
 import torch
 
 from ugp_core.config import LossConfig, MatchingConfig, ModelConfig, PreprocessConfig, UGPConfig
-from ugp_core.geometry import BEVConfig, PyramidConfig, apply_transform, make_transform, rotation_about_z
+from ugp_core.geometry import (
+    BEVConfig,
+    PyramidConfig,
+    apply_transform,
+    make_transform,
+    rotation_about_z,
+)
 
 
 @dataclass(frozen=True)
@@ -25,13 +31,19 @@ class Scene:
     extent: float  # ground covers [-extent, extent]^2
 
 
-def make_scene(rng: np.random.Generator, extent: float = 40.0, num_boxes: int = 14, num_poles: int = 20) -> Scene:
+def make_scene(
+    rng: np.random.Generator, extent: float = 40.0, num_boxes: int = 14, num_poles: int = 20
+) -> Scene:
     centres = rng.uniform(-extent * 0.8, extent * 0.8, (num_boxes, 2))
     sizes = rng.uniform([2.0, 2.0, 1.5], [9.0, 9.0, 8.0], (num_boxes, 3))
     lo = np.concatenate([centres - sizes[:, :2] / 2, np.zeros((num_boxes, 1))], axis=1)
     hi = np.concatenate([centres + sizes[:, :2] / 2, sizes[:, 2:]], axis=1)
     poles = np.concatenate(
-        [rng.uniform(-extent * 0.9, extent * 0.9, (num_poles, 2)), rng.uniform(3.0, 8.0, (num_poles, 1))], axis=1
+        [
+            rng.uniform(-extent * 0.9, extent * 0.9, (num_poles, 2)),
+            rng.uniform(3.0, 8.0, (num_poles, 1)),
+        ],
+        axis=1,
     )
     return Scene(boxes=np.stack([lo, hi], axis=1), poles=poles, extent=extent)
 
@@ -42,7 +54,11 @@ def sample_scene(scene: Scene, rng: np.random.Generator, num_points: int) -> np.
     n_poles = num_points // 10
     n_boxes = num_points - n_ground - n_poles
     ground = np.concatenate(
-        [rng.uniform(-scene.extent, scene.extent, (n_ground, 2)), rng.normal(0, 0.02, (n_ground, 1))], axis=1
+        [
+            rng.uniform(-scene.extent, scene.extent, (n_ground, 2)),
+            rng.normal(0, 0.02, (n_ground, 1)),
+        ],
+        axis=1,
     )
     box = scene.boxes[rng.integers(len(scene.boxes), size=n_boxes)]
     u = rng.uniform(size=(n_boxes, 3))
@@ -55,7 +71,11 @@ def sample_scene(scene: Scene, rng: np.random.Generator, num_points: int) -> np.
     pole = scene.poles[rng.integers(len(scene.poles), size=n_poles)]
     angle = rng.uniform(0, 2 * np.pi, n_poles)
     on_pole = np.stack(
-        [pole[:, 0] + 0.2 * np.cos(angle), pole[:, 1] + 0.2 * np.sin(angle), rng.uniform(0, 1, n_poles) * pole[:, 2]],
+        [
+            pole[:, 0] + 0.2 * np.cos(angle),
+            pole[:, 1] + 0.2 * np.sin(angle),
+            rng.uniform(0, 1, n_poles) * pole[:, 2],
+        ],
         axis=1,
     )
     return np.concatenate([ground, on_box, on_pole], axis=0)
@@ -84,8 +104,14 @@ def scan_pair(
 def tiny_config(**model_overrides) -> UGPConfig:
     """A UGPConfig small enough for unit tests (seconds), same architecture as the presets."""
     model = dict(
-        init_dim=8, group_norm=4, fine_dim=16, bev_stem_dim=4, bev_dims=(4, 4, 8), hidden_dim=16,
-        num_heads=2, coarse_dim=16,
+        init_dim=8,
+        group_norm=4,
+        fine_dim=16,
+        bev_stem_dim=4,
+        bev_dims=(4, 4, 8),
+        hidden_dim=16,
+        num_heads=2,
+        coarse_dim=16,
     )
     model.update(model_overrides)
     return UGPConfig(
@@ -102,7 +128,9 @@ def tiny_config(**model_overrides) -> UGPConfig:
     )
 
 
-def pair_inputs(config: UGPConfig, seed: int = 0, num_points: int = 2000, radius: float = 15.0, **pair_kwargs):
+def pair_inputs(
+    config: UGPConfig, seed: int = 0, num_points: int = 2000, radius: float = 15.0, **pair_kwargs
+):
     """(src CloudInputs, tgt CloudInputs, T, PairSupervision) of scan_pair(seed, ...)."""
     from ugp_core.preprocess import preprocess_cloud
     from ugp_core.supervision import build_pair_supervision
@@ -110,7 +138,9 @@ def pair_inputs(config: UGPConfig, seed: int = 0, num_points: int = 2000, radius
     src, tgt, transform = scan_pair(seed, num_points, radius, **pair_kwargs)
     src_inputs = preprocess_cloud(src, config.preprocess)
     tgt_inputs = preprocess_cloud(tgt, config.preprocess)
-    supervision = build_pair_supervision(src_inputs, tgt_inputs, transform, config.loss, np.random.default_rng(seed))
+    supervision = build_pair_supervision(
+        src_inputs, tgt_inputs, transform, config.loss, np.random.default_rng(seed)
+    )
     return src_inputs, tgt_inputs, transform, supervision
 
 

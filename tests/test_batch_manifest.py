@@ -22,11 +22,21 @@ def _write(path, text):
 @pytest.mark.parametrize(
     "name, text",
     [
-        ("header.csv", "source,target,transform\na.bin,b.bin,\"" + json.dumps(T.tolist()) + "\"\n"),
+        ("header.csv", 'source,target,transform\na.bin,b.bin,"' + json.dumps(T.tolist()) + '"\n'),
         ("positional16.csv", "a.bin,b.bin," + ",".join(repr(float(v)) for v in T.ravel()) + "\n"),
-        ("spaces.csv", "# comment\n\na.bin,b.bin," + " ".join(repr(float(v)) for v in T.ravel()) + "\n"),
-        ("flat.jsonl", json.dumps({"source": "a.bin", "target": "b.bin", "transform": T.ravel().tolist()}) + "\n"),
-        ("nested.jsonl", json.dumps({"source": "a.bin", "target": "b.bin", "transform": T.tolist()}) + "\n"),
+        (
+            "spaces.csv",
+            "# comment\n\na.bin,b.bin," + " ".join(repr(float(v)) for v in T.ravel()) + "\n",
+        ),
+        (
+            "flat.jsonl",
+            json.dumps({"source": "a.bin", "target": "b.bin", "transform": T.ravel().tolist()})
+            + "\n",
+        ),
+        (
+            "nested.jsonl",
+            json.dumps({"source": "a.bin", "target": "b.bin", "transform": T.tolist()}) + "\n",
+        ),
     ],
 )
 def test_spellings_of_one_pair(tmp_path, name, text):
@@ -51,7 +61,11 @@ def test_ids_absolute_paths_and_missing_ground_truth(tmp_path):
         ("cells.csv", "a.bin,b.bin,1,2,3\n", "5 cells"),
         ("words.csv", "a.bin,b.bin," + ",".join(["x"] * 16) + "\n", "could not convert"),
         ("dup.csv", "a.bin,b.bin\nc.bin,d.bin\na.bin,b.bin\n", "duplicate pair id"),
-        ("nan.jsonl", json.dumps({"source": "a", "target": "b", "transform": [float("nan")] * 16}) + "\n", "non-finite"),
+        (
+            "nan.jsonl",
+            json.dumps({"source": "a", "target": "b", "transform": [float("nan")] * 16}) + "\n",
+            "non-finite",
+        ),
         ("keys.jsonl", json.dumps({"source": "a", "target": "b", "gt": 1}) + "\n", "unknown keys"),
         ("bad.jsonl", "{not json\n", "invalid JSON"),
         ("missing.jsonl", json.dumps({"source": "a"}) + "\n", "target"),
@@ -78,7 +92,11 @@ def test_a_torn_last_line_is_cut_on_load(tmp_path):
         handle.write(b'{"pair_id": "c", "val')
     assert list(results.load()) == ["a", "b"]
     results.append({"pair_id": "c", "value": 3})
-    assert [json.loads(line)["pair_id"] for line in results.path.read_text().splitlines()] == ["a", "b", "c"]
+    assert [json.loads(line)["pair_id"] for line in results.path.read_text().splitlines()] == [
+        "a",
+        "b",
+        "c",
+    ]
 
 
 def test_an_unreadable_middle_line_is_refused(tmp_path):
@@ -96,8 +114,15 @@ def test_done_record_takes_a_registration_to_dict_as_documented():
 
     truth = np.eye(4)
     truth[0, 3] = 10.0
-    registration = Registration(transform=truth, ok=True, confidence=0.9, inliers=120,
-                                num_correspondences=800, timings_ms={"total": 5.0}, estimator="sc2")
+    registration = Registration(
+        transform=truth,
+        ok=True,
+        confidence=0.9,
+        inliers=120,
+        num_correspondences=800,
+        timings_ms={"total": 5.0},
+        estimator="sc2",
+    )
     record = done_record(PairSpec("a-b", "a.bin", "b.bin", truth), registration.to_dict(), {})
     assert (record["estimator"], record["inliers"], record["registered"]) == ("sc2", 120, True)
     assert record["rre"] == 0.0 and record["rte"] == 0.0

@@ -12,6 +12,7 @@ ray = require_module("ray")
 
 from fake_registrar import FACTORY, TESTS_DIR, FakeRegistrar  # noqa: E402
 from test_batch_support import chain_manifest, write_synthetic_drive  # noqa: E402
+
 from ugp_core.batch.in_process import InProcessBackend  # noqa: E402
 from ugp_core.batch.manifest import read_manifest  # noqa: E402
 from ugp_core.batch.ray_runner import RayBackend, RayConfig, contiguous_chunks  # noqa: E402
@@ -26,8 +27,16 @@ CHUNK_PAIRS = 5
 @pytest.fixture(scope="module")
 def local_ray():
     # The fake registrar's module lives in tests/: the workers need it on their path.
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])}})
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        runtime_env={
+            "env_vars": {
+                "PYTHONPATH": os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])
+            }
+        },
+    )
     yield
     ray.shutdown()
 
@@ -45,7 +54,9 @@ def test_ray_results_equal_in_process_results(local_ray, tmp_path):
     pairs = read_manifest(chain_manifest(tmp_path, poses, tmp_path / "pairs.jsonl"))
     run_batch(pairs, InProcessBackend(FakeRegistrar()), tmp_path / "local.jsonl", progress=False)
 
-    backend = RayBackend(RegistrarSpec(factory=FACTORY), RayConfig(actors=2, chunk_pairs=CHUNK_PAIRS))
+    backend = RayBackend(
+        RegistrarSpec(factory=FACTORY), RayConfig(actors=2, chunk_pairs=CHUNK_PAIRS)
+    )
     # Resume on Ray from a partial file: the first 7 pairs were done in-process.
     partial = tmp_path / "ray.jsonl"
     run_batch(pairs[:7], InProcessBackend(FakeRegistrar()), partial, progress=False)

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from fake_registrar import ENCODE_DELAY_ENV, FACTORY, TESTS_DIR, FakeRegistrar
 from test_batch_support import chain_manifest, write_synthetic_drive
+
 from ugp_core.batch.in_process import InProcessBackend
 from ugp_core.batch.manifest import read_manifest
 from ugp_core.batch.results import ResultsFile, comparable_records
@@ -42,19 +42,54 @@ def _batch_process(manifest: Path, out: Path, delay_s: float, sigint: object) ->
     """`ugp batch` in a child whose SIGINT disposition is `sigint` when it starts (SIG_DFL, or
     SIG_IGN as a background job gets it), whatever this test process has."""
     env = os.environ | {"PYTHONPATH": str(TESTS_DIR), ENCODE_DELAY_ENV: str(delay_s)}
-    command = [sys.executable, "-m", "ugp_core.cli", "batch", str(manifest), "--out", str(out),
-               "--registrar-factory", FACTORY, "--no-progress"]
-    return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, sigint))
+    command = [
+        sys.executable,
+        "-m",
+        "ugp_core.cli",
+        "batch",
+        str(manifest),
+        "--out",
+        str(out),
+        "--registrar-factory",
+        FACTORY,
+        "--no-progress",
+    ]
+    return subprocess.Popen(
+        command,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, sigint),
+    )
 
 
-@pytest.mark.parametrize(("kill_signal", "sigint"), [
-    (signal.SIGKILL, signal.SIG_DFL), (signal.SIGINT, signal.SIG_DFL), (signal.SIGINT, signal.SIG_IGN),
-], ids=["SIGKILL", "SIGINT", "SIGINT-parent-ignored"])
+@pytest.mark.parametrize(
+    ("kill_signal", "sigint"),
+    [
+        (signal.SIGKILL, signal.SIG_DFL),
+        (signal.SIGINT, signal.SIG_DFL),
+        (signal.SIGINT, signal.SIG_IGN),
+    ],
+    ids=["SIGKILL", "SIGINT", "SIGINT-parent-ignored"],
+)
 def test_killed_run_resumes_to_the_uninterrupted_file(drive, tmp_path, kill_signal, sigint, capsys):
     root, _, manifest = drive
     reference = tmp_path / "reference.jsonl"
-    assert main(["batch", str(manifest), "--out", str(reference), "--registrar-factory", FACTORY, "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "batch",
+                str(manifest),
+                "--out",
+                str(reference),
+                "--registrar-factory",
+                FACTORY,
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
 
     resumed = tmp_path / "resumed.jsonl"
@@ -76,7 +111,9 @@ def test_killed_run_resumes_to_the_uninterrupted_file(drive, tmp_path, kill_sign
     assert KILL_AFTER_LINES <= finished < NUM_PAIRS
 
     registrar = FakeRegistrar()
-    outcome = run_batch(read_manifest(manifest), InProcessBackend(registrar), resumed, progress=False)
+    outcome = run_batch(
+        read_manifest(manifest), InProcessBackend(registrar), resumed, progress=False
+    )
     assert (outcome.skipped, outcome.written) == (finished, NUM_PAIRS - finished)
     # Only the remaining pairs' scans were encoded (the first of them may share a finished scan).
     assert registrar.encode_calls == NUM_PAIRS - finished + 1
@@ -87,14 +124,25 @@ def test_killed_run_resumes_to_the_uninterrupted_file(drive, tmp_path, kill_sign
 def test_rerun_of_a_finished_job_registers_nothing(drive, tmp_path, capsys):
     _, _, manifest = drive
     out = tmp_path / "results.jsonl"
-    arguments = ["batch", str(manifest), "--out", str(out), "--registrar-factory", FACTORY, "--no-progress"]
+    arguments = [
+        "batch",
+        str(manifest),
+        "--out",
+        str(out),
+        "--registrar-factory",
+        FACTORY,
+        "--no-progress",
+    ]
     assert main(arguments) == 0
     first = out.read_bytes()
     capsys.readouterr()
     assert main(arguments) == 0
     assert out.read_bytes() == first
     summary = capsys.readouterr().out
-    assert f"pairs: {NUM_PAIRS} ({NUM_PAIRS} already done before this run, 0 registered now)" in summary
+    assert (
+        f"pairs: {NUM_PAIRS} ({NUM_PAIRS} already done before this run, 0 registered now)"
+        in summary
+    )
     assert "| UGP | 0.000 | 0.000 | 0.000 | 0.000 | 100.0 |" in summary
 
 
@@ -107,18 +155,24 @@ def test_each_scan_of_a_drive_is_encoded_once(drive, tmp_path):
     run_batch(pairs, InProcessBackend(registrar), tmp_path / "results.jsonl", progress=False)
     assert registrar.encode_calls == len(scans)
     records = list(ResultsFile(tmp_path / "results.jsonl").load().values())
-    hits = sum(record["run"]["source_cache_hit"] + record["run"]["target_cache_hit"] for record in records)
+    hits = sum(
+        record["run"]["source_cache_hit"] + record["run"]["target_cache_hit"] for record in records
+    )
     assert hits == 2 * len(pairs) - len(scans)
     for record, pair in zip(records, pairs):
         i, j = (int(name) for name in record["pair_id"].split("/")[1].split("-"))
-        np.testing.assert_allclose(record["gt_transform"], np.linalg.inv(poses[j]) @ poses[i], atol=1e-6)
+        np.testing.assert_allclose(
+            record["gt_transform"], np.linalg.inv(poses[j]) @ poses[i], atol=1e-6
+        )
         assert record["registered"] and record["rre"] < 1e-3 and record["rte"] < 1e-3
 
 
 def test_each_scan_of_a_simulated_drive_is_encoded_once(tmp_path, capsys):
     from ugp_core.data.sequence import SimulationSpec, write_kitti_sequence
 
-    write_kitti_sequence(tmp_path, "00", SimulationSpec(num_frames=12, sensor="vlp16", seed=3), progress=False)
+    write_kitti_sequence(
+        tmp_path, "00", SimulationSpec(num_frames=12, sensor="vlp16", seed=3), progress=False
+    )
     pairs = sequence_pairs(tmp_path, "00", distance=1.5)
     scans = {pair.source for pair in pairs} | {pair.target for pair in pairs}
     assert len(pairs) >= 3 and len(scans) == len(pairs) + 1  # a chain: each inner scan in two pairs

@@ -13,7 +13,14 @@ from typing import Any
 
 import numpy as np
 
-from ugp_core.data.kitti import KITTI_TR_VELO_TO_CAM, lidar_to_cam_poses, orthonormalized, write_calib, write_poses, write_scan
+from ugp_core.data.kitti import (
+    KITTI_TR_VELO_TO_CAM,
+    lidar_to_cam_poses,
+    orthonormalized,
+    write_calib,
+    write_poses,
+    write_scan,
+)
 from ugp_core.geometry import apply_transform, inverse_transform, make_transform, rotation_about_z
 
 
@@ -24,18 +31,31 @@ def synthetic_drive_poses(num_frames: int, step_m: float = 1.5, seed: int = 0) -
     for _ in range(num_frames):
         poses.append(make_transform(rotation_about_z(yaw), position.copy()))
         yaw += rng.uniform(-0.05, 0.05)
-        position = position + step_m * np.array([np.cos(yaw), np.sin(yaw), 0.0]) + rng.normal(0, 0.02, 3)
+        position = (
+            position + step_m * np.array([np.cos(yaw), np.sin(yaw), 0.0]) + rng.normal(0, 0.02, 3)
+        )
     return np.stack(poses)
 
 
-def write_synthetic_drive(root: Path, sequence: str = "00", num_frames: int = 31, num_points: int = 400,
-                          seed: int = 0, sensor: str | None = None) -> np.ndarray:
+def write_synthetic_drive(
+    root: Path,
+    sequence: str = "00",
+    num_frames: int = 31,
+    num_points: int = 400,
+    seed: int = 0,
+    sensor: str | None = None,
+) -> np.ndarray:
     """A KITTI-layout drive whose every scan is the same world points in the frame's sensor
     frame (row i of every scan is world point i); `sensor` writes a dataset.json naming it.
     Returns the (F, 4, 4) lidar poses."""
     rng = np.random.default_rng(seed)
-    world = np.column_stack([rng.uniform(-30, 80, num_points), rng.uniform(-30, 30, num_points),
-                             rng.uniform(-2, 5, num_points)])
+    world = np.column_stack(
+        [
+            rng.uniform(-30, 80, num_points),
+            rng.uniform(-30, 30, num_points),
+            rng.uniform(-2, 5, num_points),
+        ]
+    )
     poses = synthetic_drive_poses(num_frames, seed=seed)
     directory = root / "sequences" / sequence
     (directory / "velodyne").mkdir(parents=True, exist_ok=True)
@@ -47,7 +67,10 @@ def write_synthetic_drive(root: Path, sequence: str = "00", num_frames: int = 31
         (root / "dataset.json").write_text(json.dumps({"sensor": sensor}))
     for index, pose in enumerate(poses):
         scan = apply_transform(world, inverse_transform(pose)).astype(np.float32)
-        write_scan(directory / "velodyne" / f"{index:06d}.bin", np.column_stack([scan, np.zeros(len(scan))]).astype(np.float32))
+        write_scan(
+            directory / "velodyne" / f"{index:06d}.bin",
+            np.column_stack([scan, np.zeros(len(scan))]).astype(np.float32),
+        )
     return poses
 
 
@@ -66,7 +89,11 @@ def chain_manifest(root: Path, poses: np.ndarray, path: Path, sequence: str = "0
     """Manifest of the consecutive pairs (i, i+1) of a synthetic drive, with ground truth."""
     scans = root / "sequences" / sequence / "velodyne"
     pairs = [
-        (str(scans / f"{i:06d}.bin"), str(scans / f"{i + 1:06d}.bin"), inverse_transform(poses[i + 1]) @ poses[i])
+        (
+            str(scans / f"{i:06d}.bin"),
+            str(scans / f"{i + 1:06d}.bin"),
+            inverse_transform(poses[i + 1]) @ poses[i],
+        )
         for i in range(len(poses) - 1)
     ]
     return write_manifest(path, pairs)

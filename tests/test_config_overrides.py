@@ -9,7 +9,12 @@ from ugp_core.config import MatchingConfig
 
 def test_values_are_typed_like_the_defaults():
     overrides = MatchingConfig.parse_overrides(
-        ["num_superpoint_correspondences=512", "mutual=false", "acceptance_radius=0.5", "sinkhorn_tolerance=none"]
+        [
+            "num_superpoint_correspondences=512",
+            "mutual=false",
+            "acceptance_radius=0.5",
+            "sinkhorn_tolerance=none",
+        ]
     )
     assert overrides == {
         "num_superpoint_correspondences": 512,

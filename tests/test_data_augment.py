@@ -8,8 +8,15 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
-from ugp_core.data import (PAPER_VARIANTS, AugmentConfig, RegistrationPair, add_clipped_noise,
-                           apply_variant, augment_pair, farthest_point_sampling)
+from ugp_core.data import (
+    PAPER_VARIANTS,
+    AugmentConfig,
+    RegistrationPair,
+    add_clipped_noise,
+    apply_variant,
+    augment_pair,
+    farthest_point_sampling,
+)
 from ugp_core.data.augment import random_yaw_tilt_rotation
 from ugp_core.geometry.se3 import apply_transform, random_transform
 
@@ -28,7 +35,12 @@ def test_yaw_tilt_rotation_is_rigid_and_tilt_bounded(seed):
 
 def test_yaw_covers_the_full_circle():
     rng = np.random.default_rng(0)
-    yaws = np.array([np.arctan2(r[1, 0], r[0, 0]) for r in (random_yaw_tilt_rotation(rng, 3.0) for _ in range(2000))])
+    yaws = np.array(
+        [
+            np.arctan2(r[1, 0], r[0, 0])
+            for r in (random_yaw_tilt_rotation(rng, 3.0) for _ in range(2000))
+        ]
+    )
     counts, _ = np.histogram(yaws, bins=12, range=(-np.pi, np.pi))
     assert counts.min() > 2000 / 12 * 0.6  # every 30 degree sector is drawn about equally
 
@@ -63,7 +75,9 @@ def test_farthest_point_sampling_picks_5000_distinct_well_spread_points():
     # A scan-like cloud: dense near the origin, sparse far away.
     radii = rng.exponential(15.0, 40_000)
     angles = rng.uniform(0, 2 * np.pi, 40_000)
-    points = np.c_[radii * np.cos(angles), radii * np.sin(angles), rng.normal(0, 1, 40_000)].astype(np.float32)
+    points = np.c_[radii * np.cos(angles), radii * np.sin(angles), rng.normal(0, 1, 40_000)].astype(
+        np.float32
+    )
     picked = farthest_point_sampling(points, 5000)
     assert picked.shape == (5000,) and len(np.unique(picked)) == 5000
     samples = points[picked]
@@ -71,7 +85,9 @@ def test_farthest_point_sampling_picks_5000_distinct_well_spread_points():
     separation = cKDTree(samples).query(samples, k=2)[0][:, 1].min()
     # Greedy FPS: every point is within the smallest separation of two picks (k-center property).
     assert covering <= separation + 1e-5
-    random_covering = cKDTree(points[rng.choice(len(points), 5000, replace=False)]).query(points)[0].max()
+    random_covering = (
+        cKDTree(points[rng.choice(len(points), 5000, replace=False)]).query(points)[0].max()
+    )
     assert covering < 0.5 * random_covering
     assert np.array_equal(farthest_point_sampling(points[:100], 5000), np.arange(100))
 

@@ -16,7 +16,11 @@ from ugp_core.geometry.se3 import apply_transform, inverse_transform, rotation_a
 
 SPEC = SimulationSpec(style="urban", sensor="hdl64", num_frames=14, seed=3)
 # Real sensors' scan sizes (KITTI HDL-64E ~120k, nuScenes HDL-32E ~35k, VLP-16 20-30k in town).
-POINT_COUNT_RANGES = {"hdl64": (100_000, 130_000), "hdl32": (28_000, 42_000), "vlp16": (15_000, 35_000)}
+POINT_COUNT_RANGES = {
+    "hdl64": (100_000, 130_000),
+    "hdl32": (28_000, 42_000),
+    "vlp16": (15_000, 35_000),
+}
 
 
 @pytest.fixture(scope="module")
@@ -87,12 +91,27 @@ def test_same_seed_gives_the_same_scan_and_another_seed_does_not():
     np.testing.assert_array_equal(first.scan(2).xyzi(), second.scan(2).xyzi())
     other = SimulatedDrive(SimulationSpec(style="suburban", sensor="vlp16", num_frames=4, seed=6))
     assert other.scan(2).points.shape != first.scan(2).points.shape or not np.array_equal(
-        other.scan(2).points, first.scan(2).points)
+        other.scan(2).points, first.scan(2).points
+    )
 
 
 def test_simulate_command_writes_a_readable_sequence(tmp_path):
-    code = ugp_main(["simulate", str(tmp_path), "--sensor", "vlp16", "--style", "rural",
-                     "--frames", "3", "--seed", "2", "--sequence", "04"])
+    code = ugp_main(
+        [
+            "simulate",
+            str(tmp_path),
+            "--sensor",
+            "vlp16",
+            "--style",
+            "rural",
+            "--frames",
+            "3",
+            "--seed",
+            "2",
+            "--sequence",
+            "04",
+        ]
+    )
     assert code == 0
     sequence = KittiSequence(tmp_path, "04")
     assert sequence.num_frames == 3
@@ -106,9 +125,14 @@ def test_dataset_builder_writes_splits_and_resumes(tmp_path):
     from ugp_core.data.dataset_builder import generate_dataset
     from ugp_core.data.splits import DatasetPreset, SequencePlan
 
-    preset = DatasetPreset("tiny", (SequencePlan("00", "train", "rural", 100_000, 2),
-                                    SequencePlan("01", "val", "urban", 200_000, 2),
-                                    SequencePlan("02", "test", "suburban", 300_000, 2)))
+    preset = DatasetPreset(
+        "tiny",
+        (
+            SequencePlan("00", "train", "rural", 100_000, 2),
+            SequencePlan("01", "val", "urban", 200_000, 2),
+            SequencePlan("02", "test", "suburban", 300_000, 2),
+        ),
+    )
     root = generate_dataset(tmp_path, preset, ("vlp16",), progress=False)["vlp16"]
     assert read_splits(root) == {"train": ["00"], "val": ["01"], "test": ["02"]}
     assert [s.num_frames for s in split_sequences(root, "test")] == [2]

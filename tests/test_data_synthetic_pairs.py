@@ -14,9 +14,14 @@ from ugp_core.data import SENSORS  # noqa: E402
 from ugp_core.data.raycast import ego_body_hits  # noqa: E402
 from ugp_core.data.sensor_variants import SensorVariation, randomized_sensor  # noqa: E402
 from ugp_core.data.sequence import SimulatedDrive, SimulationSpec  # noqa: E402
-from ugp_core.data.synthetic_pairs import (HELD_OUT_SENSORS, TRAIN_SENSORS,  # noqa: E402
-                                           SyntheticPairConfig, SyntheticPairs, frames_apart,
-                                           validation_pairs)
+from ugp_core.data.synthetic_pairs import (
+    HELD_OUT_SENSORS,
+    TRAIN_SENSORS,  # noqa: E402
+    SyntheticPairConfig,
+    SyntheticPairs,
+    frames_apart,
+    validation_pairs,
+)
 from ugp_core.geometry.se3 import apply_transform, make_transform  # noqa: E402
 from ugp_core.train.settings import TrainConfig, get_train_config  # noqa: E402
 
@@ -24,8 +29,9 @@ from ugp_core.train.settings import TrainConfig, get_train_config  # noqa: E402
 def _share_within(pair, radius: float = 0.3) -> float:
     """Share of source points off the ground with a target point within radius under the GT."""
     structure = pair.source[pair.source[:, 2] > -1.0]
-    distances, _ = cKDTree(pair.target).query(apply_transform(structure, pair.transform),
-                                              distance_upper_bound=radius)
+    distances, _ = cKDTree(pair.target).query(
+        apply_transform(structure, pair.transform), distance_upper_bound=radius
+    )
     return float(np.mean(distances < radius))
 
 
@@ -34,8 +40,12 @@ def test_new_beam_tables_span_their_datasheet_fields(name):
     sensor = SENSORS[name]
     elevations = np.asarray(sensor.elevations_deg)
     assert np.all(np.diff(elevations) < 0)  # top beam first, no duplicates
-    expected = {"vlp32c": (32, 15.0, -25.0), "os1-64": (64, 16.6, -16.6),
-                "os1-128": (128, 22.5, -22.5), "pandar64": (64, 15.0, -25.0)}[name]
+    expected = {
+        "vlp32c": (32, 15.0, -25.0),
+        "os1-64": (64, 16.6, -16.6),
+        "os1-128": (128, 22.5, -22.5),
+        "pandar64": (64, 15.0, -25.0),
+    }[name]
     assert (sensor.num_beams, elevations.max(), elevations.min()) == expected
 
 
@@ -76,9 +86,17 @@ def test_ego_body_hides_steep_rays_only():
 def test_range_quantisation_and_dead_beams_reach_the_scan():
     base = SENSORS["os1-64"]
     dead = tuple(1.0 if b % 8 == 0 else 0.0 for b in range(base.num_beams))
-    sensor = randomized_sensor(base, np.random.default_rng(0), SensorVariation(
-        keep_every_other_beam=0.0, fov_scale=(1.0, 1.0), fov_shift_deg=(0.0, 0.0),
-        range_resolutions=(0.05,), weak_beam_share=(0.0, 0.0)))
+    sensor = randomized_sensor(
+        base,
+        np.random.default_rng(0),
+        SensorVariation(
+            keep_every_other_beam=0.0,
+            fov_scale=(1.0, 1.0),
+            fov_shift_deg=(0.0, 0.0),
+            range_resolutions=(0.05,),
+            weak_beam_share=(0.0, 0.0),
+        ),
+    )
     sensor = type(sensor)(**{**sensor.__dict__, "beam_dropout": dead, "mount_tilt_deg": (0.0, 0.0)})
     drive = SimulatedDrive(SimulationSpec("urban", "os1-64", 2, 5), sensor=sensor)
     scan = drive.scan(0)
@@ -112,8 +130,12 @@ def test_stream_pairs_are_deterministic_varied_and_correct():
 
 def test_validation_set_covers_every_sensor_and_distance_once_per_world():
     pairs = validation_pairs(sensors=("hdl32", "os1-64"), distances=(10.0, 30.0))
-    assert [p.sequence for p in pairs] == ["val-hdl32-0-10m", "val-hdl32-0-30m",
-                                            "val-os1-64-1-10m", "val-os1-64-1-30m"]
+    assert [p.sequence for p in pairs] == [
+        "val-hdl32-0-10m",
+        "val-hdl32-0-30m",
+        "val-os1-64-1-10m",
+        "val-os1-64-1-30m",
+    ]
     assert all(abs(p.distance - d) < 2.0 for p, d in zip(pairs, (10, 30, 10, 30), strict=True))
     assert _share_within(pairs[0]) >= 0.4
     assert set(HELD_OUT_SENSORS).isdisjoint(TRAIN_SENSORS)

@@ -49,6 +49,11 @@ def test_pir_counts_matches_whose_patches_meet_under_the_ground_truth():
 
 def test_pir_is_none_without_matches_or_patches():
     encoding = _encoding(np.arange(24, dtype=np.float64).reshape(8, 3))
-    assert superpoint_match_pir(encoding, encoding, SimpleNamespace(superpoint_matches=None), np.eye(4)) is None
+    assert (
+        superpoint_match_pir(
+            encoding, encoding, SimpleNamespace(superpoint_matches=None), np.eye(4)
+        )
+        is None
+    )
     matches = SimpleNamespace(superpoint_matches=np.zeros((1, 2), np.int64))
     assert superpoint_match_pir(object(), encoding, matches, np.eye(4)) is None

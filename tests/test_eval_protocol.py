@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from fake_registrar import FACTORY, FakeRegistrar
 from test_batch_support import write_synthetic_drive
+
 from ugp_core.cli import main
 from ugp_core.evaluation.datasets import open_test_data
 from ugp_core.evaluation.protocols import PROTOCOLS
@@ -28,7 +28,9 @@ def sensors_root(tmp_path_factory) -> Path:
     return root
 
 
-def _evaluate(protocol: str, root: Path, registrar: FakeRegistrar, out: Path, **config) -> list[dict]:
+def _evaluate(
+    protocol: str, root: Path, registrar: FakeRegistrar, out: Path, **config
+) -> list[dict]:
     evaluation = ProtocolEvaluation(
         registrar, PROTOCOLS[protocol], open_test_data(root), EvaluationConfig(**config)
     )
@@ -37,8 +39,23 @@ def _evaluate(protocol: str, root: Path, registrar: FakeRegistrar, out: Path, **
 
 def test_cross_sensor_cli_writes_table_json_and_plots(sensors_root, tmp_path, capsys):
     out = tmp_path / "eval"
-    code = main(["eval", "--data", str(sensors_root), "--protocol", "cross-sensor", "--distances", "10", "20",
-                 "--registrar-factory", FACTORY, "--out", str(out), "--no-progress"])
+    code = main(
+        [
+            "eval",
+            "--data",
+            str(sensors_root),
+            "--protocol",
+            "cross-sensor",
+            "--distances",
+            "10",
+            "20",
+            "--registrar-factory",
+            FACTORY,
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     printed = capsys.readouterr().out
     assert "| test on hdl64 | 0.000 | 0.000 | 0.000 | 0.000 | 100.0 |" in printed
@@ -47,7 +64,9 @@ def test_cross_sensor_cli_writes_table_json_and_plots(sensors_root, tmp_path, ca
     pairs = [json.loads(line) for line in (out / "pairs.jsonl").read_text().splitlines()]
     for row in table["rows"]:
         for split, result in row["splits"].items():
-            mine = [p for p in pairs if p["condition"] == row["label"] and p["distance"] == float(split)]
+            mine = [
+                p for p in pairs if p["condition"] == row["label"] and p["distance"] == float(split)
+            ]
             assert result["num_pairs"] == len(mine) > 0
             assert result["RR"] == 1.0 and result["IR"] == pytest.approx(1.0)
     assert {p["sequence"] for p in pairs} == {"00"}
@@ -58,16 +77,42 @@ def test_cross_sensor_cli_writes_table_json_and_plots(sensors_root, tmp_path, ca
 
 
 def test_an_ambiguous_folder_needs_a_sensor(sensors_root, tmp_path, capsys):
-    arguments = ["eval", "--data", str(sensors_root), "--protocol", "cross-distance", "--distances", "10",
-                 "--registrar-factory", FACTORY, "--out", str(tmp_path), "--no-progress"]
+    arguments = [
+        "eval",
+        "--data",
+        str(sensors_root),
+        "--protocol",
+        "cross-distance",
+        "--distances",
+        "10",
+        "--registrar-factory",
+        FACTORY,
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+    ]
     assert main(arguments) == 2
     assert "choose one with --sensor" in capsys.readouterr().err
     assert main(arguments + ["--sensor", "hdl32"]) == 0
 
 
 def test_a_rerun_says_it_keeps_the_finished_records(sensors_root, tmp_path, capsys):
-    arguments = ["eval", "--data", str(sensors_root), "--sensor", "hdl32", "--protocol", "cross-distance",
-                 "--distances", "10", "--registrar-factory", FACTORY, "--out", str(tmp_path), "--no-progress"]
+    arguments = [
+        "eval",
+        "--data",
+        str(sensors_root),
+        "--sensor",
+        "hdl32",
+        "--protocol",
+        "cross-distance",
+        "--distances",
+        "10",
+        "--registrar-factory",
+        FACTORY,
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+    ]
     assert main(arguments) == 0
     assert "resuming" not in capsys.readouterr().err
     finished = (tmp_path / "pairs.jsonl").read_bytes().count(b"\n")
@@ -78,19 +123,38 @@ def test_a_rerun_says_it_keeps_the_finished_records(sensors_root, tmp_path, caps
 def test_cross_distance_encodes_each_scan_once_and_resumes(sensors_root, tmp_path):
     root = sensors_root / "hdl64"
     registrar = FakeRegistrar()
-    records = _evaluate("cross-distance", root, registrar, tmp_path / "pairs.jsonl", distances=(10.0, 20.0, 30.0, 40.0))
-    frames = {(r["sequence"], index) for r in records for index in (r["source_index"], r["target_index"])}
+    records = _evaluate(
+        "cross-distance",
+        root,
+        registrar,
+        tmp_path / "pairs.jsonl",
+        distances=(10.0, 20.0, 30.0, 40.0),
+    )
+    frames = {
+        (r["sequence"], index) for r in records for index in (r["source_index"], r["target_index"])
+    }
     assert {r["distance"] for r in records} == {10.0, 20.0, 30.0, 40.0}
     assert registrar.encode_calls == len(frames) < 2 * len(records)
     assert all(r["registered"] and r["pair_distance"] >= r["distance"] for r in records)
 
     again = FakeRegistrar()
-    assert _evaluate("cross-distance", root, again, tmp_path / "pairs.jsonl", distances=(10.0, 20.0, 30.0, 40.0)) == records
+    assert (
+        _evaluate(
+            "cross-distance",
+            root,
+            again,
+            tmp_path / "pairs.jsonl",
+            distances=(10.0, 20.0, 30.0, 40.0),
+        )
+        == records
+    )
     assert again.encode_calls == 0
 
 
 def test_noise_levels_are_applied_and_grow_the_errors(sensors_root, tmp_path):
-    records = _evaluate("noise", sensors_root / "hdl64", FakeRegistrar(), tmp_path / "p.jsonl", distances=(10.0,))
+    records = _evaluate(
+        "noise", sensors_root / "hdl64", FakeRegistrar(), tmp_path / "p.jsonl", distances=(10.0,)
+    )
     mean_rte = {}
     for condition in PROTOCOLS["noise"].conditions:
         chosen = [r for r in records if r["condition"] == condition.label]
@@ -101,13 +165,26 @@ def test_noise_levels_are_applied_and_grow_the_errors(sensors_root, tmp_path):
 
 def test_sparse_samples_5000_points(tmp_path):
     write_synthetic_drive(tmp_path / "dense", num_frames=16, num_points=6000)
-    records = _evaluate("sparse", tmp_path / "dense", FakeRegistrar(), tmp_path / "p.jsonl", distances=(10.0,),
-                        max_pairs=1)
+    records = _evaluate(
+        "sparse",
+        tmp_path / "dense",
+        FakeRegistrar(),
+        tmp_path / "p.jsonl",
+        distances=(10.0,),
+        max_pairs=1,
+    )
     assert len(records) == 1 and records[0]["num_correspondences"] == 5000
 
 
 def test_estimator_protocol_passes_each_estimator(sensors_root, tmp_path):
-    records = _evaluate("estimator", sensors_root / "hdl32", FakeRegistrar(), tmp_path / "p.jsonl", distances=(10.0,),
-                        max_pairs=2)
+    records = _evaluate(
+        "estimator",
+        sensors_root / "hdl32",
+        FakeRegistrar(),
+        tmp_path / "p.jsonl",
+        distances=(10.0,),
+        max_pairs=2,
+    )
     assert [(r["condition"], r["estimator"]) for r in records] == (
-        [("UGP+LGR", "lgr")] * 2 + [("UGP+RANSAC", "ransac")] * 2 + [("UGP+SC2", "sc2")] * 2)
+        [("UGP+LGR", "lgr")] * 2 + [("UGP+RANSAC", "ransac")] * 2 + [("UGP+SC2", "sc2")] * 2
+    )

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fake_registrar import FACTORY, FakeRegistrar
 
 from export.sample_clouds import synthetic_scan_sample
-from fake_registrar import FACTORY, FakeRegistrar
 from ugp_core.cli import main
 from ugp_core.data import RegistrationPair
 from ugp_core.data.scan_folder import ScanFolderSequence, read_pose_rows
@@ -14,7 +14,12 @@ from ugp_core.evaluation.datasets import open_test_data
 from ugp_core.evaluation.pose_check import check_ground_truth
 from ugp_core.evaluation.protocols import PROTOCOLS
 from ugp_core.evaluation.runner import EvaluationConfig, ProtocolEvaluation
-from ugp_core.geometry.se3 import apply_transform, inverse_transform, make_transform, rotation_about_z
+from ugp_core.geometry.se3 import (
+    apply_transform,
+    inverse_transform,
+    make_transform,
+    rotation_about_z,
+)
 from ugp_core.io import write_points
 
 NUM_FRAMES = 24
@@ -29,8 +34,12 @@ def world() -> np.ndarray:
 
 
 def _poses() -> np.ndarray:
-    return np.stack([make_transform(rotation_about_z(0.01 * k), (STEP_M * k, 0.2 * np.sin(k), 0.0))
-                     for k in range(NUM_FRAMES)])
+    return np.stack(
+        [
+            make_transform(rotation_about_z(0.01 * k), (STEP_M * k, 0.2 * np.sin(k), 0.0))
+            for k in range(NUM_FRAMES)
+        ]
+    )
 
 
 def write_scan_folder(root, world, poses, recorded=None, formats=("pcd", "npy", "ply")):
@@ -60,7 +69,11 @@ def test_pose_rows_of_12_or_16_numbers(tmp_path):
 def test_scan_folder_reads_every_format_and_refuses_a_count_mismatch(tmp_path, world):
     root = write_scan_folder(tmp_path / "drive", world, _poses())
     sequence = ScanFolderSequence(root)
-    assert (sequence.num_frames, sequence.sensor, sequence.name) == (NUM_FRAMES, "test-lidar", "drive")
+    assert (sequence.num_frames, sequence.sensor, sequence.name) == (
+        NUM_FRAMES,
+        "test-lidar",
+        "drive",
+    )
     back = apply_transform(sequence.read_scan(4), sequence.lidar_poses()[4])
     np.testing.assert_allclose(back, world, atol=1e-3)
     (root / "scans" / "000000.pcd").unlink()
@@ -82,21 +95,42 @@ def test_icp_check_keeps_a_right_ground_truth_and_flags_a_wrong_one(world):
 def test_evaluation_leaves_out_pairs_with_a_wrong_pose(tmp_path, world, capsys):
     poses = _poses()
     recorded = poses.copy()
-    recorded[BAD_FRAME] = make_transform(rotation_about_z(np.radians(3.0)), (0.0, 1.0, 0.0)) @ poses[BAD_FRAME]
+    recorded[BAD_FRAME] = (
+        make_transform(rotation_about_z(np.radians(3.0)), (0.0, 1.0, 0.0)) @ poses[BAD_FRAME]
+    )
     root = write_scan_folder(tmp_path / "drive", world, poses, recorded)
     found = open_test_data(root)
     assert list(found) == ["test-lidar"]
-    evaluation = ProtocolEvaluation(FakeRegistrar(), PROTOCOLS["cross-distance"], found,
-                                    EvaluationConfig(distances=(4.0,)))
+    evaluation = ProtocolEvaluation(
+        FakeRegistrar(), PROTOCOLS["cross-distance"], found, EvaluationConfig(distances=(4.0,))
+    )
     records = evaluation.run(tmp_path / "pairs.jsonl", progress=False)
     used = {(r["source_index"], r["target_index"]) for r in records}
     assert used and all(BAD_FRAME not in pair for pair in used)
     assert evaluation.dropped_pairs[4.0] >= 1
-    assert len(used) + evaluation.dropped_pairs[4.0] == len({(i, j) for i, j in _walk(recorded, 4.0)})
+    assert len(used) + evaluation.dropped_pairs[4.0] == len(
+        {(i, j) for i, j in _walk(recorded, 4.0)}
+    )
     # The CLI says how many it left out.
-    assert main(["eval", "--data", str(root), "--protocol", "cross-distance", "--distances", "4",
-                 "--registrar-factory", FACTORY, "--out", str(tmp_path / "cli"),
-                 "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "--data",
+                str(root),
+                "--protocol",
+                "cross-distance",
+                "--distances",
+                "4",
+                "--registrar-factory",
+                FACTORY,
+                "--out",
+                str(tmp_path / "cli"),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert "left out: their ground truth failed the ICP pose check" in capsys.readouterr().out
 
 

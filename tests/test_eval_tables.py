@@ -20,19 +20,27 @@ RTE = [0.1, 2.5, 0.2, 0.3]
 
 
 def _records(rre, rte, condition="UGP", distance=10.0):
-    return [{"condition": condition, "distance": distance, "rre": a, "rte": b} for a, b in zip(rre, rte)]
+    return [
+        {"condition": condition, "distance": distance, "rre": a, "rte": b} for a, b in zip(rre, rte)
+    ]
 
 
 def test_split_result_matches_the_definitions():
     result = split_result(_records(RRE, RTE))
     assert result.num_pairs == 4 and result.num_failed_runs == 0
     assert result.RR == pytest.approx(0.5)
-    assert result.RRE == pytest.approx((1.0 + 0.5) / 2) and result.RTE == pytest.approx((0.1 + 0.3) / 2)
-    assert result.RRE_all == pytest.approx(np.mean(RRE)) and result.RTE_all == pytest.approx(np.mean(RTE))
+    assert result.RRE == pytest.approx((1.0 + 0.5) / 2) and result.RTE == pytest.approx(
+        (0.1 + 0.3) / 2
+    )
+    assert result.RRE_all == pytest.approx(np.mean(RRE)) and result.RTE_all == pytest.approx(
+        np.mean(RTE)
+    )
 
 
 def test_a_pair_without_estimate_is_unregistered_and_left_out_of_the_means():
-    records = _records(RRE, RTE) + [{"condition": "UGP", "distance": 10.0, "rre": None, "rte": None}]
+    records = _records(RRE, RTE) + [
+        {"condition": "UGP", "distance": 10.0, "rre": None, "rte": None}
+    ]
     result = split_result(records)
     assert result.num_pairs == 5 and result.num_failed_runs == 1
     assert result.RR == pytest.approx(2 / 5)
@@ -61,7 +69,10 @@ def test_table_rows_mrr_and_markdown():
     assert other.mRR == pytest.approx(0.0) and set(other.splits) == {"10"}
     assert any("other: no pairs at 20m" in note for note in table.notes)
     markdown = render_markdown(table)
-    assert "| UGP | 0.750 | 0.200 | 2.625 | 0.775 | 50.0 | 0.200 | 0.050 | 0.300 | 1.525 | 50.0 | 50.0 | n/a | 46.7 |" in markdown
+    assert (
+        "| UGP | 0.750 | 0.200 | 2.625 | 0.775 | 50.0 | 0.200 | 0.050 | 0.300 | 1.525 | 50.0 | 50.0 | n/a | 46.7 |"
+        in markdown
+    )
     assert table.to_dict()["rows"][0]["splits"]["20"]["RR"] == pytest.approx(0.5)
 
 
@@ -81,19 +92,31 @@ def test_recall_curve_matches_a_loop():
 @pytest.mark.parametrize("angle_deg", [0.5, 3.0, 30.0, 170.0])
 def test_record_errors_of_a_known_perturbation(angle_deg):
     rng = np.random.default_rng(int(angle_deg * 10))
-    gt = make_transform(rotation_from_axis_angle(rng.normal(size=3), np.deg2rad(20.0)), rng.normal(size=3) * 5)
+    gt = make_transform(
+        rotation_from_axis_angle(rng.normal(size=3), np.deg2rad(20.0)), rng.normal(size=3) * 5
+    )
     axis = rng.normal(size=3)
     offset = np.array([0.3, -0.4, 0.0])  # 0.5 m
-    estimate = make_transform(rotation_from_axis_angle(axis, np.deg2rad(angle_deg)) @ gt[:3, :3], gt[:3, 3] + offset)
+    estimate = make_transform(
+        rotation_from_axis_angle(axis, np.deg2rad(angle_deg)) @ gt[:3, :3], gt[:3, 3] + offset
+    )
     source = rng.uniform(-10, 10, (20, 3))
     moved = source @ gt[:3, :3].T + gt[:3, 3]
     target = moved.copy()
     target[:5] += [1.5, 0.0, 0.0]  # 5 of 20 correspondences off by 1.5 m under the ground truth
     registration = Registration(
-        transform=estimate, ok=True, confidence=1.0, inliers=15, num_correspondences=20, timings_ms={},
-        estimator="lgr", correspondences=np.hstack([source, target]).astype(np.float32),
+        transform=estimate,
+        ok=True,
+        confidence=1.0,
+        inliers=15,
+        num_correspondences=20,
+        timings_ms={},
+        estimator="lgr",
+        correspondences=np.hstack([source, target]).astype(np.float32),
     )
-    pair = RegistrationPair(source.astype(np.float32), target.astype(np.float32), gt, "00", 0, 5, 10.2)
+    pair = RegistrationPair(
+        source.astype(np.float32), target.astype(np.float32), gt, "00", 0, 5, 10.2
+    )
     record = evaluation_record("p", Condition("UGP"), 10.0, pair, registration)
     assert record["rre"] == pytest.approx(angle_deg, abs=1e-6)
     assert record["rte"] == pytest.approx(0.5, abs=1e-9)

@@ -25,8 +25,20 @@ from ugp_core.preprocess import preprocess_cloud
 MODELS = Path(__file__).resolve().parents[1] / "models"
 CHECKPOINT, COMMITTED = MODELS / "ugp_compact.pt", MODELS / "ugp_compact.onnx"
 EXPORT_COMMAND = ["--matching", "num_superpoint_correspondences=512"]  # as in models/MODEL_CARD.md
-SAME_KEYS = ("ugp_config", "matching", "dustbin_score", "checkpoint_sha256", "model_version", "confidence",
-             "input_names", "output_names", "voxel_size", "neighbor_limits", "opset", "training")
+SAME_KEYS = (
+    "ugp_config",
+    "matching",
+    "dustbin_score",
+    "checkpoint_sha256",
+    "model_version",
+    "confidence",
+    "input_names",
+    "output_names",
+    "voxel_size",
+    "neighbor_limits",
+    "opset",
+    "training",
+)
 
 if not (CHECKPOINT.exists() and COMMITTED.exists()):
     skip_outside_ci(f"no committed model ({CHECKPOINT}, {COMMITTED})")

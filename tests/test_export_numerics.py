@@ -20,7 +20,9 @@ from export.numerics import ProductStatisticsGroupNorm, exact_atan2_symbolic, on
 from ugp_core.model.blocks import PointGroupNorm
 
 
-def _run_onnx(module: nn.Module, inputs: dict[str, torch.Tensor], opset: int = 17) -> list[np.ndarray]:
+def _run_onnx(
+    module: nn.Module, inputs: dict[str, torch.Tensor], opset: int = 17
+) -> list[np.ndarray]:
     buffer = io.BytesIO()
     names = list(inputs)
     with exact_atan2_symbolic(opset), warnings.catch_warnings():
@@ -48,7 +50,8 @@ class _Atan2(nn.Module):
 def test_exact_atan2_matches_torch_on_signed_zeros_and_axes():
     values = [0.0, -0.0, 1.0, -1.0, 1e-30, -1e-30, 3.5, -2.0, 1e30, -1e30]
     y, x = (
-        torch.tensor(v, dtype=torch.float32) for v in zip(*itertools.product(values, values), strict=True)
+        torch.tensor(v, dtype=torch.float32)
+        for v in zip(*itertools.product(values, values), strict=True)
     )
     (onnx_angles,) = _run_onnx(_Atan2(), {"y": y, "x": x})
     torch_angles = torch.atan2(y, x).numpy()
@@ -64,8 +67,12 @@ def test_exact_atan2_matches_torch_on_signed_zeros_and_axes():
 def test_exact_atan2_matches_torch_on_random_inputs(seed):
     rng = np.random.default_rng(seed)
     # Half the entries exactly zero (both signs), where atan2 decompositions go wrong.
-    y = torch.from_numpy((rng.normal(0, 10, 64) * rng.choice([0.0, -0.0, 1.0], 64)).astype(np.float32))
-    x = torch.from_numpy((rng.normal(0, 10, 64) * rng.choice([0.0, -0.0, 1.0], 64)).astype(np.float32))
+    y = torch.from_numpy(
+        (rng.normal(0, 10, 64) * rng.choice([0.0, -0.0, 1.0], 64)).astype(np.float32)
+    )
+    x = torch.from_numpy(
+        (rng.normal(0, 10, 64) * rng.choice([0.0, -0.0, 1.0], 64)).astype(np.float32)
+    )
     (onnx_angles,) = _run_onnx(_Atan2(), {"y": y, "x": x})
     np.testing.assert_allclose(onnx_angles, torch.atan2(y, x).numpy(), rtol=0, atol=1e-6)
 
@@ -89,7 +96,9 @@ def test_product_statistics_instance_norm_equals_torch_instance_norm():
     nn.init.normal_(reference.weight)
     nn.init.normal_(reference.bias)
     x = torch.randn(1, 6, 17, 23)
-    torch.testing.assert_close(ProductStatisticsGroupNorm.replacing(reference)(x), reference(x), rtol=0, atol=2e-5)
+    torch.testing.assert_close(
+        ProductStatisticsGroupNorm.replacing(reference)(x), reference(x), rtol=0, atol=2e-5
+    )
 
 
 @settings(max_examples=20, deadline=None)
@@ -129,9 +138,18 @@ def test_onnx_compatible_copy_normalises_point_features_without_transposes():
     buffer = io.BytesIO()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        torch.onnx.export(clone, (x,), buffer, input_names=["x"], opset_version=17, dynamo=False,
-                          dynamic_axes={"x": {0: "n"}})
-    assert "Transpose" not in {node.op_type for node in onnx.load_from_string(buffer.getvalue()).graph.node}
+        torch.onnx.export(
+            clone,
+            (x,),
+            buffer,
+            input_names=["x"],
+            opset_version=17,
+            dynamo=False,
+            dynamic_axes={"x": {0: "n"}},
+        )
+    assert "Transpose" not in {
+        node.op_type for node in onnx.load_from_string(buffer.getvalue()).graph.node
+    }
 
 
 def test_product_statistics_norm_is_accurate_in_onnxruntime_on_a_sparse_bev_image():
@@ -139,7 +157,9 @@ def test_product_statistics_norm_is_accurate_in_onnxruntime_on_a_sparse_bev_imag
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     image = torch.from_numpy((rng.random((1, 1, 512, 512)) < 0.03).astype(np.float32))
-    stem = nn.Sequential(nn.Conv2d(1, 8, 3, padding=1, bias=False), nn.InstanceNorm2d(8, affine=True)).eval()
+    stem = nn.Sequential(
+        nn.Conv2d(1, 8, 3, padding=1, bias=False), nn.InstanceNorm2d(8, affine=True)
+    ).eval()
     with torch.no_grad():
         exact = stem.double()(image.double()).numpy()
     stem = stem.float()
@@ -154,7 +174,9 @@ def test_product_statistics_point_norm_is_accurate_in_onnxruntime_on_a_large_clo
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     channels = 64
-    feats = rng.normal(size=(20_000, channels)) * rng.uniform(0.1, 3.0, channels) + rng.normal(0, 5, channels)
+    feats = rng.normal(size=(20_000, channels)) * rng.uniform(0.1, 3.0, channels) + rng.normal(
+        0, 5, channels
+    )
     feats = feats.astype(np.float32)
     norm = PointGroupNorm(32, channels).eval()
     nn.init.normal_(norm.norm.weight)

@@ -69,7 +69,9 @@ def test_parity_gate_passed_on_two_sizes(metadata):
     for cloud in parity["clouds"]:
         for output in ("superpoint", "fine"):
             assert cloud[f"{output}_max_abs"] <= PARITY_TOLERANCE * cloud[f"{output}_scale"]
-    assert parity["pairs"] and all(p["agree"] and p["num_correspondences"] > 0 for p in parity["pairs"])
+    assert parity["pairs"] and all(
+        p["agree"] and p["num_correspondences"] > 0 for p in parity["pairs"]
+    )
 
 
 def test_opset_17_and_dynamic_point_axes(model, exported):
@@ -147,7 +149,9 @@ def test_failed_parity_writes_nothing(model, tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_matching_override_reaches_the_metadata_and_spares_the_callers_model(model, tmp_path, monkeypatch):
+def test_matching_override_reaches_the_metadata_and_spares_the_callers_model(
+    model, tmp_path, monkeypatch
+):
     export_module = importlib.import_module("export.export_model")
     seen = []
 
@@ -159,7 +163,10 @@ def test_matching_override_reaches_the_metadata_and_spares_the_callers_model(mod
     clouds = [(f"az{a}", synthetic_scan_sample(11, a)) for a in (150, 120)]
     original = model.config
     result = export_module.export_model(
-        model, tmp_path / "model.onnx", clouds=clouds, matching={"num_superpoint_correspondences": 96, "topk": 3}
+        model,
+        tmp_path / "model.onnx",
+        clouds=clouds,
+        matching={"num_superpoint_correspondences": 96, "topk": 3},
     )
     expected = {**original.matching.to_dict(), "num_superpoint_correspondences": 96, "topk": 3}
     assert result.metadata["matching"] == expected
@@ -170,7 +177,10 @@ def test_matching_override_reaches_the_metadata_and_spares_the_callers_model(mod
 
 def test_export_cli_rejects_an_unknown_matching_field(exported, tmp_path, capsys):
     out = tmp_path / "model.onnx"
-    assert main(["export", str(exported[0]), "--out", str(out), "--matching", "num_superpoints=3"]) == 2
+    assert (
+        main(["export", str(exported[0]), "--out", str(out), "--matching", "num_superpoints=3"])
+        == 2
+    )
     message = capsys.readouterr().err
     assert "num_superpoints=3" in message and "num_superpoint_correspondences" in message
     assert not out.exists()

@@ -83,7 +83,9 @@ def test_las_round_trip_within_half_a_step(workdir, fmt, points, scale):
     assert laspy.read(path).header.are_points_compressed == (fmt == "laz")
 
 
-INTENSITY_POINTS = np.array([[1.0, 2.0, 3.0, 0.25], [-4.5, 5.0, -6.0, 0.75], [7.0, 8.0, 9.5, 1.0]], np.float32)
+INTENSITY_POINTS = np.array(
+    [[1.0, 2.0, 3.0, 0.25], [-4.5, 5.0, -6.0, 0.75], [7.0, 8.0, 9.5, 1.0]], np.float32
+)
 
 
 def _after(data: bytes, marker: bytes) -> bytes:
@@ -108,15 +110,21 @@ def test_pcd_stores_intensity_field_in_every_mode():
     assert b"FIELDS x y z intensity\n" in binary
     body = _after(binary, b"DATA binary\n")
     np.testing.assert_array_equal(np.frombuffer(body, "<f4").reshape(-1, 4), INTENSITY_POINTS)
-    compressed = _after(encode_points(INTENSITY_POINTS, "pcd", data="binary_compressed"), b"compressed\n")
+    compressed = _after(
+        encode_points(INTENSITY_POINTS, "pcd", data="binary_compressed"), b"compressed\n"
+    )
     size, raw_size = struct.unpack_from("<II", compressed)
     raw = lzf_decompress(compressed[8 : 8 + size], raw_size)
     np.testing.assert_array_equal(np.frombuffer(raw, "<f4").reshape(4, -1).T, INTENSITY_POINTS)
     ascii_body = _after(encode_points(INTENSITY_POINTS, "pcd", data="ascii"), b"DATA ascii\n")
-    np.testing.assert_array_equal(np.loadtxt(io.BytesIO(ascii_body), dtype=np.float32), INTENSITY_POINTS)
+    np.testing.assert_array_equal(
+        np.loadtxt(io.BytesIO(ascii_body), dtype=np.float32), INTENSITY_POINTS
+    )
 
 
-@pytest.mark.parametrize(("encoding", "dtype"), [("binary_little_endian", "<f4"), ("binary_big_endian", ">f4")])
+@pytest.mark.parametrize(
+    ("encoding", "dtype"), [("binary_little_endian", "<f4"), ("binary_big_endian", ">f4")]
+)
 def test_ply_stores_intensity_property(encoding, dtype):
     data = encode_points(INTENSITY_POINTS, "ply", encoding=encoding)
     assert b"property float intensity\n" in data
@@ -133,13 +141,22 @@ def test_las_stores_rounded_uint16_intensity():
 
 def test_any_numeric_writer_input_becomes_float32():
     points = np.arange(12, dtype=np.int16).reshape(4, 3)
-    np.testing.assert_array_equal(read_points(encode_points(points, "ply"), "ply"), points.astype(np.float32))
+    np.testing.assert_array_equal(
+        read_points(encode_points(points, "ply"), "ply"), points.astype(np.float32)
+    )
 
 
 @pytest.mark.parametrize(
     ("name", "expected"),
-    [("scan.bin", "bin"), ("a/b.c/000001.BIN", "bin"), ("x.npy", "npy"), ("cloud.PCD", "pcd"),
-     ("mesh.ply", "ply"), ("tile.las", "las"), ("tile.LAZ", "laz")],
+    [
+        ("scan.bin", "bin"),
+        ("a/b.c/000001.BIN", "bin"),
+        ("x.npy", "npy"),
+        ("cloud.PCD", "pcd"),
+        ("mesh.ply", "ply"),
+        ("tile.las", "las"),
+        ("tile.LAZ", "laz"),
+    ],
 )
 def test_format_from_name(name, expected):
     assert format_from_name(name) == expected
@@ -151,7 +168,9 @@ def test_format_argument_overrides_extension(workdir):
     path.write_bytes(encode_points(INTENSITY_POINTS, "npy"))
     np.testing.assert_array_equal(read_points(path, ".NPY"), INTENSITY_POINTS[:, :3])
     write_points(workdir / "points.out", INTENSITY_POINTS, "pcd", data="ascii")
-    np.testing.assert_array_equal(read_points(workdir / "points.out", "pcd"), INTENSITY_POINTS[:, :3])
+    np.testing.assert_array_equal(
+        read_points(workdir / "points.out", "pcd"), INTENSITY_POINTS[:, :3]
+    )
 
 
 def test_error_keeps_parts_and_survives_pickling():
@@ -160,5 +179,8 @@ def test_error_keeps_parts_and_survives_pickling():
     assert str(error) == "scan.pcd: bad thing; expected good thing"
     clone = pickle.loads(pickle.dumps(error))
     assert (str(clone), clone.source, clone.problem, clone.expected) == (
-        str(error), "scan.pcd", "bad thing", "good thing"
+        str(error),
+        "scan.pcd",
+        "bad thing",
+        "good thing",
     )

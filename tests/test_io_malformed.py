@@ -39,7 +39,9 @@ XYZ_HEADER = ("FIELDS x y z", "SIZE 4 4 4", "TYPE F F F", "COUNT 1 1 1")
 
 
 def _pcd_xyz(points: int, mode: str, body: bytes) -> bytes:
-    return _pcd(*XYZ_HEADER, f"WIDTH {points}", "HEIGHT 1", f"POINTS {points}", f"DATA {mode}", body=body)
+    return _pcd(
+        *XYZ_HEADER, f"WIDTH {points}", "HEIGHT 1", f"POINTS {points}", f"DATA {mode}", body=body
+    )
 
 
 def _ply(*lines: str, body: bytes = b"") -> bytes:
@@ -47,11 +49,14 @@ def _ply(*lines: str, body: bytes = b"") -> bytes:
 
 
 PLY_XYZ = ("element vertex 3", "property float x", "property float y", "property float z")
-WITH_NAN = np.array([[0, 0, 0], [1, 1, 1], [np.nan, 0, 0], [0, np.inf, 0], [2, 2, 2], [0, 0, -np.inf]], np.float32)
+WITH_NAN = np.array(
+    [[0, 0, 0], [1, 1, 1], [np.nan, 0, 0], [0, np.inf, 0], [2, 2, 2], [0, 0, -np.inf]], np.float32
+)
 NAN_PROBLEM = ("3 of 6 rows have NaN/inf", "first bad row index 2")
 
 
 # --- KITTI .bin -----------------------------------------------------------------------------
+
 
 def test_bin_size_not_a_multiple_of_16():
     assert_format_error(POINTS.tobytes()[:-2], "000042.bin", "not a multiple of 16")
@@ -68,8 +73,11 @@ def test_bin_nan_inf_rows():
 
 # --- .npy ----------------------------------------------------------------------------------
 
+
 def test_npy_without_magic():
-    assert_format_error(b"PK\x03\x04 a zip, not an array", "points.npy", "missing the \\x93NUMPY magic")
+    assert_format_error(
+        b"PK\x03\x04 a zip, not an array", "points.npy", "missing the \\x93NUMPY magic"
+    )
 
 
 def test_npy_pickled_object_array_is_refused():
@@ -83,7 +91,9 @@ def test_npy_truncated():
 
 @pytest.mark.parametrize("shape", [(4, 2), (12,), (2, 3, 2)])
 def test_npy_wrong_shape(shape):
-    assert_format_error(_npy(np.zeros(shape, np.float32)), "points.npy", f"shape {shape}", "wrong number")
+    assert_format_error(
+        _npy(np.zeros(shape, np.float32)), "points.npy", f"shape {shape}", "wrong number"
+    )
 
 
 def test_npy_non_numeric_dtype():
@@ -99,22 +109,36 @@ def test_npy_nan_inf_rows():
 
 
 def test_npy_float64_beyond_float32_range_counts_as_inf():
-    assert_format_error(_npy(np.array([[1e300, 0.0, 0.0]])), "points.npy", "1 of 1 rows have NaN/inf")
+    assert_format_error(
+        _npy(np.array([[1e300, 0.0, 0.0]])), "points.npy", "1 of 1 rows have NaN/inf"
+    )
 
 
 # --- PCD -----------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize(
     ("data", "problem"),
     [
         (_pcd(*XYZ_HEADER, "WIDTH 3", "POINTS 3"), "ends before a DATA line"),
         (_pcd("FIELDS x y z", "COLOR red", "DATA ascii"), "unknown keyword 'COLOR'"),
-        (_pcd("FIELDS x y z", "SIZE 4 4", "TYPE F F F", "POINTS 1", "DATA ascii"), "SIZE has 2 values"),
-        (_pcd("FIELDS x y z", "SIZE 4 4 4", "TYPE F F F", "COUNT 1 1", "POINTS 1", "DATA ascii"),
-         "COUNT has 2 values"),
+        (
+            _pcd("FIELDS x y z", "SIZE 4 4", "TYPE F F F", "POINTS 1", "DATA ascii"),
+            "SIZE has 2 values",
+        ),
+        (
+            _pcd("FIELDS x y z", "SIZE 4 4 4", "TYPE F F F", "COUNT 1 1", "POINTS 1", "DATA ascii"),
+            "COUNT has 2 values",
+        ),
         (_pcd(*XYZ_HEADER, "WIDTH three", "DATA ascii"), "WIDTH has a non-integer value"),
-        (_pcd("FIELDS x y z", "SIZE 4 4 3", "TYPE F F F", "POINTS 1", "DATA ascii"), "unsupported TYPE F with SIZE 3"),
-        (_pcd(*XYZ_HEADER, "WIDTH 4", "HEIGHT 2", "POINTS 6", "DATA ascii"), "WIDTH 4 x HEIGHT 2 != POINTS 6"),
+        (
+            _pcd("FIELDS x y z", "SIZE 4 4 3", "TYPE F F F", "POINTS 1", "DATA ascii"),
+            "unsupported TYPE F with SIZE 3",
+        ),
+        (
+            _pcd(*XYZ_HEADER, "WIDTH 4", "HEIGHT 2", "POINTS 6", "DATA ascii"),
+            "WIDTH 4 x HEIGHT 2 != POINTS 6",
+        ),
         (_pcd(*XYZ_HEADER, "HEIGHT 1", "DATA ascii"), "neither WIDTH nor POINTS"),
         (_pcd(*XYZ_HEADER, "POINTS 1", "DATA xml"), "DATA 'xml' is not one of"),
         (_pcd(*XYZ_HEADER, "POINTS 1", "POINTS 1", "DATA ascii"), "repeats POINTS"),
@@ -126,16 +150,30 @@ def test_pcd_bad_header(data, problem):
 
 
 def test_pcd_missing_z_field():
-    data = _pcd("FIELDS x y intensity", "SIZE 4 4 4", "TYPE F F F", "POINTS 1", "DATA ascii", body=b"1 2 3\n")
+    data = _pcd(
+        "FIELDS x y intensity",
+        "SIZE 4 4 4",
+        "TYPE F F F",
+        "POINTS 1",
+        "DATA ascii",
+        body=b"1 2 3\n",
+    )
     assert_format_error(data, "cloud.pcd", "lack z")
 
 
 def test_pcd_ascii_row_with_wrong_field_count():
-    assert_format_error(_pcd_xyz(3, "ascii", b"1 2 3\n4 5\n7 8 9\n"), "cloud.pcd", "wrong field count", "row 1 has 2 values")
+    assert_format_error(
+        _pcd_xyz(3, "ascii", b"1 2 3\n4 5\n7 8 9\n"),
+        "cloud.pcd",
+        "wrong field count",
+        "row 1 has 2 values",
+    )
 
 
 def test_pcd_ascii_truncated_rows():
-    assert_format_error(_pcd_xyz(3, "ascii", b"1 2 3\n4 5 6\n"), "cloud.pcd", "truncated file", "2 rows")
+    assert_format_error(
+        _pcd_xyz(3, "ascii", b"1 2 3\n4 5 6\n"), "cloud.pcd", "truncated file", "2 rows"
+    )
 
 
 def test_pcd_ascii_non_numeric_value():
@@ -143,15 +181,21 @@ def test_pcd_ascii_non_numeric_value():
 
 
 def test_pcd_binary_truncated():
-    assert_format_error(_pcd_xyz(3, "binary", POINTS.tobytes()[:-4]), "cloud.pcd", "truncated file", "32 bytes")
+    assert_format_error(
+        _pcd_xyz(3, "binary", POINTS.tobytes()[:-4]), "cloud.pcd", "truncated file", "32 bytes"
+    )
 
 
 def test_pcd_binary_wrong_byte_count():
-    assert_format_error(_pcd_xyz(3, "binary", POINTS.tobytes() + b"\0" * 4), "cloud.pcd", "byte count mismatch")
+    assert_format_error(
+        _pcd_xyz(3, "binary", POINTS.tobytes() + b"\0" * 4), "cloud.pcd", "byte count mismatch"
+    )
 
 
 def test_pcd_binary_compressed_truncated_prefix():
-    assert_format_error(_pcd_xyz(3, "binary_compressed", b"\x10\x00"), "cloud.pcd", "truncated file", "size prefix")
+    assert_format_error(
+        _pcd_xyz(3, "binary_compressed", b"\x10\x00"), "cloud.pcd", "truncated file", "size prefix"
+    )
 
 
 def test_pcd_binary_compressed_truncated_payload():
@@ -161,7 +205,9 @@ def test_pcd_binary_compressed_truncated_payload():
 
 def test_pcd_binary_compressed_wrong_uncompressed_size():
     body = np.array([4, 40], "<u4").tobytes() + b"\x02abc"
-    assert_format_error(_pcd_xyz(3, "binary_compressed", body), "cloud.pcd", "uncompressed size is 40 bytes")
+    assert_format_error(
+        _pcd_xyz(3, "binary_compressed", body), "cloud.pcd", "uncompressed size is 40 bytes"
+    )
 
 
 def test_pcd_binary_compressed_corrupt_lzf():
@@ -176,7 +222,9 @@ def test_pcd_zero_points():
 @pytest.mark.parametrize("mode", ["ascii", "binary", "binary_compressed"])
 def test_pcd_nan_inf_rows(mode):
     nan_cloud = np.concatenate([WITH_NAN, POINTS])
-    data = encode_points(np.nan_to_num(nan_cloud, nan=99.0, posinf=99.0, neginf=99.0), "pcd", data=mode)
+    data = encode_points(
+        np.nan_to_num(nan_cloud, nan=99.0, posinf=99.0, neginf=99.0), "pcd", data=mode
+    )
     # Writers refuse NaN, so corrupt the encoded values: 99.0 is only ever a stand-in here.
     if mode == "ascii":
         data = data.replace(b"99 ", b"nan ").replace(b" 99\n", b" inf\n")
@@ -189,18 +237,31 @@ def test_pcd_nan_inf_rows(mode):
 
 # --- PLY -----------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize(
     ("data", "problem"),
     [
         (b"PLY\nformat ascii 1.0\nend_header\n", "does not start with the 'ply' magic"),
         (_ply("format binary_middle_endian 1.0", *PLY_XYZ), "unknown format"),
         (_ply(*PLY_XYZ), "no 'format' line"),
-        (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n", "ends before 'end_header'"),
-        (_ply("format ascii 1.0", "element vertex 1", "property float128 x"), "unknown property type 'float128'"),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n",
+            "ends before 'end_header'",
+        ),
+        (
+            _ply("format ascii 1.0", "element vertex 1", "property float128 x"),
+            "unknown property type 'float128'",
+        ),
         (_ply("format ascii 1.0", "property float x", *PLY_XYZ), "property before any element"),
         (_ply("format ascii 1.0", "element vertex many"), "not 'element <name> <count>'"),
-        (_ply("format ascii 1.0", "element face 1", "property list float int v"), "non-integer list length"),
-        (_ply("format ascii 1.0", "element vertex 1", "property list uchar x"), "not a valid property line"),
+        (
+            _ply("format ascii 1.0", "element face 1", "property list float int v"),
+            "non-integer list length",
+        ),
+        (
+            _ply("format ascii 1.0", "element vertex 1", "property list uchar x"),
+            "not a valid property line",
+        ),
         (_ply("format ascii 1.0", "vertex 1"), "unknown keyword 'vertex'"),
     ],
 )
@@ -209,18 +270,38 @@ def test_ply_bad_header(data, problem):
 
 
 def test_ply_without_vertex_element():
-    data = _ply("format ascii 1.0", "element face 1", "property list uchar int vertex_indices", body=b"3 0 1 2\n")
+    data = _ply(
+        "format ascii 1.0",
+        "element face 1",
+        "property list uchar int vertex_indices",
+        body=b"3 0 1 2\n",
+    )
     assert_format_error(data, "mesh.ply", "no vertex element", "face")
 
 
 def test_ply_vertex_without_z():
-    data = _ply("format ascii 1.0", "element vertex 1", "property float x", "property float y", body=b"1 2\n")
+    data = _ply(
+        "format ascii 1.0",
+        "element vertex 1",
+        "property float x",
+        "property float y",
+        body=b"1 2\n",
+    )
     assert_format_error(data, "mesh.ply", "lacks scalar z")
 
 
 def test_ply_zero_vertices():
-    assert_format_error(_ply("format ascii 1.0", "element vertex 0", "property float x",
-                             "property float y", "property float z"), "mesh.ply", "zero points")
+    assert_format_error(
+        _ply(
+            "format ascii 1.0",
+            "element vertex 0",
+            "property float x",
+            "property float y",
+            "property float z",
+        ),
+        "mesh.ply",
+        "zero points",
+    )
 
 
 def test_ply_ascii_wrong_field_count():
@@ -229,17 +310,27 @@ def test_ply_ascii_wrong_field_count():
 
 
 def test_ply_ascii_list_vertex_wrong_field_count():
-    data = _ply("format ascii 1.0", "element vertex 1", "property list uchar float w", *PLY_XYZ[1:],
-                "property float x", body=b"2 0.5 1 2 3\n")
+    data = _ply(
+        "format ascii 1.0",
+        "element vertex 1",
+        "property list uchar float w",
+        *PLY_XYZ[1:],
+        "property float x",
+        body=b"2 0.5 1 2 3\n",
+    )
     assert_format_error(data, "mesh.ply", "wrong field count", "vertex row 0")
 
 
 def test_ply_ascii_truncated():
-    assert_format_error(_ply("format ascii 1.0", *PLY_XYZ, body=b"1 2 3\n"), "mesh.ply", "truncated file", "1 of 3")
+    assert_format_error(
+        _ply("format ascii 1.0", *PLY_XYZ, body=b"1 2 3\n"), "mesh.ply", "truncated file", "1 of 3"
+    )
 
 
 def test_ply_ascii_non_numeric():
-    assert_format_error(_ply("format ascii 1.0", *PLY_XYZ, body=b"1 2 3\n4 x 6\n7 8 9\n"), "mesh.ply", "non-numeric")
+    assert_format_error(
+        _ply("format ascii 1.0", *PLY_XYZ, body=b"1 2 3\n4 x 6\n7 8 9\n"), "mesh.ply", "non-numeric"
+    )
 
 
 def test_ply_binary_truncated_vertices():
@@ -248,26 +339,42 @@ def test_ply_binary_truncated_vertices():
 
 
 def test_ply_binary_truncated_inside_faces_before_vertices():
-    data = _ply("format binary_little_endian 1.0", "element face 2", "property list uchar int vertex_indices",
-                *PLY_XYZ, body=b"\x03" + np.arange(3, dtype="<i4").tobytes() + b"\x03\x00")
+    data = _ply(
+        "format binary_little_endian 1.0",
+        "element face 2",
+        "property list uchar int vertex_indices",
+        *PLY_XYZ,
+        body=b"\x03" + np.arange(3, dtype="<i4").tobytes() + b"\x03\x00",
+    )
     assert_format_error(data, "mesh.ply", "truncated file", "element 'face'")
 
 
 def test_ply_binary_negative_list_length():
-    data = _ply("format binary_little_endian 1.0", "element face 1", "property list char int vertex_indices",
-                *PLY_XYZ, body=b"\xff" + POINTS.tobytes())
+    data = _ply(
+        "format binary_little_endian 1.0",
+        "element face 1",
+        "property list char int vertex_indices",
+        *PLY_XYZ,
+        body=b"\xff" + POINTS.tobytes(),
+    )
     assert_format_error(data, "mesh.ply", "negative length -1")
 
 
 @pytest.mark.parametrize("encoding", ["ascii", "binary_big_endian"])
 def test_ply_nan_inf_rows(encoding):
-    data = _ply(f"format {encoding} 1.0", "element vertex 6", *PLY_XYZ[1:],
-                body=WITH_NAN.astype(">f4").tobytes() if encoding != "ascii" else
-                "\n".join(" ".join(map(str, row)) for row in WITH_NAN.tolist()).encode())
+    data = _ply(
+        f"format {encoding} 1.0",
+        "element vertex 6",
+        *PLY_XYZ[1:],
+        body=WITH_NAN.astype(">f4").tobytes()
+        if encoding != "ascii"
+        else "\n".join(" ".join(map(str, row)) for row in WITH_NAN.tolist()).encode(),
+    )
     assert_format_error(data, "mesh.ply", *NAN_PROBLEM)
 
 
 # --- LAS / LAZ -----------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize(
     ("fmt", "cut", "problem"),
@@ -279,7 +386,9 @@ def test_las_truncated(fmt, cut, problem):
 
 
 def test_las_garbage():
-    assert_format_error(b"not a las file at all" * 20, "tile.las", "unreadable LAS/LAZ data", "signature")
+    assert_format_error(
+        b"not a las file at all" * 20, "tile.las", "unreadable LAS/LAZ data", "signature"
+    )
 
 
 def test_las_without_laspy_is_an_import_error(monkeypatch):
@@ -291,6 +400,7 @@ def test_las_without_laspy_is_an_import_error(monkeypatch):
 
 # --- sources and formats -------------------------------------------------------------------
 
+
 def test_path_errors_name_the_path(tmp_path):
     path = tmp_path / "scan.bin"
     path.write_bytes(b"\0" * 17)
@@ -300,25 +410,33 @@ def test_path_errors_name_the_path(tmp_path):
 
 
 def test_bytes_without_name_are_labelled_bytes():
-    with pytest.raises(PointCloudFormatError, match=r"^<bytes>: size 5 bytes is not a multiple of 16"):
+    with pytest.raises(
+        PointCloudFormatError, match=r"^<bytes>: size 5 bytes is not a multiple of 16"
+    ):
         read_points(b"12345", "bin")
 
 
 def test_bytes_without_format_or_name():
-    with pytest.raises(PointCloudFormatError, match=r"^<bytes>: cannot tell the format.*expected format="):
+    with pytest.raises(
+        PointCloudFormatError, match=r"^<bytes>: cannot tell the format.*expected format="
+    ):
         read_points(b"ply\n")
 
 
 @pytest.mark.parametrize("name", ["scan.xyz", "scan", "archive.npz"])
 def test_unknown_extension(name, tmp_path):
-    with pytest.raises(PointCloudFormatError, match=rf"{name}: unknown point-cloud file extension.*expected one of"):
+    with pytest.raises(
+        PointCloudFormatError, match=rf"{name}: unknown point-cloud file extension.*expected one of"
+    ):
         read_points(tmp_path / name)
     with pytest.raises(PointCloudFormatError, match="unknown point-cloud file extension"):
         write_points(tmp_path / name, POINTS)
 
 
 def test_unknown_format_argument():
-    with pytest.raises(PointCloudFormatError, match=r"^scan.bin: unknown format 'e57'; expected one of bin"):
+    with pytest.raises(
+        PointCloudFormatError, match=r"^scan.bin: unknown format 'e57'; expected one of bin"
+    ):
         read_points(b"", "e57", name="scan.bin")
 
 
@@ -328,6 +446,7 @@ def test_missing_file_is_file_not_found(tmp_path):
 
 
 # --- writer input --------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize(
     ("points", "problem"),

@@ -44,7 +44,9 @@ def test_batched_equals_per_item(seed, batch, n):
     batched = weighted_kabsch(src, tgt, weights)
     assert batched.shape == (batch, 4, 4)
     for b in range(batch):
-        np.testing.assert_allclose(batched[b], weighted_kabsch(src[b], tgt[b], weights[b]), atol=1e-9)
+        np.testing.assert_allclose(
+            batched[b], weighted_kabsch(src[b], tgt[b], weights[b]), atol=1e-9
+        )
 
 
 @SETTINGS
@@ -77,7 +79,9 @@ def test_least_squares_optimality_and_no_reflection(seed):
     best = cost(estimate)
     for _ in range(20):
         perturbed = estimate.copy()
-        perturbed[:3, :3] = Rotation.from_rotvec(rng.normal(size=3) * 0.02).as_matrix() @ estimate[:3, :3]
+        perturbed[:3, :3] = (
+            Rotation.from_rotvec(rng.normal(size=3) * 0.02).as_matrix() @ estimate[:3, :3]
+        )
         perturbed[:3, 3] += rng.normal(size=3) * 0.02
         assert cost(perturbed) >= best - 1e-9
 
@@ -87,7 +91,9 @@ def test_empty_or_zero_weights_give_identity():
     src, tgt = rng.normal(size=(10, 3)), rng.normal(size=(10, 3))
     np.testing.assert_array_equal(weighted_kabsch(src, tgt, np.zeros(10)), np.eye(4))
     np.testing.assert_array_equal(weighted_kabsch(np.zeros((0, 3)), np.zeros((0, 3))), np.eye(4))
-    batched = weighted_kabsch(np.stack([src, src]), np.stack([tgt, tgt]), np.stack([np.zeros(10), np.ones(10)]))
+    batched = weighted_kabsch(
+        np.stack([src, src]), np.stack([tgt, tgt]), np.stack([np.zeros(10), np.ones(10)])
+    )
     np.testing.assert_array_equal(batched[0], np.eye(4))
     assert not np.allclose(batched[1], np.eye(4))
 

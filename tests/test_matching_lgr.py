@@ -42,7 +42,10 @@ def test_patch_order_does_not_matter():
     order = rng.permutation(len(corr))
     labels = rng.permutation(1000)[: corr.patch_index.max() + 1] * 3
     shuffled = Correspondences(
-        corr.src_points[order], corr.tgt_points[order], corr.scores[order], labels[corr.patch_index[order]]
+        corr.src_points[order],
+        corr.tgt_points[order],
+        corr.scores[order],
+        labels[corr.patch_index[order]],
     )
     a, b = local_to_global_registration(corr), local_to_global_registration(shuffled)
     np.testing.assert_allclose(a.transform, b.transform, atol=1e-9)
@@ -58,7 +61,10 @@ def test_fallback_without_qualifying_patches():
     tgt = apply(transform, src) + rng.normal(scale=0.01, size=(200, 3))
     tgt[:5] += rng.normal(scale=3.0, size=(5, 3))
     corr = Correspondences(
-        src.astype(np.float32), tgt.astype(np.float32), np.ones(200, np.float32), np.arange(200) // 2
+        src.astype(np.float32),
+        tgt.astype(np.float32),
+        np.ones(200, np.float32),
+        np.arange(200) // 2,
     )
     result = local_to_global_registration(corr)
     assert result.num_hypotheses == 0
@@ -68,7 +74,12 @@ def test_fallback_without_qualifying_patches():
 
 
 def test_no_correspondences():
-    empty = Correspondences(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64))
+    empty = Correspondences(
+        np.zeros((0, 3), np.float32),
+        np.zeros((0, 3), np.float32),
+        np.zeros(0, np.float32),
+        np.zeros(0, np.int64),
+    )
     result = local_to_global_registration(empty)
     np.testing.assert_array_equal(result.transform, np.eye(4))
     assert result.num_inliers == 0 and result.inlier_mask.shape == (0,)

@@ -44,7 +44,14 @@ def test_equals_naive_loop(seed, batch, K, L, k, mutual, threshold):
     src_points = rng.normal(size=(batch, K, 3)).astype(np.float32)
     tgt_points = rng.normal(size=(batch, L, 3)).astype(np.float32)
     result = extract_point_correspondences(
-        src_points, tgt_points, src_masks, tgt_masks, scores, k=k, threshold=threshold, mutual=mutual
+        src_points,
+        tgt_points,
+        src_masks,
+        tgt_masks,
+        scores,
+        k=k,
+        threshold=threshold,
+        mutual=mutual,
     )
     expected = naive_extraction(scores, src_masks, tgt_masks, k, threshold, mutual)
     assert isinstance(result, Correspondences) and len(result) == len(expected)

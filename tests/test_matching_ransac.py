@@ -60,13 +60,17 @@ def count_draws(fn):
 def test_adaptive_stopping_and_iteration_cap():
     rng = np.random.default_rng(2)
     transform = lidar_like_transform(rng, 1.0)
-    clean_src, clean_tgt, _ = clustered_correspondences(rng, transform, num_corr=500, outlier_ratio=0.0)
+    clean_src, clean_tgt, _ = clustered_correspondences(
+        rng, transform, num_corr=500, outlier_ratio=0.0
+    )
     # All inliers: the first batch already proves that ~0 further draws are needed.
     assert count_draws(lambda: ransac_registration(clean_src, clean_tgt, batch_size=256)) == [256]
     # Pure outliers never lower the requirement: drawing stops exactly at the cap.
     noise_src = rng.uniform(SCENE_LOW, SCENE_HIGH, (500, 3))
     noise_tgt = rng.uniform(SCENE_LOW, SCENE_HIGH, (500, 3))
-    drawn = count_draws(lambda: ransac_registration(noise_src, noise_tgt, max_iterations=3000, batch_size=1024))
+    drawn = count_draws(
+        lambda: ransac_registration(noise_src, noise_tgt, max_iterations=3000, batch_size=1024)
+    )
     assert drawn == [1024, 1024, 952]
 
 

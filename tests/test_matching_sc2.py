@@ -10,11 +10,17 @@ from ugp_core.matching.spatial_compatibility import compatibility
 
 
 @settings(derandomize=True, max_examples=15, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), yaw=st.floats(-np.pi, np.pi), outliers=st.sampled_from([0.9, 0.95]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    yaw=st.floats(-np.pi, np.pi),
+    outliers=st.sampled_from([0.9, 0.95]),
+)
 def test_recovers_transform_among_90_to_95_percent_outliers(seed, yaw, outliers):
     rng = np.random.default_rng(seed)
     transform = lidar_like_transform(rng, yaw)
-    src, tgt, true_inliers = clustered_correspondences(rng, transform, num_corr=1500, outlier_ratio=outliers)
+    src, tgt, true_inliers = clustered_correspondences(
+        rng, transform, num_corr=1500, outlier_ratio=outliers
+    )
     estimate, inlier_mask = sc2_registration(src, tgt)
     assert rotation_error_deg(estimate, transform) < 0.1
     assert np.linalg.norm(estimate[:3, 3] - transform[:3, 3]) < 0.05
@@ -24,14 +30,22 @@ def test_recovers_transform_among_90_to_95_percent_outliers(seed, yaw, outliers)
 def test_only_the_best_scored_enter_the_matrices_when_there_are_too_many():
     rng = np.random.default_rng(3)
     transform = lidar_like_transform(rng, 1.0)
-    src, tgt, true_inliers = clustered_correspondences(rng, transform, num_corr=3000, outlier_ratio=0.9)
+    src, tgt, true_inliers = clustered_correspondences(
+        rng, transform, num_corr=3000, outlier_ratio=0.9
+    )
     scores = np.where(true_inliers, 0.9, 0.1) + rng.uniform(0, 0.05, len(src))
     # 300 kept by score are all inliers: the estimate is exact, and every inlier is found again.
-    estimate, inlier_mask = sc2_registration(src, tgt, scores, max_correspondences=300, num_candidates=100)
+    estimate, inlier_mask = sc2_registration(
+        src, tgt, scores, max_correspondences=300, num_candidates=100
+    )
     assert rotation_error_deg(estimate, transform) < 0.1 and inlier_mask[true_inliers].all()
     # Kept by worst score, only outliers enter: no consensus of them explains the inliers.
-    wrong, wrong_mask = sc2_registration(src, tgt, -scores, max_correspondences=300, num_candidates=100)
-    assert rotation_error_deg(wrong, transform) > 1.0 and wrong_mask.sum() < 0.2 * true_inliers.sum()
+    wrong, wrong_mask = sc2_registration(
+        src, tgt, -scores, max_correspondences=300, num_candidates=100
+    )
+    assert (
+        rotation_error_deg(wrong, transform) > 1.0 and wrong_mask.sum() < 0.2 * true_inliers.sum()
+    )
 
 
 def test_compatibility_is_symmetric_binary_with_an_empty_diagonal():

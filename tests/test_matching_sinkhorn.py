@@ -32,8 +32,12 @@ def reference_log_optimal_transport(scores, dustbin, num_iterations, row_masks, 
     padded[row_off[:, :, None] | col_off[:, None, :]] = -np.inf
     norm = -np.log(num_rows + num_cols)
     with np.errstate(divide="ignore", invalid="ignore"):
-        log_mu = np.concatenate([np.repeat(norm[:, None], m, 1), (np.log(num_cols) + norm)[:, None]], 1)
-        log_nu = np.concatenate([np.repeat(norm[:, None], n, 1), (np.log(num_rows) + norm)[:, None]], 1)
+        log_mu = np.concatenate(
+            [np.repeat(norm[:, None], m, 1), (np.log(num_cols) + norm)[:, None]], 1
+        )
+        log_nu = np.concatenate(
+            [np.repeat(norm[:, None], n, 1), (np.log(num_rows) + norm)[:, None]], 1
+        )
         u, v = np.zeros((batch, m + 1)), np.zeros((batch, n + 1))
         for _ in range(num_iterations):
             u = np.where(row_off, 0.0, log_mu - logsumexp(padded + v[:, None, :], axis=2))
@@ -82,7 +86,9 @@ def test_equals_log_domain_reference(problem, num_iterations):
     """Same iterates as the textbook algorithm, also for score magnitudes far beyond float32's
     exp range (these exercise the absorption / exact-fallback paths)."""
     scores, dustbin, row_masks, col_masks = problem
-    out = log_optimal_transport(scores, dustbin, num_iterations, row_masks, col_masks, tolerance=None)
+    out = log_optimal_transport(
+        scores, dustbin, num_iterations, row_masks, col_masks, tolerance=None
+    )
     expected = reference_log_optimal_transport(
         scores.astype(np.float64), dustbin, num_iterations, row_masks, col_masks
     )
@@ -125,14 +131,18 @@ def test_stabilisation_paths_equal_reference(problem, force):
     the iterates must not change. (Patched by hand: function-scoped fixtures and hypothesis
     do not mix.)"""
     scores, dustbin, row_masks, col_masks = problem
-    name, value = ("DENOMINATOR_FLOOR", np.inf) if force == "exact_fallback" else ("SCALING_LIMIT", 1.0)
+    name, value = (
+        ("DENOMINATOR_FLOOR", np.inf) if force == "exact_fallback" else ("SCALING_LIMIT", 1.0)
+    )
     saved = getattr(sinkhorn, name)
     setattr(sinkhorn, name, value)
     try:
         out = log_optimal_transport(scores, dustbin, 30, row_masks, col_masks, tolerance=None)
     finally:
         setattr(sinkhorn, name, saved)
-    expected = reference_log_optimal_transport(scores.astype(np.float64), dustbin, 30, row_masks, col_masks)
+    expected = reference_log_optimal_transport(
+        scores.astype(np.float64), dustbin, 30, row_masks, col_masks
+    )
     finite = np.isfinite(expected)
     np.testing.assert_array_equal(np.isfinite(out), finite)
     np.testing.assert_allclose(out[finite], expected[finite], atol=2e-3, rtol=1e-5)
@@ -198,7 +208,9 @@ def test_tolerance_marginals_hold(problem, tolerance):
     out = log_optimal_transport(scores, dustbin, 2000, row_masks, col_masks, tolerance=tolerance)
     assert not np.isnan(out).any()
     assert np.all(out[:, : scores.shape[1]][~row_masks] == -np.inf)
-    assert marginal_error(out, row_masks, col_masks) <= tolerance + 1e-6 * (max(scores.shape[1:]) + 1)
+    assert marginal_error(out, row_masks, col_masks) <= tolerance + 1e-6 * (
+        max(scores.shape[1:]) + 1
+    )
 
 
 @SETTINGS
@@ -246,7 +258,13 @@ def test_early_stop_keeps_the_planted_correspondences(seed):
     def correspondences(**tolerance):
         out = log_optimal_transport(scores, 1.0, 100, row_masks, col_masks, **tolerance)
         return extract_point_correspondences(
-            src_points, tgt_points, row_masks, col_masks, np.exp(out[:, :-1, :-1]), k=2, threshold=0.05
+            src_points,
+            tgt_points,
+            row_masks,
+            col_masks,
+            np.exp(out[:, :-1, :-1]),
+            k=2,
+            threshold=0.05,
         )
 
     full, early = correspondences(tolerance=None), correspondences()
@@ -258,7 +276,9 @@ def test_early_stop_keeps_the_planted_correspondences(seed):
     found = set(zip(full.patch_index.tolist(), src_index.tolist(), tgt_index.tolist(), strict=True))
     valid = has_match & row_masks & np.take_along_axis(col_masks, planted, 1)
     items, rows = np.nonzero(valid)
-    recovered = [(b, i, planted[b, i]) in found for b, i in zip(items.tolist(), rows.tolist(), strict=True)]
+    recovered = [
+        (b, i, planted[b, i]) in found for b, i in zip(items.tolist(), rows.tolist(), strict=True)
+    ]
     assert np.mean(recovered) > 0.9
 
 

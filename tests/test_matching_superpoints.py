@@ -23,7 +23,9 @@ def test_finds_planted_matches(seed, m, extra):
     perm = rng.permutation(m + extra)
     tgt = unit(rng.normal(size=(m + extra, 32)))
     tgt[perm[:m]] = unit(src + rng.normal(scale=0.01, size=src.shape))
-    src_idx, tgt_idx, scores = superpoint_correspondences(src, tgt.astype(np.float32), num_correspondences=m)
+    src_idx, tgt_idx, scores = superpoint_correspondences(
+        src, tgt.astype(np.float32), num_correspondences=m
+    )
     assert src_idx.dtype == np.int64 and tgt_idx.dtype == np.int64 and scores.dtype == np.float32
     assert sorted(zip(src_idx.tolist(), tgt_idx.tolist())) == [(i, int(perm[i])) for i in range(m)]
     assert np.all(np.diff(scores) <= 0)
@@ -50,7 +52,9 @@ def test_scores_match_definition_with_masks(seed, m, n, k, dual):
     if expected_k == 0:
         return
     # Naive definition over the valid sub-matrix.
-    dist = np.square(unit(src[valid_s].astype(np.float64))[:, None] - unit(tgt[valid_t].astype(np.float64))[None]).sum(-1)
+    dist = np.square(
+        unit(src[valid_s].astype(np.float64))[:, None] - unit(tgt[valid_t].astype(np.float64))[None]
+    ).sum(-1)
     matrix = np.exp(-dist)
     if dual:
         matrix = matrix / matrix.sum(1, keepdims=True) * (matrix / matrix.sum(0, keepdims=True))

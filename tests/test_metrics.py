@@ -51,7 +51,9 @@ def test_rte_and_batched_errors():
 
 def test_registration_recall_thresholds_are_strict():
     assert is_registered(4.99, 1.99) and not is_registered(5.0, 1.0) and not is_registered(1.0, 2.0)
-    np.testing.assert_array_equal(is_registered(np.array([1.0, 6.0]), np.array([0.5, 0.5])), [True, False])
+    np.testing.assert_array_equal(
+        is_registered(np.array([1.0, 6.0]), np.array([0.5, 0.5])), [True, False]
+    )
 
 
 def test_summary_by_hand():
@@ -69,7 +71,9 @@ def test_summary_by_hand():
 
 
 def test_mean_registration_recall():
-    assert mean_registration_recall({10: 0.998, 20: 0.993, 30: 0.968, 40: 0.82}) == pytest.approx(0.94475)
+    assert mean_registration_recall({10: 0.998, 20: 0.993, 30: 0.968, 40: 0.82}) == pytest.approx(
+        0.94475
+    )
     with pytest.raises(ValueError):
         mean_registration_recall({})
 
@@ -78,7 +82,9 @@ def test_inlier_ratio_by_hand():
     transform = np.eye(4)
     transform[:3, 3] = [10.0, 0.0, 0.0]
     src = np.zeros((4, 3))
-    tgt = np.array([[10.0, 0, 0], [10.5, 0, 0], [11.0, 0, 0], [13.0, 0, 0]])  # residuals 0, .5, 1, 3
+    tgt = np.array(
+        [[10.0, 0, 0], [10.5, 0, 0], [11.0, 0, 0], [13.0, 0, 0]]
+    )  # residuals 0, .5, 1, 3
     assert inlier_ratio(src, tgt, transform) == pytest.approx(0.5)  # 1.0 is not < 1.0
     assert inlier_ratio(src, tgt, transform, threshold=1.5) == pytest.approx(0.75)
     assert inlier_ratio(np.zeros((0, 3)), np.zeros((0, 3)), transform) == 0.0
@@ -97,7 +103,9 @@ def test_patch_inlier_ratio_by_hand():
     src_masks = np.ones((3, 2), bool)
     tgt_masks = np.array([[True, True], [True, True], [False, True]])
     assert patch_inlier_ratio(src, tgt, src_masks, tgt_masks, transform) == pytest.approx(1 / 3)
-    assert patch_inlier_ratio(src, tgt, src_masks, tgt_masks, transform, threshold=0.8) == pytest.approx(2 / 3)
+    assert patch_inlier_ratio(
+        src, tgt, src_masks, tgt_masks, transform, threshold=0.8
+    ) == pytest.approx(2 / 3)
     assert patch_inlier_ratio(src[:0], tgt[:0], src_masks[:0], tgt_masks[:0], transform) == 0.0
 
 
@@ -111,12 +119,16 @@ def test_patch_inlier_ratio_equals_naive_loop(seed):
     tgt = rng.uniform(-3, 3, (batch, 4, 3))
     src_masks, tgt_masks = rng.random((batch, 5)) > 0.3, rng.random((batch, 4)) > 0.3
     transform = np.eye(4)
-    expected = np.mean([
-        any(
-            src_masks[b, i] and tgt_masks[b, j] and np.linalg.norm(src[b, i] - tgt[b, j]) < 1.0
-            for i in range(5)
-            for j in range(4)
-        )
-        for b in range(batch)
-    ])
-    assert patch_inlier_ratio(src, tgt, src_masks, tgt_masks, transform, threshold=1.0) == pytest.approx(expected)
+    expected = np.mean(
+        [
+            any(
+                src_masks[b, i] and tgt_masks[b, j] and np.linalg.norm(src[b, i] - tgt[b, j]) < 1.0
+                for i in range(5)
+                for j in range(4)
+            )
+            for b in range(batch)
+        ]
+    )
+    assert patch_inlier_ratio(
+        src, tgt, src_masks, tgt_masks, transform, threshold=1.0
+    ) == pytest.approx(expected)

@@ -78,7 +78,9 @@ def test_geometric_embedding_equals_formula():
     with torch.no_grad():
         got = module(points)
         assert torch.isfinite(got).all()
-        torch.testing.assert_close(got, literal_embedding(module, points, True), rtol=1e-4, atol=1e-4)
+        torch.testing.assert_close(
+            got, literal_embedding(module, points, True), rtol=1e-4, atol=1e-4
+        )
         # Rounding to DISTANCE_BIN / ANGLE_BINS changes the embedding by well under 1 %.
         exact = literal_embedding(module, points, False)
         assert (got - exact).abs().max() < 0.01 * exact.abs().max()
@@ -91,7 +93,9 @@ def test_triplet_angles_are_finite_and_zero_on_the_diagonal():
     assert torch.isfinite(angles).all()
     assert torch.all(angles[torch.arange(5), torch.arange(5)] == 0)
     # p0's neighbours are p1, p2, p3 (distance 1): angle to p4 = (1,1,0) is 45 deg from p1 and p2.
-    np.testing.assert_allclose(sorted(angles[0, 4].tolist()), [math.pi / 4, math.pi / 4, math.pi / 2], atol=1e-6)
+    np.testing.assert_allclose(
+        sorted(angles[0, 4].tolist()), [math.pi / 4, math.pi / 4, math.pi / 2], atol=1e-6
+    )
 
 
 def test_max_of_rows_gradient_equals_autograd_of_maximum():

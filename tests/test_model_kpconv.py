@@ -27,7 +27,9 @@ def naive_kpconv(s_feats, q_points, s_points, neighbors, kernel, sigma, weights)
 def test_kpconv_equals_naive_loop(seed):
     rng = np.random.default_rng(seed)
     s_points = rng.uniform(-1, 1, (40, 3)).astype(np.float32)
-    q_points = s_points[rng.choice(40, 12, replace=False)] + rng.normal(0, 0.05, (12, 3)).astype(np.float32)
+    q_points = s_points[rng.choice(40, 12, replace=False)] + rng.normal(0, 0.05, (12, 3)).astype(
+        np.float32
+    )
     radius, sigma, k, c_in, c_out = 0.8, 0.4, 15, 3, 5
     neighbors = radius_neighbors(q_points, s_points, radius, 10)
     neighbors[0] = len(s_points)  # a query with only shadow neighbours -> zero output
@@ -37,11 +39,20 @@ def test_kpconv_equals_naive_loop(seed):
     torch.nn.init.normal_(conv.weights)  # unit-scale weights: outputs far from zero
     s_feats = rng.normal(size=(40, c_in)).astype(np.float32)
     with torch.no_grad():
-        influence = geometry(torch.from_numpy(q_points), torch.from_numpy(s_points), torch.from_numpy(neighbors))
+        influence = geometry(
+            torch.from_numpy(q_points), torch.from_numpy(s_points), torch.from_numpy(neighbors)
+        )
         got = conv(torch.from_numpy(s_feats), torch.from_numpy(neighbors), influence).numpy()
     weights = conv.weights.detach().numpy().reshape(k, c_in, c_out).astype(np.float64)
-    want = naive_kpconv(s_feats.astype(np.float64), q_points.astype(np.float64), s_points.astype(np.float64),
-                        neighbors, kernel_points(k, radius).astype(np.float64), sigma, weights)
+    want = naive_kpconv(
+        s_feats.astype(np.float64),
+        q_points.astype(np.float64),
+        s_points.astype(np.float64),
+        neighbors,
+        kernel_points(k, radius).astype(np.float64),
+        sigma,
+        weights,
+    )
     assert np.abs(want).max() > 0.1  # the comparison is not between zeros
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
     assert np.all(got[0] == 0)
@@ -52,7 +63,9 @@ def test_kernel_disposition_is_fixed_centre_plus_shell():
     kernel = kernel_points(15, radius)
     assert kernel.shape == (15, 3)
     np.testing.assert_array_equal(kernel[0], 0)
-    np.testing.assert_allclose(np.linalg.norm(kernel[1:], axis=1), KERNEL_SHELL_RATIO * radius, rtol=1e-6)
+    np.testing.assert_allclose(
+        np.linalg.norm(kernel[1:], axis=1), KERNEL_SHELL_RATIO * radius, rtol=1e-6
+    )
     # Near-uniform shell: no two outer points closer than half the mean nearest-neighbour gap.
     d = np.linalg.norm(kernel[1:, None] - kernel[None, 1:], axis=-1) + np.eye(14) * 1e9
     assert d.min(1).min() > 0.5 * d.min(1).mean()
@@ -69,7 +82,9 @@ def test_occupancy_is_the_convolution_of_all_one_features(in_dim):
     geometry, conv = KernelGeometry(15, 0.8, 0.4), KPConv(in_dim, 6, 15)
     torch.nn.init.normal_(conv.weights)
     with torch.no_grad():
-        influence = geometry(torch.from_numpy(q_points), torch.from_numpy(s_points), torch.from_numpy(neighbors))
+        influence = geometry(
+            torch.from_numpy(q_points), torch.from_numpy(s_points), torch.from_numpy(neighbors)
+        )
         ones = torch.ones(len(s_points), in_dim)
         want = conv(ones, torch.from_numpy(neighbors), influence)
         got = conv.occupancy(influence)

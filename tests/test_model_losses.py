@@ -36,14 +36,24 @@ def test_superpoint_overlaps_equal_brute_force():
     config = tiny_config()
     src, tgt, transform, sup = pair_inputs(config, 3, num_points=900, radius=10.0)
     want = brute_force_overlaps(src, tgt, transform, config.loss.matching_radius)
-    got = {tuple(map(int, ij)): float(o) for ij, o in zip(sup.node_corr_indices, sup.node_corr_overlaps)}
+    got = {
+        tuple(map(int, ij)): float(o)
+        for ij, o in zip(sup.node_corr_indices, sup.node_corr_overlaps)
+    }
     assert len(want) > 10 and got.keys() == want.keys()
     np.testing.assert_allclose([got[k] for k in want], list(want.values()), rtol=1e-6)
     # Sampled point-matching targets are positives, and their point matches are the GT pairs.
-    assert all(want[tuple(map(int, ij))] > config.loss.positive_overlap for ij in sup.fine_node_corr)
+    assert all(
+        want[tuple(map(int, ij))] > config.loss.positive_overlap for ij in sup.fine_node_corr
+    )
     b = 0
     i, j = sup.fine_node_corr[b]
-    a = apply_transform(src.fine_points[src.partition.knn_indices[i][src.partition.knn_masks[i]]].astype(np.float64), transform)
+    a = apply_transform(
+        src.fine_points[src.partition.knn_indices[i][src.partition.knn_masks[i]]].astype(
+            np.float64
+        ),
+        transform,
+    )
     c = tgt.fine_points[tgt.partition.knn_indices[j][tgt.partition.knn_masks[j]]]
     close = np.linalg.norm(a[:, None] - c[None], axis=-1) < config.loss.matching_radius
     got_map = sup.fine_point_matches[b][: len(a), : len(c)]
@@ -93,11 +103,14 @@ def test_torch_sinkhorn_equals_numpy(seed):
     row_masks[:, 0] = col_masks[:, 0] = True
     ot = LearnableLogOptimalTransport(num_iterations=100, dustbin_init=0.7)
     with torch.no_grad():
-        got = ot(torch.from_numpy(scores), torch.from_numpy(row_masks), torch.from_numpy(col_masks)).numpy()
+        got = ot(
+            torch.from_numpy(scores), torch.from_numpy(row_masks), torch.from_numpy(col_masks)
+        ).numpy()
     want = log_optimal_transport(scores, 0.7, 100, row_masks, col_masks, tolerance=None)
-    valid = np.concatenate([row_masks, np.ones((5, 1), bool)], 1)[:, :, None] & np.concatenate(
-        [col_masks, np.ones((5, 1), bool)], 1
-    )[:, None, :]
+    valid = (
+        np.concatenate([row_masks, np.ones((5, 1), bool)], 1)[:, :, None]
+        & np.concatenate([col_masks, np.ones((5, 1), bool)], 1)[:, None, :]
+    )
     np.testing.assert_allclose(got[valid], want[valid], atol=2e-4)
     assert np.all(got[~valid] < -1e9)  # masked entries carry no mass
 

@@ -15,9 +15,13 @@ from ugp_core.supervision import build_pair_supervision
 
 @pytest.mark.slow
 def test_overfit_one_pair_then_register():
-    config = tiny_config(init_dim=16, group_norm=8, fine_dim=32, hidden_dim=32, num_heads=4, coarse_dim=32)
+    config = tiny_config(
+        init_dim=16, group_norm=8, fine_dim=32, hidden_dim=32, num_heads=4, coarse_dim=32
+    )
     config = dataclasses.replace(config, loss=dataclasses.replace(config.loss, num_fine_targets=64))
-    src_points, tgt_points, transform = scan_pair(7, num_points=3000, radius=20.0, offset=6.0, yaw=0.7)
+    src_points, tgt_points, transform = scan_pair(
+        7, num_points=3000, radius=20.0, offset=6.0, yaw=0.7
+    )
     src = preprocess_cloud(src_points, config.preprocess)
     tgt = preprocess_cloud(tgt_points, config.preprocess)
     rng = np.random.default_rng(0)
@@ -32,7 +36,9 @@ def test_overfit_one_pair_then_register():
     history = []
     for step in range(num_steps):
         if step % 10 == 0:  # fresh point-matching targets, as a training loop draws them
-            batch = make_pair_batch(src, tgt, transform, build_pair_supervision(src, tgt, transform, config.loss, rng))
+            batch = make_pair_batch(
+                src, tgt, transform, build_pair_supervision(src, tgt, transform, config.loss, rng)
+            )
         losses = criterion(model(batch), batch)
         optimizer.zero_grad()
         losses["loss"].backward()

@@ -7,7 +7,14 @@ import torch
 from model_scenes import pair_inputs, single_torch_thread, tiny_config  # noqa: F401 (autouse fixture)
 
 from ugp_core.config import CONFIGS, UGPConfig
-from ugp_core.model import CloudEncoder, UGP, UGPLoss, cloud_tensors, encoder_arrays, make_pair_batch
+from ugp_core.model import (
+    UGP,
+    CloudEncoder,
+    UGPLoss,
+    cloud_tensors,
+    encoder_arrays,
+    make_pair_batch,
+)
 
 
 def build(config, seed=0):
@@ -15,7 +22,9 @@ def build(config, seed=0):
     return UGP(config)
 
 
-@pytest.mark.parametrize("seed,num_points,radius", [(0, 1500, 12.0), (1, 2500, 18.0), (2, 900, 10.0)])
+@pytest.mark.parametrize(
+    "seed,num_points,radius", [(0, 1500, 12.0), (1, 2500, 18.0), (2, 900, 10.0)]
+)
 def test_shapes_for_varying_point_counts(seed, num_points, radius):
     config = tiny_config()
     model = build(config).eval()
@@ -31,7 +40,9 @@ def test_shapes_for_varying_point_counts(seed, num_points, radius):
     b, k = len(sup.fine_node_corr), config.preprocess.max_points_per_node
     assert out.fine_log_assignment.shape == (b, k + 1, k + 1)
     torch.testing.assert_close(out.src_superpoint_feats.norm(dim=1), torch.ones(m))
-    assert torch.isfinite(out.src_fine_feats).all() and torch.isfinite(out.fine_log_assignment).all()
+    assert (
+        torch.isfinite(out.src_fine_feats).all() and torch.isfinite(out.fine_log_assignment).all()
+    )
 
 
 @pytest.mark.parametrize(
@@ -50,10 +61,14 @@ def test_gradients_reach_every_parameter(overrides, absent):
     batch = make_pair_batch(src, tgt, transform, sup)
     losses = UGPLoss(config.loss)(model(batch), batch)
     losses["loss"].backward()
-    without_grad = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    without_grad = [
+        n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0
+    ]
     assert without_grad == []
     if absent:
-        assert not any(n.startswith(absent) or f".{absent}." in n for n, _ in model.named_parameters())
+        assert not any(
+            n.startswith(absent) or f".{absent}." in n for n, _ in model.named_parameters()
+        )
 
 
 def test_cross_attention_switch_couples_the_clouds():

@@ -15,7 +15,15 @@ from ugp_core.geometry import apply_transform, make_transform, rotation_about_z
 from ugp_core.io import read_points, write_points
 from ugp_core.pipeline import Registrar
 
-RESULT_KEYS = {"transform", "ok", "confidence", "inliers", "num_correspondences", "estimator", "timings_ms"}
+RESULT_KEYS = {
+    "transform",
+    "ok",
+    "confidence",
+    "inliers",
+    "num_correspondences",
+    "estimator",
+    "timings_ms",
+}
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +47,18 @@ def scan_files(tmp_path_factory):
 def test_json_output_is_exactly_the_result_object(model_path, scan_files, capsys):
     source, target = scan_files
     assert (
-        main(["register", str(source), str(target), "--model", str(model_path), "--json", "--threads", "1"])
+        main(
+            [
+                "register",
+                str(source),
+                str(target),
+                "--model",
+                str(model_path),
+                "--json",
+                "--threads",
+                "1",
+            ]
+        )
         == 0
     )
     result = json.loads(capsys.readouterr().out)
@@ -48,7 +67,14 @@ def test_json_output_is_exactly_the_result_object(model_path, scan_files, capsys
     assert transform.shape == (4, 4) and np.isfinite(transform).all()
     assert isinstance(result["ok"], bool) and 0.0 <= result["confidence"] <= 1.0
     assert result["estimator"] == "ransac"  # the default, named in the answer
-    assert set(result["timings_ms"]) == {"read", "preprocess", "encode", "match", "estimate", "total"}
+    assert set(result["timings_ms"]) == {
+        "read",
+        "preprocess",
+        "encode",
+        "match",
+        "estimate",
+        "total",
+    }
     assert result["timings_ms"]["read"] > 0
     # The same clouds through the library give the same transform (formats read losslessly).
     direct = Registrar(model_path, num_threads=1).register(read_points(source), read_points(target))
@@ -59,7 +85,18 @@ def test_json_output_is_exactly_the_result_object(model_path, scan_files, capsys
 def test_human_output_and_ransac(model_path, scan_files, capsys):
     source, target = scan_files
     assert (
-        main(["register", str(source), str(target), "--model", str(model_path), "--estimator", "ransac"]) == 0
+        main(
+            [
+                "register",
+                str(source),
+                str(target),
+                "--model",
+                str(model_path),
+                "--estimator",
+                "ransac",
+            ]
+        )
+        == 0
     )
     out = capsys.readouterr().out
     assert "transform (target ~= T @ source)" in out and "(ransac)" in out

@@ -30,7 +30,9 @@ def test_superpoint_consistency_counts_matches_within_radius(seed):
     tgt = apply_transform(src, transform).astype(np.float64)
     moved = rng.random(40) < 0.4  # these matches are displaced far beyond the radius
     tgt[moved] += 20.0
-    assert superpoint_consistency(src, tgt, transform, radius=4.8) == pytest.approx(1 - moved.mean())
+    assert superpoint_consistency(src, tgt, transform, radius=4.8) == pytest.approx(
+        1 - moved.mean()
+    )
     assert superpoint_consistency(src[:0], tgt[:0], transform, 4.8) == 0.0
 
 
@@ -69,7 +71,9 @@ def test_confidence_model_round_trips_and_rejects_other_features():
 @given(seeds)
 def test_fit_logistic_recovers_the_ranking_of_a_known_model(seed):
     rng = np.random.default_rng(seed)
-    features = np.column_stack([rng.uniform(0, 6, 400), rng.uniform(0, 1, 400), rng.uniform(0, 1, 400)])
+    features = np.column_stack(
+        [rng.uniform(0, 6, 400), rng.uniform(0, 1, 400), rng.uniform(0, 1, 400)]
+    )
     true_logit = -6 + 1.2 * features[:, 0] + 2 * features[:, 1] + 3 * features[:, 2]
     labels = rng.random(400) < 1 / (1 + np.exp(-true_logit))
     intercept, weights = fit_logistic(features, labels)

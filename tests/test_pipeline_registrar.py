@@ -25,7 +25,15 @@ from ugp_core.pipeline import Encoding, InvalidPointCloud, Registrar, Registrati
 
 SCENE = 21
 TRANSFORM = make_transform(rotation_about_z(np.deg2rad(20.0)), np.array([3.0, -2.0, 0.2]))
-RESULT_KEYS = {"transform", "ok", "confidence", "inliers", "num_correspondences", "estimator", "timings_ms"}
+RESULT_KEYS = {
+    "transform",
+    "ok",
+    "confidence",
+    "inliers",
+    "num_correspondences",
+    "estimator",
+    "timings_ms",
+}
 
 
 @pytest.fixture(scope="module")
@@ -48,9 +56,9 @@ def pair():
     """(source, target): one scene sampled at two azimuth resolutions, the source moved so that
     target ~= TRANSFORM @ source."""
     target = synthetic_scan_sample(SCENE, 420)
-    source = apply_transform(synthetic_scan_sample(SCENE, 330), inverse_transform(TRANSFORM)).astype(
-        np.float32
-    )
+    source = apply_transform(
+        synthetic_scan_sample(SCENE, 330), inverse_transform(TRANSFORM)
+    ).astype(np.float32)
     return source, target
 
 
@@ -72,7 +80,9 @@ def test_superpoint_matches_are_the_coarse_matches_of_the_torch_path(model, regi
     reference = register_pair_torch_detailed(model, *pair)
     matches = registration.superpoint_matches
     assert matches.dtype == np.int64 and matches.shape == reference.superpoint_pairs.shape
-    shared = {tuple(m) for m in matches.tolist()} & {tuple(m) for m in reference.superpoint_pairs.tolist()}
+    shared = {tuple(m) for m in matches.tolist()} & {
+        tuple(m) for m in reference.superpoint_pairs.tolist()
+    }
     assert len(shared) >= 0.98 * len(matches)  # near-ties at the top-k cut-off may swap
 
 
@@ -87,7 +97,10 @@ def test_matching_cached_encodings_reproduces_register(registrar, registration, 
     restored = [Encoding.from_bytes(e.to_bytes()) for e in (source, target)]
     for result in (registrar.match(source, target), registrar.match(*restored)):
         np.testing.assert_array_equal(result.transform, registration.transform)
-        assert (result.inliers, result.confidence) == (registration.inliers, registration.confidence)
+        assert (result.inliers, result.confidence) == (
+            registration.inliers,
+            registration.confidence,
+        )
         assert set(result.timings_ms) == {"match", "estimate"}
 
 
@@ -159,7 +172,9 @@ def test_encoding_from_bytes_rejects_foreign_data(registrar, pair):
     with pytest.raises(ValueError, match="arrays"):
         Encoding.from_bytes(buffer.getvalue())
     buffer = io.BytesIO()  # an object array needs pickle, which from_bytes never allows
-    np.savez(buffer, format=np.array("ugp-encoding-v1"), superpoints=np.array([{"x": 1}], dtype=object))
+    np.savez(
+        buffer, format=np.array("ugp-encoding-v1"), superpoints=np.array([{"x": 1}], dtype=object)
+    )
     with pytest.raises(ValueError):
         Encoding.from_bytes(buffer.getvalue())
 
@@ -179,7 +194,10 @@ def _nan_row(points):
         (lambda p: p[:3], "3 points"),
         (lambda p: p.astype(str), "dtype"),
         (lambda p: np.full_like(p, 1e39, dtype=np.float64), "NaN/inf"),  # beyond float32 range
-        (lambda p: (p[:500] % 0.5).astype(np.float32), "coarse voxels"),  # 0.5 m cube: one superpoint
+        (
+            lambda p: (p[:500] % 0.5).astype(np.float32),
+            "coarse voxels",
+        ),  # 0.5 m cube: one superpoint
     ],
 )
 def test_bad_input_raises_invalid_point_cloud_naming_the_field(registrar, pair, make_bad, problem):
@@ -236,7 +254,10 @@ def test_model_file_errors(tmp_path):
         [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
         [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])],
     )
-    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), tmp_path / "plain.onnx")
+    onnx.save(
+        helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]),
+        tmp_path / "plain.onnx",
+    )
     with pytest.raises(ValueError, match="not a UGP encoder export"):
         Registrar(tmp_path / "plain.onnx")
 
@@ -252,14 +273,18 @@ def test_pipeline_imports_no_torch(model_path, pair, tmp_path):
         "assert result.timings_ms['read'] > 0\n"
         "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.')))\n"
     )
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True
+    ).stdout
     assert out.strip() == "[]"
 
 
 def _lattice(per_side: int, spacing_m: float = 5.0) -> np.ndarray:
     """(per_side**3, 3) float32 points on a cubic lattice: every point its own coarse voxel."""
     axis = np.arange(per_side) * spacing_m
-    return np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+    return (
+        np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+    )
 
 
 def test_too_many_superpoints_are_refused_before_the_encoder(model_path, monkeypatch):

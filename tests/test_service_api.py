@@ -55,9 +55,15 @@ def test_json_registration_returns_the_true_transform(client):
     assert body["inliers"] == body["num_correspondences"] == len(pair.source)
     assert body["model"] == {"name": "fake-kabsch", "version": "test"}
     assert body["estimator"] == DEFAULT_ESTIMATOR and body["correspondences"] is None
-    assert {"parse", "queue_wait", "encode_source", "encode_target", "match", "match.estimate", "total"} <= set(
-        body["timings_ms"]
-    )
+    assert {
+        "parse",
+        "queue_wait",
+        "encode_source",
+        "encode_target",
+        "match",
+        "match.estimate",
+        "total",
+    } <= set(body["timings_ms"])
 
 
 @pytest.mark.parametrize(
@@ -92,14 +98,17 @@ def test_multipart_and_json_give_the_same_answer(client, files, data):
 def test_parameters_reach_the_registrar(client):
     pair = make_pair(seed=3, num_points=40)
     body = client.post(
-        "/register", json=json_body(pair.source, pair.target, estimator="ransac", return_correspondences=True)
+        "/register",
+        json=json_body(pair.source, pair.target, estimator="ransac", return_correspondences=True),
     ).json()
     assert body["estimator"] == "ransac"
     correspondences = np.asarray(body["correspondences"])
     assert correspondences.shape == (40, 6)
     np.testing.assert_array_equal(correspondences[:, :3], pair.source)
     form = client.post(
-        "/register", files=bin_files(pair.source, pair.target), data={"estimator": "ransac", "return_correspondences": "true"}
+        "/register",
+        files=bin_files(pair.source, pair.target),
+        data={"estimator": "ransac", "return_correspondences": "true"},
     ).json()
     assert form["estimator"] == "ransac" and np.asarray(form["correspondences"]).shape == (40, 6)
 
@@ -144,7 +153,9 @@ def test_a_bad_source_is_answered_only_after_its_target_encode_ends():
         wait_ready(client.get)
         pair = make_pair(seed=7)
         calls_before = registrar.encode_calls
-        response = client.post("/register", json=json_body(pair.source + np.float32(5000.0), pair.target))
+        response = client.post(
+            "/register", json=json_body(pair.source + np.float32(5000.0), pair.target)
+        )
         assert response.status_code == 422
         assert response.json()["error"]["field"] == "source.points"
         assert registrar.encode_calls - calls_before == 2  # the target's encode had started
@@ -159,9 +170,18 @@ def test_metrics_count_requests_by_route_and_status_and_time_stages(client):
     client.get("/no-such-route")
     text = client.get("/metrics").text
     values = metric_values(text)
-    assert metric(values, "ugp_http_requests_total", route="/register", method="POST", status="200") == 2
-    assert metric(values, "ugp_http_requests_total", route="/register", method="POST", status="422") == 1
-    assert metric(values, "ugp_http_requests_total", route="unmatched", method="GET", status="404") == 1
+    assert (
+        metric(values, "ugp_http_requests_total", route="/register", method="POST", status="200")
+        == 2
+    )
+    assert (
+        metric(values, "ugp_http_requests_total", route="/register", method="POST", status="422")
+        == 1
+    )
+    assert (
+        metric(values, "ugp_http_requests_total", route="unmatched", method="GET", status="404")
+        == 1
+    )
     assert metric(values, "ugp_http_request_duration_seconds_count", route="/register") == 3
     for stage in ("parse", "queue_wait", "match", "match.estimate"):
         assert metric(values, "ugp_stage_duration_seconds_count", stage=stage) == 2
@@ -174,7 +194,9 @@ def test_metrics_count_requests_by_route_and_status_and_time_stages(client):
 
 def test_model_route_serves_json_safe_metadata(client):
     body = client.get("/v1/model").json()
-    assert body["name"] == "fake-kabsch" and body["min_points"] == 16 and body["max_points"] == 500_000
+    assert (
+        body["name"] == "fake-kabsch" and body["min_points"] == 16 and body["max_points"] == 500_000
+    )
     assert body["metadata"]["limits"] == [0, 1, 2]
     assert body["metadata"]["voxel_size"] == pytest.approx(0.3)
 
@@ -186,14 +208,22 @@ def test_api_key_guards_every_route_but_the_health_checks():
         wait_ready(guarded.get)
         assert guarded.get("/healthz").status_code == 200
         for method, path in (("post", "/register"), ("get", "/v1/model"), ("get", "/metrics")):
-            for headers, problem in (({}, "missing API key"), ({"X-API-Key": "guess"}, "wrong API key")):
+            for headers, problem in (
+                ({}, "missing API key"),
+                ({"X-API-Key": "guess"}, "wrong API key"),
+            ):
                 response = getattr(guarded, method)(path, headers=headers)
                 assert response.status_code == 401, path
                 assert response.json()["error"]["field"] == "X-API-Key"
                 assert response.json()["error"]["problem"] == problem
                 assert response.headers["WWW-Authenticate"] == "ApiKey"
         good = {"X-API-Key": "s3cret"}
-        assert guarded.post("/register", json=json_body(pair.source, pair.target), headers=good).status_code == 200
+        assert (
+            guarded.post(
+                "/register", json=json_body(pair.source, pair.target), headers=good
+            ).status_code
+            == 200
+        )
         assert guarded.get("/v1/model", headers=good).status_code == 200
         assert guarded.get("/metrics", headers=good).status_code == 200
 
@@ -205,14 +235,20 @@ def test_not_ready_until_the_warm_up_finishes():
     with TestClient(create_app(Settings(), registrar)) as test_client:
         assert test_client.get("/healthz").json() == {"status": "ok"}
         waiting = test_client.get("/readyz")
-        assert waiting.status_code == 503 and waiting.json() == {"ready": False, "detail": "warming up"}
+        assert waiting.status_code == 503 and waiting.json() == {
+            "ready": False,
+            "detail": "warming up",
+        }
         refused = test_client.post("/register", json=json_body(pair.source, pair.target))
         assert refused.status_code == 503 and refused.headers["Retry-After"].isdigit()
         assert refused.json()["error"]["field"] == "service"
         release.set()
         wait_ready(test_client.get)
         assert test_client.get("/readyz").json() == {"ready": True, "detail": "ready"}
-        assert test_client.post("/register", json=json_body(pair.source, pair.target)).status_code == 200
+        assert (
+            test_client.post("/register", json=json_body(pair.source, pair.target)).status_code
+            == 200
+        )
 
 
 def test_a_model_that_fails_to_load_makes_health_fail(tmp_path):
@@ -233,8 +269,17 @@ def test_openapi_documents_every_field_with_an_example(client):
     schema = client.get("/openapi.json").json()
     components = schema["components"]["schemas"]
     documented = [
-        "RegisterJSONRequest", "RegisterMultipartRequest", "PointCloudIn", "RegisterResponse", "ModelInfo",
-        "CacheInfo", "ErrorDetail", "ErrorResponse", "HealthResponse", "ReadyResponse", "ModelResponse",
+        "RegisterJSONRequest",
+        "RegisterMultipartRequest",
+        "PointCloudIn",
+        "RegisterResponse",
+        "ModelInfo",
+        "CacheInfo",
+        "ErrorDetail",
+        "ErrorResponse",
+        "HealthResponse",
+        "ReadyResponse",
+        "ModelResponse",
     ]
     for name in documented:
         for field_name, field_schema in components[name]["properties"].items():

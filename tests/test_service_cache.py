@@ -42,7 +42,13 @@ def test_lru_evicts_least_recently_used_and_keeps_the_bound():
     cache.get_or_compute("d", lambda: Blob(40, "d"))
     assert "c" not in cache and "b" in cache and "d" in cache
     stats = cache.stats()
-    assert (stats.hits, stats.misses, stats.evictions, stats.entries, stats.bytes) == (1, 4, 2, 2, 80)
+    assert (stats.hits, stats.misses, stats.evictions, stats.entries, stats.bytes) == (
+        1,
+        4,
+        2,
+        2,
+        80,
+    )
 
 
 def test_hit_returns_the_stored_object_without_computing():
@@ -100,7 +106,10 @@ def test_concurrent_requests_for_one_key_compute_once():
         return Blob(10, "shared")
 
     results = []
-    threads = [threading.Thread(target=lambda: results.append(cache.get_or_compute("k", slow_compute))) for _ in range(6)]
+    threads = [
+        threading.Thread(target=lambda: results.append(cache.get_or_compute("k", slow_compute)))
+        for _ in range(6)
+    ]
     threads[0].start()
     assert started.wait(timeout=5)
     for thread in threads[1:]:

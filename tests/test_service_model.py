@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ci_guard import require_module, skip_outside_ci
+from test_service_support import json_body, live_server, metric, metric_values
 
 from service.settings import Settings
-from test_service_support import json_body, live_server, metric, metric_values
 from ugp_core.metrics import is_registered, relative_rotation_error, relative_translation_error
 
 MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "ugp_compact.onnx"
@@ -38,7 +38,9 @@ def pairs() -> list[SimulatedPair]:
     from ugp_core.data import make_pair_indices, relative_transform
     from ugp_core.data.sequence import SimulatedDrive, SimulationSpec
 
-    drive = SimulatedDrive(SimulationSpec(style="urban", sensor="hdl64", num_frames=NUM_PAIRS * 30, seed=3))
+    drive = SimulatedDrive(
+        SimulationSpec(style="urban", sensor="hdl64", num_frames=NUM_PAIRS * 30, seed=3)
+    )
     indices = make_pair_indices(drive.poses, PAIR_DISTANCE_M)[:NUM_PAIRS]
     assert len(indices) == NUM_PAIRS
     return [
@@ -85,9 +87,13 @@ def test_real_pairs_are_registered_and_json_equals_multipart(pairs, registrar):
             as_files = server.client.post("/register", files=bin_parts(pair))
             assert as_files.status_code == 200, as_files.text
             assert_registered(as_files.json(), pair.transform)
-            as_json = server.client.post("/register", json=json_body(xyz(pair.source_bin), xyz(pair.target_bin)))
+            as_json = server.client.post(
+                "/register", json=json_body(xyz(pair.source_bin), xyz(pair.target_bin))
+            )
             assert as_json.status_code == 200, as_json.text
-            np.testing.assert_allclose(as_json.json()["transform"], as_files.json()["transform"], atol=1e-6)
+            np.testing.assert_allclose(
+                as_json.json()["transform"], as_files.json()["transform"], atol=1e-6
+            )
         model = server.client.get("/v1/model").json()
         assert (model["name"], model["version"]) == (registrar.model_name, registrar.model_version)
         assert model["min_points"] == registrar.min_points
@@ -95,7 +101,9 @@ def test_real_pairs_are_registered_and_json_equals_multipart(pairs, registrar):
 
 def test_answer_holds_every_field_of_the_cli_result(pairs, registrar):
     pair = pairs[0]
-    registration = registrar.match(registrar.encode(xyz(pair.source_bin)), registrar.encode(xyz(pair.target_bin)))
+    registration = registrar.match(
+        registrar.encode(xyz(pair.source_bin)), registrar.encode(xyz(pair.target_bin))
+    )
     with live_server(Settings(), registrar) as server:
         body = server.client.post("/register", files=bin_parts(pair)).json()
     assert set(registration.to_dict()) <= set(body)
@@ -105,9 +113,14 @@ def test_answer_holds_every_field_of_the_cli_result(pairs, registrar):
 def test_a_scan_shared_by_two_pairs_is_encoded_once(pairs, registrar):
     first, second = pairs[0], pairs[1]
     with live_server(Settings(), registrar) as server:
-        before = metric(metric_values(server.client.get("/metrics").text), "ugp_encoding_cache_misses_total")
+        before = metric(
+            metric_values(server.client.get("/metrics").text), "ugp_encoding_cache_misses_total"
+        )
         a = server.client.post("/register", files=bin_parts(first)).json()
-        chained = {**bin_parts(second), "source": ("source.bin", first.source_bin, "application/octet-stream")}
+        chained = {
+            **bin_parts(second),
+            "source": ("source.bin", first.source_bin, "application/octet-stream"),
+        }
         b = server.client.post("/register", files=chained).json()
         values = metric_values(server.client.get("/metrics").text)
     assert a["cache"] == {"source_hit": False, "target_hit": False}

@@ -19,9 +19,9 @@ from typing import Any
 import httpx
 import numpy as np
 import uvicorn
+from fake_registrar import FakeRegistrar
 from prometheus_client.parser import text_string_to_metric_families
 
-from fake_registrar import FakeRegistrar
 from service.app import create_app
 from service.settings import Settings
 
@@ -40,14 +40,22 @@ def make_pair(seed: int, num_points: int = 200) -> Pair:
     source = rng.uniform(-20.0, 20.0, size=(num_points, 3)).astype(np.float32)
     yaw = rng.uniform(-np.pi, np.pi)
     transform = np.eye(4)
-    transform[:3, :3] = [[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]]
+    transform[:3, :3] = [
+        [np.cos(yaw), -np.sin(yaw), 0.0],
+        [np.sin(yaw), np.cos(yaw), 0.0],
+        [0.0, 0.0, 1.0],
+    ]
     transform[:3, 3] = rng.uniform(-5.0, 5.0, size=3)
     target = (source.astype(np.float64) @ transform[:3, :3].T + transform[:3, 3]).astype(np.float32)
     return Pair(source, target, transform)
 
 
 def json_body(source: np.ndarray, target: np.ndarray, **parameters: Any) -> dict[str, Any]:
-    return {"source": {"points": source.tolist()}, "target": {"points": target.tolist()}, **parameters}
+    return {
+        "source": {"points": source.tolist()},
+        "target": {"points": target.tolist()},
+        **parameters,
+    }
 
 
 def kitti_bin(points: np.ndarray) -> bytes:
@@ -106,12 +114,16 @@ class LiveServer:
 
 
 @contextlib.contextmanager
-def live_server(settings: Settings | None = None, registrar: FakeRegistrar | None = None) -> Iterator[LiveServer]:
+def live_server(
+    settings: Settings | None = None, registrar: FakeRegistrar | None = None
+) -> Iterator[LiveServer]:
     """A real uvicorn serving create_app(settings, registrar) on 127.0.0.1 at a free port, in a thread."""
     registrar = registrar or FakeRegistrar()
     app = create_app(settings or Settings(), registrar)
     port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on"))
+    server = uvicorn.Server(
+        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
+    )
     thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
     thread.start()
     url = f"http://127.0.0.1:{port}"

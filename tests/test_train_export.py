@@ -13,8 +13,8 @@ from ugp_core.preprocess import preprocess_cloud
 from ugp_core.train import (
     MAX_SHIPPED_BYTES,
     PairSubset,
-    Trainer,
     TrainConfig,
+    Trainer,
     export_weights,
     load_checkpoint,
     load_model,
@@ -69,8 +69,25 @@ def test_compact_fits_the_limit_and_paper_is_refused(tmp_path, root):
 def test_cli_trains_resumes_and_exports(tmp_path, root):
     run = tmp_path / "run"
     common = ["--val-pairs", "1", "--num-workers", "1", "--threads", "1", "--no-progress"]
-    assert main(["train", "--config", "compact", "--data", str(root), "--out", str(run),
-                 "--distance", str(PAIR_DISTANCE), "--max-iterations", "2", *common]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--config",
+                "compact",
+                "--data",
+                str(root),
+                "--out",
+                str(run),
+                "--distance",
+                str(PAIR_DISTANCE),
+                "--max-iterations",
+                "2",
+                *common,
+            ]
+        )
+        == 0
+    )
     assert main(["train", "--out", str(run), "--resume", "--max-iterations", "3", *common]) == 0
     checkpoint = load_checkpoint(run / "last.pt")
     assert checkpoint["iteration"] == 3 and checkpoint["ugp_config"]["name"] == "compact"

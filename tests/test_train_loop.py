@@ -10,13 +10,20 @@ import pytest
 import torch
 from test_train_support import PAIR_DISTANCE, tiny_config, write_tiny_dataset
 
-from ugp_core.train import PairSubset, Trainer, TrainConfig, load_checkpoint, open_split_pairs
+from ugp_core.train import PairSubset, TrainConfig, Trainer, load_checkpoint, open_split_pairs
 from ugp_core.train.run_log import read_run_log
 from ugp_core.train.samples import TrainingSteps
 
 # One thread and no workers: deterministic, and robust on a shared 2-core machine.
-BASE = TrainConfig(torch_threads=1, num_workers=0, val_pairs=1, log_every=1, val_every=1000,
-                   lr_decay_every=2, lr_decay=0.5)
+BASE = TrainConfig(
+    torch_threads=1,
+    num_workers=0,
+    val_pairs=1,
+    log_every=1,
+    val_every=1000,
+    lr_decay_every=2,
+    lr_decay=0.5,
+)
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +36,16 @@ def data(tmp_path_factory):
 
 def _train(run_dir, data, iterations, checkpoint=None, **changes):
     train, val = data
-    trainer = Trainer(tiny_config(), BASE.replace(max_iterations=iterations, **changes), run_dir,
-                      train, val, {"root": "tiny"}, checkpoint=checkpoint, show_progress=False)
+    trainer = Trainer(
+        tiny_config(),
+        BASE.replace(max_iterations=iterations, **changes),
+        run_dir,
+        train,
+        val,
+        {"root": "tiny"},
+        checkpoint=checkpoint,
+        show_progress=False,
+    )
     return trainer, trainer.run()
 
 
@@ -59,8 +74,9 @@ def test_run_writes_log_checkpoints_and_curves(tmp_path, data):
 def test_resume_matches_uninterrupted_run(tmp_path, data):
     straight, _ = _train(tmp_path / "straight", data, 4)
     _train(tmp_path / "split", data, 2)
-    resumed, result = _train(tmp_path / "split", data, 4,
-                             checkpoint=load_checkpoint(tmp_path / "split" / "last.pt"))
+    resumed, result = _train(
+        tmp_path / "split", data, 4, checkpoint=load_checkpoint(tmp_path / "split" / "last.pt")
+    )
     assert result.iteration == 4
     for name, tensor in straight.model.state_dict().items():
         assert torch.equal(tensor, resumed.model.state_dict()[name]), name
@@ -69,10 +85,15 @@ def test_resume_matches_uninterrupted_run(tmp_path, data):
         for field in ("step", "exp_avg", "exp_avg_sq"):
             assert torch.equal(state[field], b["state"][key][field]), (key, field)
     assert straight.scheduler.get_last_lr() == resumed.scheduler.get_last_lr() == [1e-4 * 0.5**2]
+
     # The resumed log reads as one run: each iteration once, same losses as the straight run.
     def losses(run):
-        return [(r["iteration"], r["loss"]) for r in read_run_log(tmp_path / run / "log.jsonl")
-                if r["kind"] == "train"]
+        return [
+            (r["iteration"], r["loss"])
+            for r in read_run_log(tmp_path / run / "log.jsonl")
+            if r["kind"] == "train"
+        ]
+
     assert losses("split") == losses("straight")
 
 
@@ -91,8 +112,15 @@ def test_sigint_stops_after_the_step_and_checkpoints(tmp_path, data):
                 os.kill(os.getpid(), signal.SIGINT)
             return train[index]
 
-    trainer = Trainer(tiny_config(), BASE.replace(max_iterations=10), tmp_path,
-                      InterruptingPairs(), val, checkpoint=None, show_progress=False)
+    trainer = Trainer(
+        tiny_config(),
+        BASE.replace(max_iterations=10),
+        tmp_path,
+        InterruptingPairs(),
+        val,
+        checkpoint=None,
+        show_progress=False,
+    )
     # Whatever the disposition the suite started with (SIG_IGN under `nohup ... &`), the run
     # handles SIGINT itself and puts the previous handler back.
     before = signal.getsignal(signal.SIGINT)

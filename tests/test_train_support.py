@@ -14,7 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from ugp_core.config import LossConfig, PreprocessConfig, UGPConfig, get_config
-from ugp_core.data.kitti import KITTI_TR_VELO_TO_CAM, lidar_to_cam_poses, write_calib, write_poses, write_scan
+from ugp_core.data.kitti import (
+    KITTI_TR_VELO_TO_CAM,
+    lidar_to_cam_poses,
+    write_calib,
+    write_poses,
+    write_scan,
+)
 from ugp_core.geometry import BEVConfig, apply_transform, inverse_transform, transform_from_euler
 
 SCAN_RADIUS = 18.0  # m
@@ -46,21 +52,31 @@ def write_tiny_dataset(root: Path, num_frames: int = 10, seed: int = 0) -> Path:
     rng = np.random.default_rng(seed)
     for sequence in ("00", "01"):
         world = tiny_world(rng)
-        lidar_poses = np.stack([
-            transform_from_euler(0, 0, 0.05 * np.sin(f), (FRAME_SPACING * f, 0.3 * np.cos(f), 1.7))
-            for f in range(num_frames)
-        ])
+        lidar_poses = np.stack(
+            [
+                transform_from_euler(
+                    0, 0, 0.05 * np.sin(f), (FRAME_SPACING * f, 0.3 * np.cos(f), 1.7)
+                )
+                for f in range(num_frames)
+            ]
+        )
         velodyne = root / "sequences" / sequence / "velodyne"
         velodyne.mkdir(parents=True)
         for frame, pose in enumerate(lidar_poses):
             local = apply_transform(world, inverse_transform(pose))
             visible = (np.linalg.norm(local[:, :2], axis=1) < SCAN_RADIUS) & (
-                rng.random(len(local)) < KEEP_FRACTION)
-            xyzi = np.concatenate([local[visible], np.zeros((visible.sum(), 1), np.float32)], axis=1)
+                rng.random(len(local)) < KEEP_FRACTION
+            )
+            xyzi = np.concatenate(
+                [local[visible], np.zeros((visible.sum(), 1), np.float32)], axis=1
+            )
             write_scan(velodyne / f"{frame:06d}.bin", xyzi.astype(np.float32))
         write_calib(root / "sequences" / sequence / "calib.txt", KITTI_TR_VELO_TO_CAM)
         (root / "poses").mkdir(exist_ok=True)
-        write_poses(root / "poses" / f"{sequence}.txt", lidar_to_cam_poses(lidar_poses, KITTI_TR_VELO_TO_CAM))
+        write_poses(
+            root / "poses" / f"{sequence}.txt",
+            lidar_to_cam_poses(lidar_poses, KITTI_TR_VELO_TO_CAM),
+        )
     (root / "splits.json").write_text(json.dumps({"train": ["00"], "val": ["01"], "test": []}))
     return root
 
@@ -69,8 +85,16 @@ def tiny_config() -> UGPConfig:
     """The compact preset made smaller still (the tests check the training system, not accuracy)."""
     return get_config("compact").replace(
         name="tiny",
-        model={"init_dim": 8, "group_norm": 4, "fine_dim": 16, "bev_stem_dim": 4,
-               "bev_dims": (4, 4, 8), "hidden_dim": 16, "num_heads": 2, "coarse_dim": 16},
+        model={
+            "init_dim": 8,
+            "group_norm": 4,
+            "fine_dim": 16,
+            "bev_stem_dim": 4,
+            "bev_dims": (4, 4, 8),
+            "hidden_dim": 16,
+            "num_heads": 2,
+            "coarse_dim": 16,
+        },
         loss=LossConfig(num_fine_targets=8, sinkhorn_iterations=10),
         preprocess=PreprocessConfig(bev=BEVConfig(image_size=128), max_points_per_node=32),
     )

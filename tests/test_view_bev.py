@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
-
 from fake_registrar import FACTORY
+from scipy.spatial import cKDTree
 from test_batch_support import write_manifest, write_synthetic_drive
+
 from ugp_core.cli import main
 from ugp_core.geometry import inverse_transform, make_transform, rotation_about_z
 
@@ -46,7 +46,9 @@ def test_registered_overlay_is_tighter(drive, tmp_path, mode, capsys):
     out = tmp_path / "pair.png"
     arguments = ["view", str(source), str(target), "--out", str(out)]
     if mode == "given-transform":
-        (tmp_path / "T.json").write_text(json.dumps({"transform": gt.tolist(), "note": "a batch record"}))
+        (tmp_path / "T.json").write_text(
+            json.dumps({"transform": gt.tolist(), "note": "a batch record"})
+        )
         arguments += ["--transform", str(tmp_path / "T.json")]
     else:
         arguments += ["--registrar-factory", FACTORY]
@@ -70,8 +72,20 @@ def test_a_wrong_transform_is_drawn_as_given(drive, tmp_path):
     source, target = _scan(root, 0), _scan(root, 6)
     wrong = make_transform(rotation_about_z(0.5), np.array([4.0, -3.0, 0.0]))
     (tmp_path / "T.json").write_text(json.dumps(wrong.ravel().tolist()))
-    assert main(["view", str(source), str(target), "--transform", str(tmp_path / "T.json"),
-                 "--out", str(tmp_path / "wrong.png")]) == 0
+    assert (
+        main(
+            [
+                "view",
+                str(source),
+                str(target),
+                "--transform",
+                str(tmp_path / "T.json"),
+                "--out",
+                str(tmp_path / "wrong.png"),
+            ]
+        )
+        == 0
+    )
     details = json.loads((tmp_path / "wrong.json").read_text())
     np.testing.assert_allclose(details["transform"], wrong)
     gt = inverse_transform(poses[6]) @ poses[0]
@@ -81,13 +95,30 @@ def test_a_wrong_transform_is_drawn_as_given(drive, tmp_path):
 
 def test_batch_draws_the_failed_pairs_only(drive, tmp_path, capsys):
     root, poses = drive
-    pairs = [(str(_scan(root, i)), str(_scan(root, i + 1)), inverse_transform(poses[i + 1]) @ poses[i]) for i in range(4)]
+    pairs = [
+        (str(_scan(root, i)), str(_scan(root, i + 1)), inverse_transform(poses[i + 1]) @ poses[i])
+        for i in range(4)
+    ]
     off = make_transform(rotation_about_z(0.3), np.zeros(3))
     pairs[2] = (pairs[2][0], pairs[2][1], off @ pairs[2][2])  # a wrong ground truth: RRE ~17 deg
     manifest = write_manifest(tmp_path / "pairs.jsonl", pairs)
     views = tmp_path / "failed"
-    assert main(["batch", str(manifest), "--out", str(tmp_path / "r.jsonl"), "--views-dir", str(views),
-                 "--registrar-factory", FACTORY, "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "batch",
+                str(manifest),
+                "--out",
+                str(tmp_path / "r.jsonl"),
+                "--views-dir",
+                str(views),
+                "--registrar-factory",
+                FACTORY,
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     drawn = sorted(views.glob("*.png"))
     assert len(drawn) == 1 and "000002.bin" in drawn[0].name
     assert drawn[0].read_bytes()[:8] == PNG_SIGNATURE

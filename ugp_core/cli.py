@@ -16,7 +16,17 @@ import sys
 from ugp_core import __version__
 
 # Order is the order shown in `ugp --help`.
-COMMAND_MODULES: tuple[str, ...] = ("serve", "simulate", "dataset", "train", "eval", "batch", "view", "export", "register")
+COMMAND_MODULES: tuple[str, ...] = (
+    "serve",
+    "simulate",
+    "dataset",
+    "train",
+    "eval",
+    "batch",
+    "view",
+    "export",
+    "register",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -105,7 +105,9 @@ class ModelConfig:
     coarse_dim: int = 256  # superpoint feature width (L2-normalised) for coarse matching
     num_attention_layers: int = 3  # S: progressive self-attention layers
     progressive: bool = True  # False: vanilla global self-attention (ablation)
-    cross_attention: bool = False  # True: GeoTransformer self/cross blocks (ablation; couples clouds)
+    cross_attention: bool = (
+        False  # True: GeoTransformer self/cross blocks (ablation; couples clouds)
+    )
     sigma_d: float = 4.8  # geometric embedding distance scale (m)
     sigma_a: float = 15.0  # geometric embedding angle scale (deg)
     angle_k: int = 3  # neighbours for triplet angles (needs >= angle_k + 1 superpoints)
@@ -117,7 +119,9 @@ class ModelConfig:
             if width % self.group_norm:
                 raise ValueError(f"width {width} not divisible by group_norm={self.group_norm}")
         if self.hidden_dim % self.num_heads:
-            raise ValueError(f"hidden_dim {self.hidden_dim} not divisible by {self.num_heads} heads")
+            raise ValueError(
+                f"hidden_dim {self.hidden_dim} not divisible by {self.num_heads} heads"
+            )
         if self.hidden_dim % 2:
             raise ValueError("hidden_dim must be even (sinusoidal embedding uses sin/cos pairs)")
         if not 1 <= self.num_attention_layers:
@@ -170,7 +174,9 @@ class MatchingConfig:
         for item in items:
             key, sep, text = item.partition("=")
             if not sep or key not in fields:
-                raise ValueError(f"matching override {item!r}: expected FIELD=VALUE, FIELD one of {sorted(fields)}")
+                raise ValueError(
+                    f"matching override {item!r}: expected FIELD=VALUE, FIELD one of {sorted(fields)}"
+                )
             default, optional = fields[key].default, "None" in str(fields[key].type)
             try:
                 if optional and text.lower() == "none":
@@ -180,7 +186,9 @@ class MatchingConfig:
                 else:
                     value = type(default)(text)
             except (KeyError, ValueError) as exc:
-                raise ValueError(f"matching override {item!r}: not a valid {type(default).__name__}") from exc
+                raise ValueError(
+                    f"matching override {item!r}: not a valid {type(default).__name__}"
+                ) from exc
             overrides[key] = value
         return overrides
 

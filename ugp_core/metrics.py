@@ -75,7 +75,9 @@ def summarize_registrations(
     rre = np.asarray(rre, dtype=np.float64).reshape(-1)
     rte = np.asarray(rte, dtype=np.float64).reshape(-1)
     if rre.shape != rte.shape or rre.size == 0:
-        raise ValueError(f"need equally many (> 0) RRE and RTE values, got {rre.size} and {rte.size}")
+        raise ValueError(
+            f"need equally many (> 0) RRE and RTE values, got {rre.size} and {rte.size}"
+        )
     registered = is_registered(rre, rte, max_rre, max_rte)
     num_registered = int(np.count_nonzero(registered))
     return {
@@ -133,7 +135,10 @@ def patch_inlier_ratio(
 
 
 def inlier_ratio(
-    src_corr: np.ndarray, tgt_corr: np.ndarray, transform_gt: np.ndarray, threshold: float = IR_THRESHOLD_M
+    src_corr: np.ndarray,
+    tgt_corr: np.ndarray,
+    transform_gt: np.ndarray,
+    threshold: float = IR_THRESHOLD_M,
 ) -> float:
     """IR: share of correspondences with ||T_gt src_i - tgt_i|| < threshold.
 

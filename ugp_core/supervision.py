@@ -122,7 +122,11 @@ def build_pair_supervision(
     """All training targets of one pair; transform (4, 4): tgt ~= T @ src; rng samples the
     point-matching targets (GeoTransformer samples them randomly each iteration)."""
     indices, overlaps = ground_truth_node_correspondences(
-        src.fine_points, tgt.fine_points, src.partition, tgt.partition, transform,
+        src.fine_points,
+        tgt.fine_points,
+        src.partition,
+        tgt.partition,
+        transform,
         config.matching_radius,
     )
     positives = np.flatnonzero(overlaps > config.positive_overlap)

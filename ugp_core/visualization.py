@@ -31,12 +31,16 @@ class ViewConfig:
     seed: int = 0
 
 
-def mean_nearest_neighbor_distance(source: np.ndarray, target: np.ndarray, transform: np.ndarray) -> float:
+def mean_nearest_neighbor_distance(
+    source: np.ndarray, target: np.ndarray, transform: np.ndarray
+) -> float:
     """Mean distance (m) from each moved source point to its nearest target point.
 
     source: (N, 3), target: (M, 3) float32; transform: (4, 4), target ~= T @ source.
     """
-    moved = apply_transform(np.asarray(source, dtype=np.float64), np.asarray(transform, dtype=np.float64))
+    moved = apply_transform(
+        np.asarray(source, dtype=np.float64), np.asarray(transform, dtype=np.float64)
+    )
     distances, _ = build_kdtree(np.asarray(target, dtype=np.float64)).query(moved, k=1)
     return float(np.mean(distances))
 
@@ -73,24 +77,44 @@ def render_registration_bev(
     target_drawn = _subset(np.asarray(target, dtype=np.float64), config.max_points_drawn, rng)
     moved = apply_transform(source_drawn, transform)
 
-    figure, (before, after) = plt.subplots(1, 2, figsize=config.figure_inches, dpi=config.dpi, sharex=True, sharey=True)
+    figure, (before, after) = plt.subplots(
+        1, 2, figsize=config.figure_inches, dpi=config.dpi, sharex=True, sharey=True
+    )
     panels = ((before, source_drawn, "before (as given)"), (after, moved, "after registration"))
     for axes, source_points, label in panels:
-        axes.scatter(target_drawn[:, 0], target_drawn[:, 1], s=config.point_size, c=config.target_colour, linewidths=0, label="target")
-        axes.scatter(source_points[:, 0], source_points[:, 1], s=config.point_size, c=config.source_colour, linewidths=0, label="source")
+        axes.scatter(
+            target_drawn[:, 0],
+            target_drawn[:, 1],
+            s=config.point_size,
+            c=config.target_colour,
+            linewidths=0,
+            label="target",
+        )
+        axes.scatter(
+            source_points[:, 0],
+            source_points[:, 1],
+            s=config.point_size,
+            c=config.source_colour,
+            linewidths=0,
+            label="source",
+        )
         axes.set_title(label)
         axes.set_aspect("equal")
         axes.set_xlabel("x (m)")
         axes.set_ylabel("y (m)")
     if correspondences is not None and len(correspondences):
-        chosen = _subset(np.asarray(correspondences, dtype=np.float64), config.max_correspondences_drawn, rng)
+        chosen = _subset(
+            np.asarray(correspondences, dtype=np.float64), config.max_correspondences_drawn, rng
+        )
         starts = apply_transform(chosen[:, :3], transform)
         ends = chosen[:, 3:6]
         inlier = np.linalg.norm(starts - ends, axis=1) < config.inlier_radius
         segments = np.stack([starts[:, :2], ends[:, :2]], axis=1)
         colours = np.where(inlier[:, None], [[0.1, 0.7, 0.2, 0.8]], [[0.85, 0.1, 0.1, 0.6]])
         after.add_collection(LineCollection(segments, colors=colours, linewidths=0.6))
-        after.set_title(f"after registration ({int(inlier.sum())}/{len(chosen)} drawn matches < {config.inlier_radius} m)")
+        after.set_title(
+            f"after registration ({int(inlier.sum())}/{len(chosen)} drawn matches < {config.inlier_radius} m)"
+        )
     before.legend(loc="upper right", markerscale=12)
     if title:
         figure.suptitle(title)

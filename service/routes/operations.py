@@ -25,11 +25,19 @@ protected = APIRouter(dependencies=[Depends(require_api_key)])
     "/healthz",
     response_model=HealthResponse,
     summary="The process is up",
-    responses={503: {"model": ErrorResponse, "description": "The model failed to load: restart the process."}},
+    responses={
+        503: {
+            "model": ErrorResponse,
+            "description": "The model failed to load: restart the process.",
+        }
+    },
 )
 def healthz(state: State) -> Any:
     if state.failed:
-        return JSONResponse(error_body("service", state.detail, "restart with a valid UGP_MODEL_PATH"), status_code=503)
+        return JSONResponse(
+            error_body("service", state.detail, "restart with a valid UGP_MODEL_PATH"),
+            status_code=503,
+        )
     return HealthResponse(status="ok")
 
 
@@ -45,9 +53,14 @@ def readyz(state: State) -> Any:
 
 
 @protected.get(
-    "/v1/model", response_model=ModelResponse, summary="Model metadata", responses=error_responses(401, 503)
+    "/v1/model",
+    response_model=ModelResponse,
+    summary="Model metadata",
+    responses=error_responses(401, 503),
 )
-def model(state: State, registrar: Annotated[RegistrarLike, Depends(get_registrar)]) -> ModelResponse:
+def model(
+    state: State, registrar: Annotated[RegistrarLike, Depends(get_registrar)]
+) -> ModelResponse:
     info = model_info(registrar.metadata)
     return ModelResponse(
         name=info.name,
@@ -62,7 +75,10 @@ def model(state: State, registrar: Annotated[RegistrarLike, Depends(get_registra
     "/metrics",
     summary="Prometheus metrics",
     response_class=Response,
-    responses={200: {"content": {CONTENT_TYPE_LATEST: {}}, "description": "Prometheus text format."}, **error_responses(401)},
+    responses={
+        200: {"content": {CONTENT_TYPE_LATEST: {}}, "description": "Prometheus text format."},
+        **error_responses(401),
+    },
 )
 def metrics(state: State) -> Response:
     return Response(state.metrics.exposition(), media_type=CONTENT_TYPE_LATEST)

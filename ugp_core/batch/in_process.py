@@ -28,7 +28,11 @@ PAIR_ERRORS = (OSError, ValueError)
 
 class InProcessBackend:
     def __init__(
-        self, registrar: Registerer, estimator: str = DEFAULT_ESTIMATOR, cache_mb: float = DEFAULT_CACHE_MB, worker: str = "local"
+        self,
+        registrar: Registerer,
+        estimator: str = DEFAULT_ESTIMATOR,
+        cache_mb: float = DEFAULT_CACHE_MB,
+        worker: str = "local",
     ) -> None:
         self.registrar = registrar
         self.estimator = estimator
@@ -48,7 +52,9 @@ class InProcessBackend:
             registration = self.registrar.match(source, target, estimator=self.estimator)
         except PAIR_ERRORS as exc:
             return error_record(pair, f"{type(exc).__name__}: {exc}", run)
-        run["timings_ms"] = dict(registration.timings_ms) | {"pair_total": (time.perf_counter() - start) * 1e3}
+        run["timings_ms"] = dict(registration.timings_ms) | {
+            "pair_total": (time.perf_counter() - start) * 1e3
+        }
         fields = {
             "transform": registration.transform,
             "ok": registration.ok,

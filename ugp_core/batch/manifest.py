@@ -50,7 +50,9 @@ def parse_transform(value: Any) -> np.ndarray:
             value = [float(token) for token in text.replace(";", " ").replace(",", " ").split()]
     array = np.asarray(value, dtype=np.float64)
     if array.size != TRANSFORM_NUMBERS:
-        raise ValueError(f"a transform needs {TRANSFORM_NUMBERS} numbers (4x4 row-major), got {array.size}")
+        raise ValueError(
+            f"a transform needs {TRANSFORM_NUMBERS} numbers (4x4 row-major), got {array.size}"
+        )
     array = array.reshape(4, 4)
     if not np.all(np.isfinite(array)):
         raise ValueError("the transform has non-finite numbers")
@@ -76,7 +78,9 @@ def read_manifest(path: str | Path) -> list[PairSpec]:
         except (ValueError, KeyError, TypeError) as exc:
             raise ManifestError(f"{where}: {exc}") from exc
         if pair.pair_id in seen:
-            raise ManifestError(f"{where}: duplicate pair id {pair.pair_id!r} (first on line {seen[pair.pair_id]})")
+            raise ManifestError(
+                f"{where}: duplicate pair id {pair.pair_id!r} (first on line {seen[pair.pair_id]})"
+            )
         seen[pair.pair_id] = line_number
         pairs.append(pair)
     return pairs
@@ -94,17 +98,25 @@ def _csv_rows(path: Path) -> list[tuple[int, dict[str, Any]]]:
     header: list[str] | None = None
     for line_number, line in _content_lines(path):
         cells = [cell.strip() for cell in next(csv.reader([line]))]
-        if header is None and not rows and cells and cells[0].lower() in MANIFEST_COLUMNS and "source" in (
-            cell.lower() for cell in cells
+        if (
+            header is None
+            and not rows
+            and cells
+            and cells[0].lower() in MANIFEST_COLUMNS
+            and "source" in (cell.lower() for cell in cells)
         ):
             header = [cell.lower() for cell in cells]
             unknown = set(header) - set(MANIFEST_COLUMNS)
             if unknown:
-                raise ManifestError(f"{path}:{line_number}: unknown columns {sorted(unknown)}; known {MANIFEST_COLUMNS}")
+                raise ManifestError(
+                    f"{path}:{line_number}: unknown columns {sorted(unknown)}; known {MANIFEST_COLUMNS}"
+                )
             continue
         if header is not None:
             if len(cells) != len(header):
-                raise ManifestError(f"{path}:{line_number}: {len(cells)} cells for {len(header)} columns")
+                raise ManifestError(
+                    f"{path}:{line_number}: {len(cells)} cells for {len(header)} columns"
+                )
             rows.append((line_number, dict(zip(header, cells))))
         else:
             rows.append((line_number, _positional_row(path, line_number, cells)))
@@ -131,10 +143,14 @@ def _jsonl_rows(path: Path) -> list[tuple[int, dict[str, Any]]]:
         except json.JSONDecodeError as exc:
             raise ManifestError(f"{path}:{line_number}: invalid JSON ({exc.msg})") from exc
         if not isinstance(row, dict):
-            raise ManifestError(f"{path}:{line_number}: expected a JSON object with source and target")
+            raise ManifestError(
+                f"{path}:{line_number}: expected a JSON object with source and target"
+            )
         unknown = set(row) - set(MANIFEST_COLUMNS)
         if unknown:
-            raise ManifestError(f"{path}:{line_number}: unknown keys {sorted(unknown)}; known {MANIFEST_COLUMNS}")
+            raise ManifestError(
+                f"{path}:{line_number}: unknown keys {sorted(unknown)}; known {MANIFEST_COLUMNS}"
+            )
         rows.append((line_number, row))
     return rows
 

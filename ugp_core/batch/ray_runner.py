@@ -44,7 +44,9 @@ class RegistrarActor:
     """One registrar and encoding cache per actor process (wrapped by ray.remote at run time)."""
 
     def __init__(self, spec: RegistrarSpec, estimator: str, cache_mb: float, name: str) -> None:
-        self.backend = InProcessBackend(spec.build(), estimator=estimator, cache_mb=cache_mb, worker=name)
+        self.backend = InProcessBackend(
+            spec.build(), estimator=estimator, cache_mb=cache_mb, worker=name
+        )
 
     def register_chunk(self, pairs: list[PairSpec]) -> list[dict[str, Any]]:
         return [self.backend.register(pair) for pair in pairs]
@@ -55,7 +57,9 @@ class RegistrarActor:
 
 
 class RayBackend:
-    def __init__(self, spec: RegistrarSpec, config: RayConfig, estimator: str = DEFAULT_ESTIMATOR) -> None:
+    def __init__(
+        self, spec: RegistrarSpec, config: RayConfig, estimator: str = DEFAULT_ESTIMATOR
+    ) -> None:
         self.spec = spec
         self.config = config
         self.estimator = estimator
@@ -70,13 +74,17 @@ class RayBackend:
             ray.init(address=self.config.address, include_dashboard=False)
         remote_actor = ray.remote(num_cpus=self.config.cpus_per_actor)(RegistrarActor)
         actors = [
-            remote_actor.remote(self.spec, self.estimator, self.config.cache_mb, f"ray-actor-{index}")
+            remote_actor.remote(
+                self.spec, self.estimator, self.config.cache_mb, f"ray-actor-{index}"
+            )
             for index in range(self.config.actors)
         ]
         try:
             pool = ActorPool(actors)
             chunks = contiguous_chunks(list(pairs), self.config.chunk_pairs)
-            for chunk_records in pool.map(lambda actor, chunk: actor.register_chunk.remote(chunk), chunks):
+            for chunk_records in pool.map(
+                lambda actor, chunk: actor.register_chunk.remote(chunk), chunks
+            ):
                 yield from chunk_records
             self.actor_encode_calls = ray.get([actor.encode_calls.remote() for actor in actors])
         finally:

@@ -21,14 +21,25 @@ REGISTRATION_FIELDS = ("ok", "confidence", "inliers", "num_correspondences", "es
 
 
 def _matrix(transform: np.ndarray | None) -> list[list[float]] | None:
-    return None if transform is None else np.asarray(transform, dtype=np.float64).reshape(4, 4).tolist()
+    return (
+        None
+        if transform is None
+        else np.asarray(transform, dtype=np.float64).reshape(4, 4).tolist()
+    )
 
 
 def _base(pair: PairSpec) -> dict[str, Any]:
-    return {"pair_id": pair.pair_id, "source": pair.source, "target": pair.target, "gt_transform": _matrix(pair.transform)}
+    return {
+        "pair_id": pair.pair_id,
+        "source": pair.source,
+        "target": pair.target,
+        "gt_transform": _matrix(pair.transform),
+    }
 
 
-def done_record(pair: PairSpec, registration: dict[str, Any], run: dict[str, Any]) -> dict[str, Any]:
+def done_record(
+    pair: PairSpec, registration: dict[str, Any], run: dict[str, Any]
+) -> dict[str, Any]:
     """registration: transform (4x4 array or nested list) and REGISTRATION_FIELDS, e.g. a
     Registration's to_dict() or the service's JSON answer."""
     transform = np.asarray(registration["transform"], dtype=np.float64).reshape(4, 4)
@@ -51,7 +62,12 @@ def error_record(pair: PairSpec, message: str, run: dict[str, Any]) -> dict[str,
     file, too few points, refused by the service with 4xx)."""
     record = _base(pair) | {"status": "error", "error": message, "transform": None}
     record |= {name: None for name in REGISTRATION_FIELDS}
-    return record | {"rre": None, "rte": None, "registered": None if pair.transform is None else False, RUN_FIELD: run}
+    return record | {
+        "rre": None,
+        "rte": None,
+        "registered": None if pair.transform is None else False,
+        RUN_FIELD: run,
+    }
 
 
 def is_failed(record: dict[str, Any]) -> bool:

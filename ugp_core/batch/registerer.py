@@ -36,7 +36,7 @@ class RegistrarSpec:
 
 
 def resolve_factory(reference: str) -> Callable[[], Registerer]:
-    """"package.module:callable" -> the callable. Raises ValueError for a malformed reference."""
+    """ "package.module:callable" -> the callable. Raises ValueError for a malformed reference."""
     module_name, sep, attribute = reference.partition(":")
     if not sep or not module_name or not attribute:
         raise ValueError(f"registrar factory {reference!r}: expected 'package.module:callable'")

@@ -48,7 +48,9 @@ class ResultsFile:
                 record = None
             if record is None:
                 if number < len(lines):
-                    raise ResultsFileError(f"{self.path}:{number}: not a JSON record; fix or remove the line to resume")
+                    raise ResultsFileError(
+                        f"{self.path}:{number}: not a JSON record; fix or remove the line to resume"
+                    )
                 break
             records[str(record["pair_id"])] = record
             good_end += len(line)

@@ -48,11 +48,16 @@ def draw_failed_pair(record: dict[str, Any], views_dir: Path) -> Path | None:
     from ugp_core.io import read_points
     from ugp_core.visualization import render_registration_bev
 
-    errors = "" if record["rre"] is None else f", RRE {record['rre']:.2f} deg, RTE {record['rte']:.2f} m"
+    errors = (
+        "" if record["rre"] is None else f", RRE {record['rre']:.2f} deg, RTE {record['rte']:.2f} m"
+    )
     title = f"{record['pair_id']}: ok={record['ok']}, confidence {record['confidence']:.2f}{errors}"
     return render_registration_bev(
-        read_points(record["source"]), read_points(record["target"]),
-        np.asarray(record["transform"]), view_path(views_dir, record), title=title,
+        read_points(record["source"]),
+        read_points(record["target"]),
+        np.asarray(record["transform"]),
+        view_path(views_dir, record),
+        title=title,
     )
 
 
@@ -69,7 +74,13 @@ def run_batch(
     pending = [pair for pair in pairs if pair.pair_id not in done]
     views: list[Path] = []
     written = 0
-    bar = tqdm(total=len(pairs), initial=len(pairs) - len(pending), desc="register", unit="pair", disable=not progress)
+    bar = tqdm(
+        total=len(pairs),
+        initial=len(pairs) - len(pending),
+        desc="register",
+        unit="pair",
+        disable=not progress,
+    )
     try:
         for record in backend.records(pending):
             results.append(record)
@@ -81,4 +92,6 @@ def run_batch(
             bar.update(1)
     finally:
         bar.close()
-    return BatchOutcome(total=len(pairs), skipped=len(pairs) - len(pending), written=written, views=tuple(views))
+    return BatchOutcome(
+        total=len(pairs), skipped=len(pairs) - len(pending), written=written, views=tuple(views)
+    )

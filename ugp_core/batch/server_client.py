@@ -41,7 +41,9 @@ class ServerError(RuntimeError):
     """The service failed in a way that is not the pair's fault; the job stops (rerun resumes)."""
 
 
-def ordered_map(executor: ThreadPoolExecutor, fn: Callable[[T], R], items: Iterable[T], window: int) -> Iterator[R]:
+def ordered_map(
+    executor: ThreadPoolExecutor, fn: Callable[[T], R], items: Iterable[T], window: int
+) -> Iterator[R]:
     """fn over items with at most `window` calls submitted ahead, results in input order."""
     pending: deque[Future[R]] = deque()
     try:
@@ -62,14 +64,24 @@ class ServerBackend:
 
     def _post(self, client: Any, pair: PairSpec) -> Any:
         files = {
-            "source": (Path(pair.source).name, Path(pair.source).read_bytes(), "application/octet-stream"),
-            "target": (Path(pair.target).name, Path(pair.target).read_bytes(), "application/octet-stream"),
+            "source": (
+                Path(pair.source).name,
+                Path(pair.source).read_bytes(),
+                "application/octet-stream",
+            ),
+            "target": (
+                Path(pair.target).name,
+                Path(pair.target).read_bytes(),
+                "application/octet-stream",
+            ),
         }
         for _ in range(self.config.max_busy_retries + 1):
             response = client.post("/register", files=files)
             if response.status_code != 503:
                 return response
-            time.sleep(float(response.headers.get("Retry-After", self.config.default_retry_after_s)))
+            time.sleep(
+                float(response.headers.get("Retry-After", self.config.default_retry_after_s))
+            )
         raise ServerError(f"{self.config.url} stayed busy (503) for pair {pair.pair_id!r}")
 
     def _register(self, client: Any, pair: PairSpec) -> dict[str, Any]:
@@ -81,24 +93,38 @@ class ServerBackend:
             return error_record(pair, f"{type(exc).__name__}: {exc}", run)
         if response.status_code == 200:
             body = response.json()
-            run["timings_ms"] = dict(body.get("timings_ms", {})) | {"pair_total": (time.perf_counter() - start) * 1e3}
+            run["timings_ms"] = dict(body.get("timings_ms", {})) | {
+                "pair_total": (time.perf_counter() - start) * 1e3
+            }
             cache = body.get("cache") or {}
-            run["source_cache_hit"], run["target_cache_hit"] = cache.get("source_hit"), cache.get("target_hit")
+            run["source_cache_hit"], run["target_cache_hit"] = (
+                cache.get("source_hit"),
+                cache.get("target_hit"),
+            )
             return done_record(pair, body, run)
         if 400 <= response.status_code < 500 and response.status_code != 401:
             return error_record(pair, f"HTTP {response.status_code}: {_problem(response)}", run)
-        raise ServerError(f"{self.config.url} answered HTTP {response.status_code}: {_problem(response)}")
+        raise ServerError(
+            f"{self.config.url} answered HTTP {response.status_code}: {_problem(response)}"
+        )
 
     def records(self, pairs: Iterable[PairSpec]) -> Iterator[dict[str, Any]]:
         import httpx
 
         headers = {API_KEY_HEADER: self.config.api_key} if self.config.api_key else {}
         limits = httpx.Limits(max_connections=self.config.concurrency)
-        with httpx.Client(base_url=self.config.url, headers=headers, timeout=self.config.timeout_s, limits=limits) as client:
-            with ThreadPoolExecutor(max_workers=self.config.concurrency, thread_name_prefix="ugp-batch") as executor:
+        with httpx.Client(
+            base_url=self.config.url, headers=headers, timeout=self.config.timeout_s, limits=limits
+        ) as client:
+            with ThreadPoolExecutor(
+                max_workers=self.config.concurrency, thread_name_prefix="ugp-batch"
+            ) as executor:
                 try:
                     yield from ordered_map(
-                        executor, lambda pair: self._register(client, pair), pairs, 2 * self.config.concurrency
+                        executor,
+                        lambda pair: self._register(client, pair),
+                        pairs,
+                        2 * self.config.concurrency,
                     )
                 except httpx.TransportError as exc:
                     raise ServerError(f"{self.config.url}: {type(exc).__name__}: {exc}") from exc

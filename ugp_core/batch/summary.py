@@ -15,21 +15,37 @@ ALL_PAIRS_SPLIT = "all"
 BATCH_CONDITION = "UGP"
 
 
-def ground_truth_table(records: Sequence[dict[str, Any]], split: float | str = ALL_PAIRS_SPLIT) -> ResultsTable | None:
+def ground_truth_table(
+    records: Sequence[dict[str, Any]], split: float | str = ALL_PAIRS_SPLIT
+) -> ResultsTable | None:
     """The eval table over the records that have a ground truth (None if none has)."""
     with_gt = [record for record in records if record["gt_transform"] is not None]
     if not with_gt:
         return None
-    rows = [{"condition": BATCH_CONDITION, "distance": split, "rre": r["rre"], "rte": r["rte"]} for r in with_gt]
-    return build_table(rows, [BATCH_CONDITION], [split], title="Batch results against the ground truth")
+    rows = [
+        {"condition": BATCH_CONDITION, "distance": split, "rre": r["rre"], "rte": r["rte"]}
+        for r in with_gt
+    ]
+    return build_table(
+        rows, [BATCH_CONDITION], [split], title="Batch results against the ground truth"
+    )
 
 
 def median_pair_ms(records: Sequence[dict[str, Any]]) -> float | None:
-    totals = [r[RUN_FIELD]["timings_ms"]["pair_total"] for r in records if "timings_ms" in r.get(RUN_FIELD, {})]
+    totals = [
+        r[RUN_FIELD]["timings_ms"]["pair_total"]
+        for r in records
+        if "timings_ms" in r.get(RUN_FIELD, {})
+    ]
     return float(np.median(totals)) if totals else None
 
 
-def render_summary(records: Sequence[dict[str, Any]], skipped: int, written: int, split: float | str = ALL_PAIRS_SPLIT) -> str:
+def render_summary(
+    records: Sequence[dict[str, Any]],
+    skipped: int,
+    written: int,
+    split: float | str = ALL_PAIRS_SPLIT,
+) -> str:
     """Human-readable summary of all records of the results file (this run and earlier ones)."""
     done = [record for record in records if record["status"] == "done"]
     errors = [record for record in records if record["status"] != "done"]

@@ -22,8 +22,12 @@ EXIT_INTERRUPTED = 130
 
 def add_registrar_options(parser: argparse.ArgumentParser, with_estimator: bool = True) -> None:
     """--model, --num-threads, --registrar-factory (+ --estimator); shared with eval and view."""
-    parser.add_argument("--model", default=None, help="ONNX model path (default: the bundled model)")
-    parser.add_argument("--num-threads", type=int, default=None, help="onnxruntime threads (default: all cores)")
+    parser.add_argument(
+        "--model", default=None, help="ONNX model path (default: the bundled model)"
+    )
+    parser.add_argument(
+        "--num-threads", type=int, default=None, help="onnxruntime threads (default: all cores)"
+    )
     parser.add_argument(
         "--registrar-factory",
         default=None,
@@ -31,13 +35,20 @@ def add_registrar_options(parser: argparse.ArgumentParser, with_estimator: bool 
         help="build the registrar by calling this instead of loading --model (another model, or a test double)",
     )
     if with_estimator:
-        parser.add_argument("--estimator", default=DEFAULT_ESTIMATOR, choices=ESTIMATORS, help=f"pose estimator (default {DEFAULT_ESTIMATOR})")
+        parser.add_argument(
+            "--estimator",
+            default=DEFAULT_ESTIMATOR,
+            choices=ESTIMATORS,
+            help=f"pose estimator (default {DEFAULT_ESTIMATOR})",
+        )
 
 
 def registrar_spec(args: argparse.Namespace):
     from ugp_core.batch.registerer import RegistrarSpec
 
-    return RegistrarSpec(model_path=args.model, num_threads=args.num_threads, factory=args.registrar_factory)
+    return RegistrarSpec(
+        model_path=args.model, num_threads=args.num_threads, factory=args.registrar_factory
+    )
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -47,21 +58,55 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("manifest", nargs="?", help="CSV or JSONL of source,target[,transform] (see docs/evaluation.md)")
-    parser.add_argument("--sequence", nargs=2, metavar=("ROOT", "SEQ"), help="a KITTI-layout sequence instead of a manifest")
-    parser.add_argument("--distance", type=float, default=10.0, help="pair distance (m) for --sequence (default 10)")
-    parser.add_argument("--out", required=True, help="results JSONL (appended to; finished pairs are skipped)")
-    parser.add_argument("--views-dir", default=None, help="write a BEV picture of each failed pair here")
-    parser.add_argument("--server", default=None, metavar="URL", help="register through a running UGP service")
-    parser.add_argument("--concurrency", type=int, default=4, help="requests in flight with --server (default 4)")
-    parser.add_argument("--api-key", default=None, help="X-API-Key for --server (default: $UGP_API_KEY)")
     parser.add_argument(
-        "--ray", nargs="?", const=LOCAL_RAY, default=None, metavar="ADDRESS",
+        "manifest",
+        nargs="?",
+        help="CSV or JSONL of source,target[,transform] (see docs/evaluation.md)",
+    )
+    parser.add_argument(
+        "--sequence",
+        nargs=2,
+        metavar=("ROOT", "SEQ"),
+        help="a KITTI-layout sequence instead of a manifest",
+    )
+    parser.add_argument(
+        "--distance", type=float, default=10.0, help="pair distance (m) for --sequence (default 10)"
+    )
+    parser.add_argument(
+        "--out", required=True, help="results JSONL (appended to; finished pairs are skipped)"
+    )
+    parser.add_argument(
+        "--views-dir", default=None, help="write a BEV picture of each failed pair here"
+    )
+    parser.add_argument(
+        "--server", default=None, metavar="URL", help="register through a running UGP service"
+    )
+    parser.add_argument(
+        "--concurrency", type=int, default=4, help="requests in flight with --server (default 4)"
+    )
+    parser.add_argument(
+        "--api-key", default=None, help="X-API-Key for --server (default: $UGP_API_KEY)"
+    )
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const=LOCAL_RAY,
+        default=None,
+        metavar="ADDRESS",
         help="run on Ray: a local instance, or the cluster at ADDRESS (needs the 'ray' extra)",
     )
-    parser.add_argument("--actors", type=int, default=2, help="Ray actors, one registrar each (default 2)")
-    parser.add_argument("--chunk-pairs", type=int, default=None, help="pairs per Ray task, contiguous (default 32)")
-    parser.add_argument("--cache-mb", type=float, default=None, help="encoding cache per registrar, MiB (default 1024)")
+    parser.add_argument(
+        "--actors", type=int, default=2, help="Ray actors, one registrar each (default 2)"
+    )
+    parser.add_argument(
+        "--chunk-pairs", type=int, default=None, help="pairs per Ray task, contiguous (default 32)"
+    )
+    parser.add_argument(
+        "--cache-mb",
+        type=float,
+        default=None,
+        help="encoding cache per registrar, MiB (default 1024)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_registrar_options(parser)
     parser.set_defaults(func=run)
@@ -92,7 +137,9 @@ def _backend(args: argparse.Namespace):
         from ugp_core.batch.server_client import ServerBackend, ServerConfig
 
         api_key = args.api_key or os.environ.get("UGP_API_KEY") or None
-        return ServerBackend(ServerConfig(url=args.server, concurrency=args.concurrency, api_key=api_key))
+        return ServerBackend(
+            ServerConfig(url=args.server, concurrency=args.concurrency, api_key=api_key)
+        )
     if args.ray is not None:
         from ugp_core.batch.ray_runner import DEFAULT_CHUNK_PAIRS, RayBackend, RayConfig
 
@@ -105,7 +152,9 @@ def _backend(args: argparse.Namespace):
         return RayBackend(registrar_spec(args), config, estimator=args.estimator)
     from ugp_core.batch.in_process import InProcessBackend
 
-    return InProcessBackend(registrar_spec(args).build(), estimator=args.estimator, cache_mb=cache_mb)
+    return InProcessBackend(
+        registrar_spec(args).build(), estimator=args.estimator, cache_mb=cache_mb
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -122,19 +171,27 @@ def run(args: argparse.Namespace) -> int:
         return 2
     backend = _backend(args)
     try:
-        outcome = run_batch(pairs, backend, args.out, views_dir=args.views_dir, progress=not args.no_progress)
+        outcome = run_batch(
+            pairs, backend, args.out, views_dir=args.views_dir, progress=not args.no_progress
+        )
     except KeyboardInterrupt:
-        print(f"ugp batch: interrupted; finished pairs are in {args.out}, rerun the same command to resume",
-              file=sys.stderr)
+        print(
+            f"ugp batch: interrupted; finished pairs are in {args.out}, rerun the same command to resume",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     except ServerError as exc:
-        print(f"ugp batch: {exc}; finished pairs are in {args.out}, rerun to resume", file=sys.stderr)
+        print(
+            f"ugp batch: {exc}; finished pairs are in {args.out}, rerun to resume", file=sys.stderr
+        )
         return 1
     except ResultsFileError as exc:
         print(f"ugp batch: {exc}", file=sys.stderr)
         return 2
     wanted = {pair.pair_id for pair in pairs}
-    records = [record for pair_id, record in ResultsFile(args.out).load().items() if pair_id in wanted]
+    records = [
+        record for pair_id, record in ResultsFile(args.out).load().items() if pair_id in wanted
+    ]
     print(render_summary(records, outcome.skipped, outcome.written, split), end="")
     if outcome.views:
         print(f"pictures of {len(outcome.views)} failed pairs in {args.views_dir}")

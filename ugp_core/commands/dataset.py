@@ -15,14 +15,23 @@ import sys
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "dataset", help="generate the simulated train/val/test datasets",
+        "dataset",
+        help="generate the simulated train/val/test datasets",
         description="Simulate every sequence of a preset (see ugp_core.data.splits.PRESETS) "
-        "for each sensor; see docs/data.md.")
+        "for each sensor; see docs/data.md.",
+    )
     parser.add_argument("out", help="output folder; one KITTI-layout root per sensor inside")
     parser.add_argument("--preset", default="standard", help="standard (default) or small")
-    parser.add_argument("--sensors", nargs="+", default=["hdl64"], help="sensor models (default hdl64)")
-    parser.add_argument("--splits", nargs="+", default=["train", "val", "test"],
-                        choices=("train", "val", "test"), help="which splits to simulate (default all)")
+    parser.add_argument(
+        "--sensors", nargs="+", default=["hdl64"], help="sensor models (default hdl64)"
+    )
+    parser.add_argument(
+        "--splits",
+        nargs="+",
+        default=["train", "val", "test"],
+        choices=("train", "val", "test"),
+        help="which splits to simulate (default all)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -32,12 +41,19 @@ def run(args: argparse.Namespace) -> int:
 
     unknown = [s for s in args.sensors if s not in SENSORS]
     if args.preset not in PRESETS or unknown:
-        print(f"ugp dataset: need --preset in {sorted(PRESETS)} and --sensors from {sorted(SENSORS)} "
-              f"(got {args.preset!r}, {args.sensors})", file=sys.stderr)
+        print(
+            f"ugp dataset: need --preset in {sorted(PRESETS)} and --sensors from {sorted(SENSORS)} "
+            f"(got {args.preset!r}, {args.sensors})",
+            file=sys.stderr,
+        )
         return 2
     from ugp_core.data.dataset_builder import generate_dataset
 
     preset = PRESETS[args.preset]
-    for sensor, root in generate_dataset(args.out, preset, tuple(args.sensors), splits=tuple(args.splits)).items():
-        print(f"{sensor}: {len(preset.plans)} sequences in {root} (splits in {root / 'splits.json'})")
+    for sensor, root in generate_dataset(
+        args.out, preset, tuple(args.sensors), splits=tuple(args.splits)
+    ).items():
+        print(
+            f"{sensor}: {len(preset.plans)} sequences in {root} (splits in {root / 'splits.json'})"
+        )
     return 0

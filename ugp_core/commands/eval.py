@@ -20,19 +20,42 @@ PROTOCOL_NAMES = ("cross-distance", "cross-sensor", "noise", "sparse", "estimato
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "eval", help="evaluate on a dataset with one of the paper's protocols", description=__doc__,
+        "eval",
+        help="evaluate on a dataset with one of the paper's protocols",
+        description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--data", required=True,
-                        help="a KITTI-layout root, a folder of them per sensor (ugp dataset), a nuScenes "
-                        "folder, or a scan folder of your own drive (poses.txt + scans/, see docs/evaluation.md)")
+    parser.add_argument(
+        "--data",
+        required=True,
+        help="a KITTI-layout root, a folder of them per sensor (ugp dataset), a nuScenes "
+        "folder, or a scan folder of your own drive (poses.txt + scans/, see docs/evaluation.md)",
+    )
     parser.add_argument("--protocol", required=True, choices=PROTOCOL_NAMES)
-    parser.add_argument("--distances", type=float, nargs="+", default=None,
-                        help="distance splits in m (default: the protocol's, 10 20 30 40 or 10)")
-    parser.add_argument("--sequences", nargs="+", default=None,
-                        help="test sequences / nuScenes scenes (default: the test split, see docs/evaluation.md)")
-    parser.add_argument("--sensor", default=None, help="which sensor's data when --data holds several (not cross-sensor)")
-    parser.add_argument("--max-pairs", type=int, default=None, help="at most N pairs per row and split, evenly spaced")
+    parser.add_argument(
+        "--distances",
+        type=float,
+        nargs="+",
+        default=None,
+        help="distance splits in m (default: the protocol's, 10 20 30 40 or 10)",
+    )
+    parser.add_argument(
+        "--sequences",
+        nargs="+",
+        default=None,
+        help="test sequences / nuScenes scenes (default: the test split, see docs/evaluation.md)",
+    )
+    parser.add_argument(
+        "--sensor",
+        default=None,
+        help="which sensor's data when --data holds several (not cross-sensor)",
+    )
+    parser.add_argument(
+        "--max-pairs",
+        type=int,
+        default=None,
+        help="at most N pairs per row and split, evenly spaced",
+    )
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_registrar_options(parser, with_estimator=False)
@@ -69,23 +92,40 @@ def run(args: argparse.Namespace) -> int:
         )
     records = evaluation.run(results_path, progress=not args.no_progress)
     metadata = dict(getattr(registrar, "metadata", {}) or {})
-    used = [data for data in test_data.values() if any(chosen is data for chosen in evaluation.data.values())]
+    used = [
+        data
+        for data in test_data.values()
+        if any(chosen is data for chosen in evaluation.data.values())
+    ]
     described = "; ".join(
-        f"{data.name} ({data.sensor}: {', '.join(sequence.name for sequence in data.sequences)})" for data in used
+        f"{data.name} ({data.sensor}: {', '.join(sequence.name for sequence in data.sequences)})"
+        for data in used
     )
     title = f"{protocol.title} on {described}"
     if args.protocol == "cross-sensor" and "sensor" in metadata:
         title += f"; model trained on {metadata['sensor']}"
     # Rows are the conditions with data (cross-sensor: the sensors present); the rest are named.
-    rows = [condition.label for condition in protocol.conditions if evaluation.data[condition.label] is not None]
+    rows = [
+        condition.label
+        for condition in protocol.conditions
+        if evaluation.data[condition.label] is not None
+    ]
     missing = [label for label, chosen in evaluation.data.items() if chosen is None]
     notes = [f"no test data under {data} for: {', '.join(missing)}"] if missing else []
-    notes += [f"{count} pairs at {distance:g} m left out: their ground truth failed the ICP pose check"
-              for distance, count in evaluation.dropped_pairs.items() if count]
+    notes += [
+        f"{count} pairs at {distance:g} m left out: their ground truth failed the ICP pose check"
+        for distance, count in evaluation.dropped_pairs.items()
+        if count
+    ]
     if all(record.get("pir") is None for record in records):
         notes.append(PIR_NOTE)
     table, paths = write_report(
-        records, rows, distances, title, out, notes,
+        records,
+        rows,
+        distances,
+        title,
+        out,
+        notes,
         metadata={"protocol": args.protocol, "data": str(data), "model": _json_metadata(metadata)},
     )
     print((out / "table.md").read_text(), end="")

@@ -24,9 +24,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "checkpoint", nargs="?", help="models/*.pt weights file or a training last.pt/best.pt"
     )
     source.add_argument(
-        "--random-init", metavar="CONFIG", help="export an UNTRAINED model of this config (compact/paper)"
+        "--random-init",
+        metavar="CONFIG",
+        help="export an UNTRAINED model of this config (compact/paper)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="torch seed of --random-init weights (default 0)")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="torch seed of --random-init weights (default 0)"
+    )
     parser.add_argument("--out", required=True, help="output .onnx path")
     parser.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
     parser.add_argument(
@@ -65,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
         matching = MatchingConfig.parse_overrides(args.matching)
         if args.random_init:
             model = random_init_model(args.random_init, args.seed)
-            result = export_model(model, args.out, clouds=clouds, opset=args.opset, matching=matching)
+            result = export_model(
+                model, args.out, clouds=clouds, opset=args.opset, matching=matching
+            )
         else:
             result = export_checkpoint(
                 args.checkpoint,
@@ -83,12 +89,16 @@ def run(args: argparse.Namespace) -> int:
         return 2
     metadata = result.metadata
     calibrated = sorted(e for e, c in metadata["confidence"].items() if c["calibrated"])
-    print(f"wrote {result.path} ({result.path.stat().st_size / 2**20:.1f} MiB) in {result.seconds:.1f} s")
+    print(
+        f"wrote {result.path} ({result.path.stat().st_size / 2**20:.1f} MiB) in {result.seconds:.1f} s"
+    )
     print(
         f"model {metadata['model_name']} {metadata['model_version']}, opset {metadata['opset']}, "
         f"dustbin {metadata['dustbin_score']:.4f}, confidence calibrated for: {calibrated or 'none'}"
     )
-    print(f"parity (relative tolerance {result.parity.tolerance:g}): max |onnx - torch| / max |torch| "
-          f"= {result.parity.max_relative:.2e} (max |onnx - torch| = {result.parity.max_abs:.2e})")
+    print(
+        f"parity (relative tolerance {result.parity.tolerance:g}): max |onnx - torch| / max |torch| "
+        f"= {result.parity.max_relative:.2e} (max |onnx - torch| = {result.parity.max_abs:.2e})"
+    )
     print(result.parity.summary())
     return 0

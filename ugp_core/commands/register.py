@@ -24,7 +24,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--model", default=None, help="ONNX model (default: the bundled models/ugp_compact.onnx)"
     )
     parser.add_argument(
-        "--estimator", choices=ESTIMATORS, default=DEFAULT_ESTIMATOR, help=f"transform estimator (default {DEFAULT_ESTIMATOR})"
+        "--estimator",
+        choices=ESTIMATORS,
+        default=DEFAULT_ESTIMATOR,
+        help=f"transform estimator (default {DEFAULT_ESTIMATOR})",
     )
     parser.add_argument(
         "--threads",
@@ -45,7 +48,9 @@ def _print_human(result) -> None:
         f"ok: {result.ok}  confidence: {result.confidence:.3f}  inliers: {result.inliers} "
         f"of {result.num_correspondences} correspondences  ({result.estimator})"
     )
-    print("timings (ms): " + ", ".join(f"{stage} {ms:.0f}" for stage, ms in result.timings_ms.items()))
+    print(
+        "timings (ms): " + ", ".join(f"{stage} {ms:.0f}" for stage, ms in result.timings_ms.items())
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -21,11 +21,26 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Serve POST /register and the operational routes with uvicorn. "
         "Settings: UGP_* environment variables (docs/service.md).",
     )
-    parser.add_argument("--host", default=DEFAULT_HOST, help=f"bind address (default {DEFAULT_HOST})")
-    parser.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT})")
-    parser.add_argument("--workers", type=int, default=1, help="worker processes, each with its own model (default 1)")
-    parser.add_argument("--model", default=None, help="ONNX model path (default: the bundled model; sets UGP_MODEL_PATH)")
-    parser.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
+    parser.add_argument(
+        "--host", default=DEFAULT_HOST, help=f"bind address (default {DEFAULT_HOST})"
+    )
+    parser.add_argument(
+        "--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT})"
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="worker processes, each with its own model (default 1)",
+    )
+    parser.add_argument(
+        "--model",
+        default=None,
+        help="ONNX model path (default: the bundled model; sets UGP_MODEL_PATH)",
+    )
+    parser.add_argument(
+        "--log-level", default="info", choices=("critical", "error", "warning", "info", "debug")
+    )
     parser.set_defaults(func=run)
 
 

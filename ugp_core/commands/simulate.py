@@ -14,11 +14,15 @@ import sys
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "simulate", help="simulate a LiDAR drive into a KITTI odometry folder",
+        "simulate",
+        help="simulate a LiDAR drive into a KITTI odometry folder",
         description="Generate a procedural world from --style and --seed, drive through it and "
-        "write one scan a frame (10 Hz, ~1-2 m apart) in the KITTI odometry layout.")
+        "write one scan a frame (10 Hz, ~1-2 m apart) in the KITTI odometry layout.",
+    )
     parser.add_argument("out", help="dataset root (created if missing)")
-    parser.add_argument("--sensor", default="hdl64", help="hdl64 (KITTI-like), hdl32 (nuScenes-like) or vlp16")
+    parser.add_argument(
+        "--sensor", default="hdl64", help="hdl64 (KITTI-like), hdl32 (nuScenes-like) or vlp16"
+    )
     parser.add_argument("--style", default="urban", help="urban, suburban, rural or highway")
     parser.add_argument("--frames", type=int, default=100, help="number of scans (default 100)")
     parser.add_argument("--seed", type=int, default=0, help="world and drive seed (default 0)")
@@ -31,8 +35,11 @@ def run(args: argparse.Namespace) -> int:
     from ugp_core.data.world.styles import STYLES
 
     if args.sensor not in SENSORS or args.style not in STYLES or args.frames < 1:
-        print(f"ugp simulate: need --sensor in {sorted(SENSORS)}, --style in {sorted(STYLES)}, "
-              f"--frames >= 1 (got {args.sensor!r}, {args.style!r}, {args.frames})", file=sys.stderr)
+        print(
+            f"ugp simulate: need --sensor in {sorted(SENSORS)}, --style in {sorted(STYLES)}, "
+            f"--frames >= 1 (got {args.sensor!r}, {args.style!r}, {args.frames})",
+            file=sys.stderr,
+        )
         return 2
     from ugp_core.data.sequence import SimulationSpec, write_kitti_sequence
 

@@ -21,13 +21,19 @@ from ugp_core.commands.batch import add_registrar_options, registrar_spec
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "view", help="draw two scans before/after registration (BEV PNG)", description=__doc__,
+        "view",
+        help="draw two scans before/after registration (BEV PNG)",
+        description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("source", help="source scan (.bin, .npy, .pcd, .ply, .las/.laz)")
     parser.add_argument("target", help="target scan")
-    parser.add_argument("--transform", default=None, help="JSON file with the transform (default: register)")
-    parser.add_argument("--correspondences", action="store_true", help="draw the model's correspondences")
+    parser.add_argument(
+        "--transform", default=None, help="JSON file with the transform (default: register)"
+    )
+    parser.add_argument(
+        "--correspondences", action="store_true", help="draw the model's correspondences"
+    )
     parser.add_argument("--out", required=True, help="PNG path")
     add_registrar_options(parser)
     parser.set_defaults(func=run)
@@ -58,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
     if args.transform is None or args.correspondences:
         registrar = registrar_spec(args).build()
         registration = registrar.match(
-            registrar.encode(source), registrar.encode(target), estimator=args.estimator,
+            registrar.encode(source),
+            registrar.encode(target),
+            estimator=args.estimator,
             return_correspondences=args.correspondences,
         )
         correspondences = registration.correspondences
@@ -69,10 +77,16 @@ def run(args: argparse.Namespace) -> int:
     before = mean_nearest_neighbor_distance(source, target, np.eye(4))
     after = mean_nearest_neighbor_distance(source, target, transform)
     title += f"\nmean NN distance: before {before:.2f} m, after {after:.2f} m"
-    out = render_registration_bev(source, target, transform, args.out, correspondences=correspondences, title=title)
+    out = render_registration_bev(
+        source, target, transform, args.out, correspondences=correspondences, title=title
+    )
     details = {
-        "source": str(args.source), "target": str(args.target), "transform": transform.tolist(),
-        "transform_from": origin, "mean_nn_distance_before_m": before, "mean_nn_distance_after_m": after,
+        "source": str(args.source),
+        "target": str(args.target),
+        "transform": transform.tolist(),
+        "transform_from": origin,
+        "mean_nn_distance_before_m": before,
+        "mean_nn_distance_after_m": after,
     }
     out.with_suffix(".json").write_text(json.dumps(details, indent=2) + "\n")
     print(f"wrote {out} (mean NN distance {before:.2f} m before, {after:.2f} m after)")

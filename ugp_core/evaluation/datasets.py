@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from ugp_core.data import LidarSequence, KittiSequence, nuscenes_sequences, read_splits
+from ugp_core.data import KittiSequence, LidarSequence, nuscenes_sequences, read_splits
 from ugp_core.data.nuscenes import NUSCENES_MINI_SPLITS
 from ugp_core.data.scan_folder import ScanFolderSequence, is_scan_folder
 
@@ -52,17 +52,25 @@ def kitti_root_sensor(root: Path) -> str:
 
 def available_sequences(root: Path) -> list[str]:
     """Sequences of a KITTI-layout root that have ground-truth poses, sorted."""
-    return sorted(path.stem for path in (root / "poses").glob("*.txt") if (root / "sequences" / path.stem).is_dir())
+    return sorted(
+        path.stem
+        for path in (root / "poses").glob("*.txt")
+        if (root / "sequences" / path.stem).is_dir()
+    )
 
 
 def kitti_test_data(root: Path, sequences: Sequence[str] | None = None) -> TestData:
     available = available_sequences(root)
     if sequences is None:
-        sequences = [name for name in read_splits(root).get(TEST_SPLIT, []) if name in available] or available
+        sequences = [
+            name for name in read_splits(root).get(TEST_SPLIT, []) if name in available
+        ] or available
     missing = sorted(set(sequences) - set(available))
     if missing or not sequences:
         raise FileNotFoundError(f"{root}: no sequences with poses named {missing or 'at all'}")
-    return TestData(root.name, kitti_root_sensor(root), tuple(KittiSequence(root, name) for name in sequences))
+    return TestData(
+        root.name, kitti_root_sensor(root), tuple(KittiSequence(root, name) for name in sequences)
+    )
 
 
 def nuscenes_test_data(root: Path, sequences: Sequence[str] | None = None) -> TestData:
@@ -73,9 +81,13 @@ def nuscenes_test_data(root: Path, sequences: Sequence[str] | None = None) -> Te
     return TestData(root.name, NUSCENES_SENSOR, tuple(nuscenes_sequences(root, version, sequences)))
 
 
-def scan_folder_test_data(folders: Sequence[Path], sequences: Sequence[str] | None) -> dict[str, TestData]:
+def scan_folder_test_data(
+    folders: Sequence[Path], sequences: Sequence[str] | None
+) -> dict[str, TestData]:
     """sensor -> TestData of the scan folders (those named in `sequences`, if given)."""
-    drives = [ScanFolderSequence(path) for path in folders if sequences is None or path.name in sequences]
+    drives = [
+        ScanFolderSequence(path) for path in folders if sequences is None or path.name in sequences
+    ]
     if not drives:
         raise FileNotFoundError(f"no scan folder named {list(sequences or [])}")
     by_sensor: dict[str, list[ScanFolderSequence]] = {}
@@ -90,25 +102,33 @@ def open_test_data(root: str | Path, sequences: Sequence[str] | None = None) -> 
     if is_scan_folder(root):
         return scan_folder_test_data([root], sequences)
     if root.is_dir() and any(is_scan_folder(path) for path in root.iterdir()):
-        return scan_folder_test_data(sorted(p for p in root.iterdir() if is_scan_folder(p)), sequences)
+        return scan_folder_test_data(
+            sorted(p for p in root.iterdir() if is_scan_folder(p)), sequences
+        )
     if _is_kitti_root(root):
         data = kitti_test_data(root, sequences)
         return {data.sensor: data}
     if any(root.glob("v1.0-*/scene.json")):
         data = nuscenes_test_data(root, sequences)
         return {data.sensor: data}
-    children = sorted(path for path in root.iterdir() if _is_kitti_root(path)) if root.is_dir() else []
+    children = (
+        sorted(path for path in root.iterdir() if _is_kitti_root(path)) if root.is_dir() else []
+    )
     found = {}
     for child in children:
         data = kitti_test_data(child, sequences)
         found[data.sensor] = data
     if not found:
-        raise FileNotFoundError(f"{root}: neither a KITTI-layout root, a folder of them, a nuScenes "
-                                "folder, nor a scan folder (poses.txt + scans)")
+        raise FileNotFoundError(
+            f"{root}: neither a KITTI-layout root, a folder of them, a nuScenes "
+            "folder, nor a scan folder (poses.txt + scans)"
+        )
     return found
 
 
-def select_test_data(found: dict[str, TestData], sensor: str | None, wanted: str | None) -> TestData | None:
+def select_test_data(
+    found: dict[str, TestData], sensor: str | None, wanted: str | None
+) -> TestData | None:
     """The test data of a condition: its own sensor (None when absent), else --sensor `wanted`,
     else the only one. Raises ValueError when the choice is ambiguous or `wanted` is missing."""
     if sensor is not None:
@@ -118,5 +138,7 @@ def select_test_data(found: dict[str, TestData], sensor: str | None, wanted: str
             raise ValueError(f"no {wanted} test data; found {sorted(found)}")
         return found[wanted]
     if len(found) > 1:
-        raise ValueError(f"test data for several sensors ({', '.join(sorted(found))}): choose one with --sensor")
+        raise ValueError(
+            f"test data for several sensors ({', '.join(sorted(found))}): choose one with --sensor"
+        )
     return next(iter(found.values()))

@@ -26,16 +26,22 @@ class PlotConfig:
     dpi: int = 110
 
 
-def recall_curve(rre: np.ndarray, rte: np.ndarray, thresholds: Sequence[float], swept: str) -> np.ndarray:
+def recall_curve(
+    rre: np.ndarray, rte: np.ndarray, thresholds: Sequence[float], swept: str
+) -> np.ndarray:
     """RR at each threshold of the swept error ("rre" in deg or "rte" in m), the other error held
     at its standard limit. rre, rte: (P,) float64 (inf for pairs with no estimate).
     Returns (len(thresholds),) float64 fractions."""
     rre = np.asarray(rre, np.float64)
     rte = np.asarray(rte, np.float64)
     if swept == "rre":
-        return np.array([np.mean(is_registered(rre, rte, max_rre=t, max_rte=MAX_RTE_M)) for t in thresholds])
+        return np.array(
+            [np.mean(is_registered(rre, rte, max_rre=t, max_rte=MAX_RTE_M)) for t in thresholds]
+        )
     if swept == "rte":
-        return np.array([np.mean(is_registered(rre, rte, max_rre=MAX_RRE_DEG, max_rte=t)) for t in thresholds])
+        return np.array(
+            [np.mean(is_registered(rre, rte, max_rre=MAX_RRE_DEG, max_rte=t)) for t in thresholds]
+        )
     raise ValueError(f"swept must be 'rre' or 'rte', got {swept!r}")
 
 
@@ -52,15 +58,26 @@ def _series(records, conditions, distances):
     for condition in conditions:
         for distance in distances:
             label = distance_label(distance)
-            chosen = [r for r in records if r["condition"] == condition and distance_label(r["distance"]) == label]
+            chosen = [
+                r
+                for r in records
+                if r["condition"] == condition and distance_label(r["distance"]) == label
+            ]
             if chosen:
-                name = f"{condition} @{split_heading(label)}" if len(conditions) > 1 else f"@{split_heading(label)}"
+                name = (
+                    f"{condition} @{split_heading(label)}"
+                    if len(conditions) > 1
+                    else f"@{split_heading(label)}"
+                )
                 out.append((name, chosen))
     return out
 
 
 def plot_recall_curves(
-    records: Sequence[dict[str, Any]], conditions: Sequence[str], distances: Sequence[float], out_dir: str | Path,
+    records: Sequence[dict[str, Any]],
+    conditions: Sequence[str],
+    distances: Sequence[float],
+    out_dir: str | Path,
     config: PlotConfig = PlotConfig(),
 ) -> list[Path]:
     """Write recall_vs_rre.png and recall_vs_rte.png; returns their paths."""
@@ -98,7 +115,10 @@ def plot_recall_curves(
 
 
 def plot_error_histograms(
-    records: Sequence[dict[str, Any]], conditions: Sequence[str], distances: Sequence[float], out_dir: str | Path,
+    records: Sequence[dict[str, Any]],
+    conditions: Sequence[str],
+    distances: Sequence[float],
+    out_dir: str | Path,
     config: PlotConfig = PlotConfig(),
 ) -> Path:
     """Write error_histograms.png (RRE and RTE per series, errors beyond the range in the last
@@ -113,10 +133,20 @@ def plot_error_histograms(
     figure, (rre_axes, rte_axes) = plt.subplots(1, 2, figsize=(12, 4.5), dpi=config.dpi)
     for name, chosen in _series(records, conditions, distances):
         rre, rte = _errors(chosen)
-        rre_axes.hist(np.minimum(rre, config.max_histogram_rre_deg), bins=config.histogram_bins,
-                      range=(0, config.max_histogram_rre_deg), histtype="step", label=name)
-        rte_axes.hist(np.minimum(rte, config.max_histogram_rte_m), bins=config.histogram_bins,
-                      range=(0, config.max_histogram_rte_m), histtype="step", label=name)
+        rre_axes.hist(
+            np.minimum(rre, config.max_histogram_rre_deg),
+            bins=config.histogram_bins,
+            range=(0, config.max_histogram_rre_deg),
+            histtype="step",
+            label=name,
+        )
+        rte_axes.hist(
+            np.minimum(rte, config.max_histogram_rte_m),
+            bins=config.histogram_bins,
+            range=(0, config.max_histogram_rte_m),
+            histtype="step",
+            label=name,
+        )
     rre_axes.set_xlabel(f"RRE (deg; last bin >= {config.max_histogram_rre_deg:g})")
     rte_axes.set_xlabel(f"RTE (m; last bin >= {config.max_histogram_rte_m:g})")
     for axes in (rre_axes, rte_axes):

@@ -38,8 +38,11 @@ class PoseCheck:
     fitness: float  # share of source voxels within the finest radius after ICP
 
     def consistent(self, max_rotation_deg: float = 1.0, max_translation_m: float = 0.3) -> bool:
-        return (self.fitness >= MIN_FITNESS and self.rotation_deg <= max_rotation_deg
-                and self.translation_m <= max_translation_m)
+        return (
+            self.fitness >= MIN_FITNESS
+            and self.rotation_deg <= max_rotation_deg
+            and self.translation_m <= max_translation_m
+        )
 
 
 def surface_normals(points: np.ndarray, tree: cKDTree) -> np.ndarray:
@@ -76,7 +79,10 @@ def icp(source: np.ndarray, target: np.ndarray, initial: np.ndarray) -> tuple[np
             fitness = float(close.mean())
             if close.sum() < 6:
                 return transform, 0.0
-            transform = _plane_step(moved[close], target[nearest[close]], normals[nearest[close]]) @ transform
+            transform = (
+                _plane_step(moved[close], target[nearest[close]], normals[nearest[close]])
+                @ transform
+            )
     return transform, fitness
 
 

@@ -45,7 +45,9 @@ class Protocol:
 PROTOCOLS: dict[str, Protocol] = {
     protocol.name: protocol
     for protocol in (
-        Protocol("cross-distance", "Cross-distance generalisation", (Condition("UGP"),), PAPER_DISTANCES),
+        Protocol(
+            "cross-distance", "Cross-distance generalisation", (Condition("UGP"),), PAPER_DISTANCES
+        ),
         Protocol(
             "cross-sensor",
             "Cross-sensor generalisation",
@@ -56,7 +58,9 @@ PROTOCOLS: dict[str, Protocol] = {
             "noise",
             "Robustness to point noise (sigma clipped at 3 sigma)",
             tuple(
-                Condition(f"UGP sigma={PAPER_VARIANTS[name].noise_sigma:g}", variant=PAPER_VARIANTS[name])
+                Condition(
+                    f"UGP sigma={PAPER_VARIANTS[name].noise_sigma:g}", variant=PAPER_VARIANTS[name]
+                )
                 for name in ("noise-0.01", "noise-0.03", "noise-0.05")
             ),
             PAPER_DISTANCES,
@@ -70,8 +74,11 @@ PROTOCOLS: dict[str, Protocol] = {
         Protocol(
             "estimator",
             "Estimator: LGR vs RANSAC vs SC2",
-            (Condition("UGP+LGR", estimator="lgr"), Condition("UGP+RANSAC", estimator="ransac"),
-             Condition("UGP+SC2", estimator="sc2")),
+            (
+                Condition("UGP+LGR", estimator="lgr"),
+                Condition("UGP+RANSAC", estimator="ransac"),
+                Condition("UGP+SC2", estimator="sc2"),
+            ),
             PAPER_DISTANCES,
         ),
     )

@@ -28,7 +28,9 @@ def write_report(
     markdown_path = out_dir / "table.md"
     markdown_path.write_text(render_markdown(table))
     json_path = out_dir / "table.json"
-    json_path.write_text(json.dumps(table.to_dict() | {"metadata": metadata or {}}, indent=2, sort_keys=True) + "\n")
+    json_path.write_text(
+        json.dumps(table.to_dict() | {"metadata": metadata or {}}, indent=2, sort_keys=True) + "\n"
+    )
     paths = [markdown_path, json_path]
     if records:
         paths += plot_recall_curves(records, conditions, distances, out_dir)

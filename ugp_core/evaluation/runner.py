@@ -55,7 +55,9 @@ def evenly_spaced(count: int, limit: int | None) -> list[int]:
     return sorted({int(index) for index in np.linspace(0, count - 1, limit).round()})
 
 
-def superpoint_match_pir(source: Any, target: Any, registration: Any, transform_gt: np.ndarray) -> float | None:
+def superpoint_match_pir(
+    source: Any, target: Any, registration: Any, transform_gt: np.ndarray
+) -> float | None:
     """PIR of registration.superpoint_matches ((P, 2) int64, or absent) over the patches of the
     two encodings (each with a `patches(nodes)` method, see ugp_core.pipeline.Encoding); None
     when either is missing."""
@@ -68,7 +70,11 @@ def superpoint_match_pir(source: Any, target: Any, registration: Any, transform_
 
 
 def evaluation_record(
-    pair_id: str, condition: Condition, split: float, pair: RegistrationPair, registration: Any,
+    pair_id: str,
+    condition: Condition,
+    split: float,
+    pair: RegistrationPair,
+    registration: Any,
     pir: float | None = None,
 ) -> dict[str, Any]:
     """The record of one evaluated pair (see module docstring); pir from superpoint_match_pir."""
@@ -107,11 +113,23 @@ def failed_record(
 ) -> dict[str, Any]:
     """A pair the pipeline refused: no estimate, counted as not registered."""
     return {
-        "pair_id": pair_id, "condition": condition.label, "distance": float(split), "sequence": pair.sequence,
-        "source_index": int(pair.source_index), "target_index": int(pair.target_index),
-        "pair_distance": float(pair.distance), "estimator": condition.estimator, "transform": None,
-        "gt_transform": np.asarray(pair.transform, np.float64).tolist(), "rre": None, "rte": None,
-        "registered": False, "ir": None, "pir": None, "error": message, RUN_FIELD: {},
+        "pair_id": pair_id,
+        "condition": condition.label,
+        "distance": float(split),
+        "sequence": pair.sequence,
+        "source_index": int(pair.source_index),
+        "target_index": int(pair.target_index),
+        "pair_distance": float(pair.distance),
+        "estimator": condition.estimator,
+        "transform": None,
+        "gt_transform": np.asarray(pair.transform, np.float64).tolist(),
+        "rre": None,
+        "rte": None,
+        "registered": False,
+        "ir": None,
+        "pir": None,
+        "error": message,
+        RUN_FIELD: {},
     }
 
 
@@ -120,7 +138,11 @@ class ProtocolEvaluation:
     conditions without a sensor of their own when there are several (--sensor)."""
 
     def __init__(
-        self, registrar: Registerer, protocol: Protocol, test_data: dict[str, TestData], config: EvaluationConfig,
+        self,
+        registrar: Registerer,
+        protocol: Protocol,
+        test_data: dict[str, TestData],
+        config: EvaluationConfig,
         sensor: str | None = None,
     ) -> None:
         self.registrar = registrar
@@ -128,7 +150,10 @@ class ProtocolEvaluation:
         self.config = config
         self.cache: EncodingCache[Any] = EncodingCache(int(config.cache_mb * MIB))
         # Resolved up front so that an ambiguous choice fails before any registration.
-        self.data = {condition.label: select_test_data(test_data, condition.sensor, sensor) for condition in protocol.conditions}
+        self.data = {
+            condition.label: select_test_data(test_data, condition.sensor, sensor)
+            for condition in protocol.conditions
+        }
         self._ground_truth_ok: dict[tuple[str, int, int], bool] = {}
         self.dropped_pairs: dict[float, int] = {}  # distance -> pairs left out by the pose check
 
@@ -141,7 +166,9 @@ class ProtocolEvaluation:
             if getattr(sequence, "poses_are_estimates", False):
                 key = (sequence.name, i, j)
                 if key not in self._ground_truth_ok:
-                    self._ground_truth_ok[key] = check_ground_truth(dataset.ground_truth(item)).consistent()
+                    self._ground_truth_ok[key] = check_ground_truth(
+                        dataset.ground_truth(item)
+                    ).consistent()
                 if not self._ground_truth_ok[key]:
                     continue
             items.append(item)
@@ -159,7 +186,9 @@ class ProtocolEvaluation:
             if data is None:
                 continue
             for distance in self.config.distances:
-                dataset = PairDataset(data.sequences, distance, variant=condition.variant, seed=self.config.seed)
+                dataset = PairDataset(
+                    data.sequences, distance, variant=condition.variant, seed=self.config.seed
+                )
                 usable = self._checked(dataset)
                 self.dropped_pairs[distance] = len(dataset) - len(usable)
                 items = [usable[k] for k in evenly_spaced(len(usable), self.config.max_pairs)]
@@ -171,7 +200,9 @@ class ProtocolEvaluation:
         results = ResultsFile(results_path)
         done = results.load()
         records = []
-        jobs = tqdm(self._jobs(), desc=f"eval {self.protocol.name}", unit="pair", disable=not progress)
+        jobs = tqdm(
+            self._jobs(), desc=f"eval {self.protocol.name}", unit="pair", disable=not progress
+        )
         for condition, distance, data_name, dataset, item in jobs:
             s, i, j = dataset.index[item]
             sequence = f"{data_name}/{dataset.sequences[s].name}"
@@ -188,7 +219,9 @@ class ProtocolEvaluation:
                     source, target, estimator=condition.estimator, return_correspondences=True
                 )
             except ValueError as exc:  # a scan the pipeline refuses (too few points after FPS, ...)
-                record = failed_record(pair_id, condition, distance, pair, f"{type(exc).__name__}: {exc}")
+                record = failed_record(
+                    pair_id, condition, distance, pair, f"{type(exc).__name__}: {exc}"
+                )
             else:
                 pir = superpoint_match_pir(source, target, registration, pair.transform)
                 record = evaluation_record(pair_id, condition, distance, pair, registration, pir)

@@ -64,7 +64,7 @@ def distance_label(distance: float | str) -> str:
 
 
 def split_heading(label: str) -> str:
-    """"10" -> "10m" (a distance split), other labels as they are."""
+    """ "10" -> "10m" (a distance split), other labels as they are."""
     try:
         float(label)
     except ValueError:
@@ -86,10 +86,17 @@ def split_result(records: Sequence[dict[str, Any]]) -> SplitResult:
     measured = [record for record in records if record.get("rre") is not None]
     failed = len(records) - len(measured)
     if measured:
-        summary = summarize_registrations([r["rre"] for r in measured], [r["rte"] for r in measured])
+        summary = summarize_registrations(
+            [r["rre"] for r in measured], [r["rte"] for r in measured]
+        )
         recall = summary["num_registered"] / len(records)
     else:
-        summary = {"RRE": float("nan"), "RTE": float("nan"), "RRE*": float("nan"), "RTE*": float("nan")}
+        summary = {
+            "RRE": float("nan"),
+            "RTE": float("nan"),
+            "RRE*": float("nan"),
+            "RTE*": float("nan"),
+        }
         recall = 0.0
     return SplitResult(
         num_pairs=len(records),
@@ -115,20 +122,32 @@ def build_table(
     labels = tuple(distance_label(distance) for distance in distances)
     grouped: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for record in records:
-        grouped.setdefault((record["condition"], distance_label(record["distance"])), []).append(record)
+        grouped.setdefault((record["condition"], distance_label(record["distance"])), []).append(
+            record
+        )
     rows = []
     extra_notes = list(notes)
     for condition in conditions:
-        splits = {label: split_result(grouped[(condition, label)]) for label in labels if (condition, label) in grouped}
+        splits = {
+            label: split_result(grouped[(condition, label)])
+            for label in labels
+            if (condition, label) in grouped
+        }
         missing = [label for label in labels if label not in splits]
         if missing:
-            extra_notes.append(f"{condition}: no pairs at {', '.join(map(split_heading, missing))}; mRR over the others")
-        row_records = [r for label in splits for r in grouped[(condition, label)] if r.get("rre") is not None]
+            extra_notes.append(
+                f"{condition}: no pairs at {', '.join(map(split_heading, missing))}; mRR over the others"
+            )
+        row_records = [
+            r for label in splits for r in grouped[(condition, label)] if r.get("rre") is not None
+        ]
         rows.append(
             TableRow(
                 label=condition,
                 splits=splits,
-                mRR=mean_registration_recall({label: split.RR for label, split in splits.items()}) if splits else None,
+                mRR=mean_registration_recall({label: split.RR for label, split in splits.items()})
+                if splits
+                else None,
                 IR=_mean_of([record.get("ir") for record in row_records]),
                 PIR=_mean_of([record.get("pir") for record in row_records]),
             )
@@ -157,20 +176,30 @@ def render_markdown(table: ResultsTable) -> str:
                 cells += ["n/a"] * len(SPLIT_COLUMNS)
             else:
                 cells += [
-                    _number(split.RRE), _number(split.RTE), _number(split.RRE_all), _number(split.RTE_all),
+                    _number(split.RRE),
+                    _number(split.RTE),
+                    _number(split.RRE_all),
+                    _number(split.RTE_all),
                     _number(split.RR, percent=True),
                 ]
         cells += [_number(row.mRR, percent=True)]
-        cells += ["n/a" if value is None else _number(value, percent=True) for value in (row.PIR, row.IR)]
+        cells += [
+            "n/a" if value is None else _number(value, percent=True) for value in (row.PIR, row.IR)
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     counts = ", ".join(
-        f"{row.label} @{split_heading(label)}: {split.num_pairs}" + (f" ({split.num_failed_runs} failed)" if split.num_failed_runs else "")
+        f"{row.label} @{split_heading(label)}: {split.num_pairs}"
+        + (f" ({split.num_failed_runs} failed)" if split.num_failed_runs else "")
         for row in table.rows
         for label, split in row.splits.items()
     )
-    lines += ["", "RRE/RRE* in degrees, RTE/RTE* in metres, RR/mRR/PIR/IR in %. "
-              "RRE/RTE over registered pairs (RRE < 5 deg, RTE < 2 m), RRE*/RTE* over all pairs.", "",
-              f"Pairs: {counts}."]
+    lines += [
+        "",
+        "RRE/RRE* in degrees, RTE/RTE* in metres, RR/mRR/PIR/IR in %. "
+        "RRE/RTE over registered pairs (RRE < 5 deg, RTE < 2 m), RRE*/RTE* over all pairs.",
+        "",
+        f"Pairs: {counts}.",
+    ]
     lines += [f"- {note}" for note in table.notes]
     return "\n".join(lines) + "\n"
 

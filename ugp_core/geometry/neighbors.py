@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-
 # Leaf size of the KD-trees: on the pyramid's queries (k ~ 50 within 4.25 voxels) 32 costs ~5%
 # less CPU than scipy's default 16 (bench/synthetic_scan.py scans; 64 is no better).
 KDTREE_LEAF_SIZE = 32
@@ -23,9 +22,7 @@ def build_kdtree(supports: np.ndarray) -> cKDTree:
     supports = np.asarray(supports)
     if supports.ndim != 2 or supports.shape[1] != 3:
         raise ValueError(f"supports must have shape (N, 3), got {supports.shape}")
-    return cKDTree(
-        supports, leafsize=KDTREE_LEAF_SIZE, balanced_tree=False, compact_nodes=False
-    )
+    return cKDTree(supports, leafsize=KDTREE_LEAF_SIZE, balanced_tree=False, compact_nodes=False)
 
 
 def radius_neighbors_in_tree(

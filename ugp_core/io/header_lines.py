@@ -5,7 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 
 
-def ascii_header_lines(data: bytes, bad_header: Callable[[str], Exception]) -> Iterator[tuple[int, str, int]]:
+def ascii_header_lines(
+    data: bytes, bad_header: Callable[[str], Exception]
+) -> Iterator[tuple[int, str, int]]:
     """(line number from 1, stripped text, byte offset just past the line) for each line of
     ``data`` in order, split at b"\\n" (a "\\r" before it is stripped with the other whitespace).
 

@@ -32,7 +32,9 @@ def _import_laspy(need_laz: bool) -> ModuleType:
 
 def decode_las(data: bytes, source: str) -> np.ndarray:
     """Decode LAS or LAZ (detected from the header) scaled coordinates. -> (N, 3) float32."""
-    compressed = len(data) > _POINT_FORMAT_BYTE and bool(data[_POINT_FORMAT_BYTE] & _COMPRESSED_BITS)
+    compressed = len(data) > _POINT_FORMAT_BYTE and bool(
+        data[_POINT_FORMAT_BYTE] & _COMPRESSED_BITS
+    )
     laspy = _import_laspy(need_laz=compressed)
     try:
         las = laspy.read(io.BytesIO(data))
@@ -41,7 +43,8 @@ def decode_las(data: bytes, source: str) -> np.ndarray:
         raise
     except Exception as error:  # laspy and lazrs raise LaspyException, ValueError, RuntimeError...
         raise PointCloudFormatError.build(
-            source, f"unreadable LAS/LAZ data ({type(error).__name__}: {error})",
+            source,
+            f"unreadable LAS/LAZ data ({type(error).__name__}: {error})",
             "a complete LAS 1.0-1.4 or LAZ file",
         ) from error
     return finalize_xyz(xyz, source)

@@ -31,8 +31,10 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
         if control < _MAX_LITERAL:
             run = control + 1
             if position + run > end:
-                raise ValueError(f"literal run of {run} bytes at input offset {position - 1} "
-                                 "runs past the end of the compressed data")
+                raise ValueError(
+                    f"literal run of {run} bytes at input offset {position - 1} "
+                    "runs past the end of the compressed data"
+                )
             out += data[position : position + run]
             position += run
         else:
@@ -49,8 +51,10 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
             length += 2
             start = len(out) - distance
             if start < 0:
-                raise ValueError(f"back-reference {distance} bytes back at output offset "
-                                 f"{len(out)} points before the start of the data")
+                raise ValueError(
+                    f"back-reference {distance} bytes back at output offset "
+                    f"{len(out)} points before the start of the data"
+                )
             if distance >= length:
                 out += out[start : start + length]
             else:

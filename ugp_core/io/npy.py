@@ -28,11 +28,14 @@ def decode_npy(data: bytes, source: str) -> np.ndarray:
         ) from error
     if array.dtype.kind not in _NUMERIC_KINDS or array.dtype.fields is not None:
         raise PointCloudFormatError.build(
-            source, f"array dtype {array.dtype} is not a real numeric type", "an integer or float array"
+            source,
+            f"array dtype {array.dtype} is not a real numeric type",
+            "an integer or float array",
         )
     if array.ndim != 2 or array.shape[1] < 3:
         raise PointCloudFormatError.build(
-            source, f"array shape {array.shape} has the wrong number of columns or dimensions",
+            source,
+            f"array shape {array.shape} has the wrong number of columns or dimensions",
             "shape (N, 3) or (N, >=3) with x, y, z in the first three columns",
         )
     return finalize_xyz(array[:, :3], source)

@@ -19,7 +19,9 @@ _WRITTEN_FIELDS = ("x", "y", "z", "intensity")
 _ASCII_FLOAT_FORMAT = "%.9g"
 
 
-def _byte_count_error(source: str, what: str, actual: int, expected: int, detail: str) -> PointCloudFormatError:
+def _byte_count_error(
+    source: str, what: str, actual: int, expected: int, detail: str
+) -> PointCloudFormatError:
     problem = "truncated file" if actual < expected else "byte count mismatch"
     return PointCloudFormatError.build(
         source, f"{problem}: {what} has {actual} bytes", f"{expected} bytes ({detail})"
@@ -31,14 +33,18 @@ def _decode_ascii(data: bytes, header: PcdHeader, source: str) -> np.ndarray:
         text = data[header.data_offset :].decode("ascii")
     except UnicodeDecodeError:
         raise PointCloudFormatError.build(
-            source, "PCD ascii data section contains non-ASCII bytes", "whitespace-separated numbers"
+            source,
+            "PCD ascii data section contains non-ASCII bytes",
+            "whitespace-separated numbers",
         ) from None
     rows = [line.split() for line in text.splitlines()]
     rows = [row for row in rows if row]
     if len(rows) != header.points:
         problem = "truncated file: " if len(rows) < header.points else ""
         raise PointCloudFormatError.build(
-            source, f"{problem}PCD ascii data has {len(rows)} rows", f"{header.points} rows (POINTS)"
+            source,
+            f"{problem}PCD ascii data has {len(rows)} rows",
+            f"{header.points} rows (POINTS)",
         )
     per_row = header.values_per_point
     for index, row in enumerate(rows):
@@ -64,16 +70,21 @@ def _decode_binary(data: bytes, header: PcdHeader, source: str) -> np.ndarray:
     expected = header.points * header.record_size
     if available != expected:
         raise _byte_count_error(
-            source, "PCD binary data", available, expected,
+            source,
+            "PCD binary data",
+            available,
+            expected,
             f"{header.points} points x {header.record_size}-byte records",
         )
     indices = header.xyz_indices()
-    xyz_dtype = np.dtype({
-        "names": list(XYZ),
-        "formats": [header.dtypes[index] for index in indices],
-        "offsets": [header.byte_offset(index) for index in indices],
-        "itemsize": header.record_size,
-    })
+    xyz_dtype = np.dtype(
+        {
+            "names": list(XYZ),
+            "formats": [header.dtypes[index] for index in indices],
+            "offsets": [header.byte_offset(index) for index in indices],
+            "itemsize": header.record_size,
+        }
+    )
     records = np.frombuffer(data, dtype=xyz_dtype, count=header.points, offset=header.data_offset)
     return np.stack([records[name] for name in XYZ], axis=1)
 
@@ -82,20 +93,25 @@ def _decode_binary_compressed(data: bytes, header: PcdHeader, source: str) -> np
     start = header.data_offset + _COMPRESSED_PREFIX.size
     if len(data) < start:
         raise PointCloudFormatError.build(
-            source, "truncated file: PCD binary_compressed data ends before its size prefix",
+            source,
+            "truncated file: PCD binary_compressed data ends before its size prefix",
             "two uint32 sizes (compressed, uncompressed) after the DATA line",
         )
     compressed_size, raw_size = _COMPRESSED_PREFIX.unpack_from(data, header.data_offset)
     available = len(data) - start
     if available != compressed_size:
         raise _byte_count_error(
-            source, "PCD binary_compressed payload", available, compressed_size,
+            source,
+            "PCD binary_compressed payload",
+            available,
+            compressed_size,
             "the compressed size stored after the DATA line",
         )
     expected_raw = header.points * header.record_size
     if raw_size != expected_raw:
         raise PointCloudFormatError.build(
-            source, f"byte count mismatch: binary_compressed uncompressed size is {raw_size} bytes",
+            source,
+            f"byte count mismatch: binary_compressed uncompressed size is {raw_size} bytes",
             f"{expected_raw} bytes ({header.points} points x {header.record_size}-byte records)",
         )
     try:
@@ -109,7 +125,9 @@ def _decode_binary_compressed(data: bytes, header: PcdHeader, source: str) -> np
     for index in header.xyz_indices():
         dtype, count = header.dtypes[index], header.counts[index]
         block = np.frombuffer(
-            raw, dtype=dtype, count=header.points * count,
+            raw,
+            dtype=dtype,
+            count=header.points * count,
             offset=header.points * header.byte_offset(index),
         )
         columns.append(block.reshape(header.points, count)[:, 0])

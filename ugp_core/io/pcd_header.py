@@ -9,15 +9,35 @@ import numpy as np
 from ugp_core.io.errors import PointCloudFormatError
 from ugp_core.io.header_lines import ascii_header_lines
 
-KEYWORDS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
+KEYWORDS = (
+    "VERSION",
+    "FIELDS",
+    "SIZE",
+    "TYPE",
+    "COUNT",
+    "WIDTH",
+    "HEIGHT",
+    "VIEWPOINT",
+    "POINTS",
+    "DATA",
+)
 DATA_MODES = ("ascii", "binary", "binary_compressed")
 # (TYPE, SIZE) pairs of the PCD spec; PCD binary data is little-endian in practice (x86 writers).
 _FIELD_DTYPES = {
-    ("I", 1): "<i1", ("I", 2): "<i2", ("I", 4): "<i4", ("I", 8): "<i8",
-    ("U", 1): "<u1", ("U", 2): "<u2", ("U", 4): "<u4", ("U", 8): "<u8",
-    ("F", 4): "<f4", ("F", 8): "<f8",
+    ("I", 1): "<i1",
+    ("I", 2): "<i2",
+    ("I", 4): "<i4",
+    ("I", 8): "<i8",
+    ("U", 1): "<u1",
+    ("U", 2): "<u2",
+    ("U", 4): "<u4",
+    ("U", 8): "<u8",
+    ("F", 4): "<f4",
+    ("F", 8): "<f8",
 }
-_EXPECTED_HEADER = "a PCD v0.7 header (FIELDS, SIZE, TYPE, [COUNT], WIDTH, HEIGHT, POINTS, DATA lines)"
+_EXPECTED_HEADER = (
+    "a PCD v0.7 header (FIELDS, SIZE, TYPE, [COUNT], WIDTH, HEIGHT, POINTS, DATA lines)"
+)
 XYZ = ("x", "y", "z")
 
 
@@ -64,7 +84,9 @@ def _bad_header(source: str, problem: str) -> PointCloudFormatError:
 def _read_header_lines(data: bytes, source: str) -> tuple[dict[str, list[str]], int]:
     """Keyword -> tokens for each header line up to and including DATA; offset after DATA."""
     entries: dict[str, list[str]] = {}
-    for line_number, line, offset in ascii_header_lines(data, lambda problem: _bad_header(source, problem)):
+    for line_number, line, offset in ascii_header_lines(
+        data, lambda problem: _bad_header(source, problem)
+    ):
         if not line or line.startswith("#"):
             continue
         keyword, *tokens = line.split()
@@ -82,7 +104,9 @@ def _non_negative_ints(source: str, keyword: str, tokens: list[str]) -> list[int
     try:
         values = [int(token) for token in tokens]
     except ValueError:
-        raise _bad_header(source, f"{keyword} has a non-integer value in {' '.join(tokens)!r}") from None
+        raise _bad_header(
+            source, f"{keyword} has a non-integer value in {' '.join(tokens)!r}"
+        ) from None
     if any(value < 0 for value in values):
         raise _bad_header(source, f"{keyword} has a negative value in {' '.join(tokens)!r}")
     return values
@@ -115,12 +139,16 @@ def parse_pcd_header(data: bytes, source: str) -> PcdHeader:
     dtypes = []
     for name, kind, size in zip(fields, types, sizes):
         if (kind, size) not in _FIELD_DTYPES:
-            raise _bad_header(source, f"field {name!r} has unsupported TYPE {kind} with SIZE {size}")
+            raise _bad_header(
+                source, f"field {name!r} has unsupported TYPE {kind} with SIZE {size}"
+            )
         dtypes.append(np.dtype(_FIELD_DTYPES[(kind, size)]))
     missing = [name for name in XYZ if name not in fields]
     if missing:
         raise PointCloudFormatError.build(
-            source, f"PCD FIELDS {' '.join(fields)!r} lack {', '.join(missing)}", "fields x, y and z"
+            source,
+            f"PCD FIELDS {' '.join(fields)!r} lack {', '.join(missing)}",
+            "fields x, y and z",
         )
     if any(counts[fields.index(name)] == 0 for name in XYZ):
         raise _bad_header(source, "x, y or z has COUNT 0")

@@ -24,13 +24,18 @@ _ASCII_FLOAT_FORMAT = "%.9g"
 
 def _truncated(source: str, element: PlyElement, detail: str) -> PointCloudFormatError:
     return PointCloudFormatError.build(
-        source, f"truncated file: PLY data ends inside element {element.name!r} ({detail})",
+        source,
+        f"truncated file: PLY data ends inside element {element.name!r} ({detail})",
         f"{element.count} complete {element.name} records",
     )
 
 
 def _walk_list_records(
-    data: bytes, position: int, element: PlyElement, byte_order: str, source: str,
+    data: bytes,
+    position: int,
+    element: PlyElement,
+    byte_order: str,
+    source: str,
     wanted: tuple[str, ...] = (),
 ) -> tuple[int, dict[str, np.ndarray]]:
     """Step through binary records of an element that has list properties (variable size).
@@ -42,7 +47,8 @@ def _walk_list_records(
     offsets = {name: np.empty(element.count, dtype=np.int64) for name in wanted}
     length_structs = {
         index: struct.Struct(byte_order + _STRUCT_CODES[prop.count_dtype.str[1:]])
-        for index, prop in enumerate(element.properties) if prop.count_dtype is not None
+        for index, prop in enumerate(element.properties)
+        if prop.count_dtype is not None
     }
     for record in range(element.count):
         for index, prop in enumerate(element.properties):
@@ -57,8 +63,10 @@ def _walk_list_records(
                 raise _truncated(source, element, f"record {record}") from None
             if length < 0:
                 raise PointCloudFormatError.build(
-                    source, f"PLY list {prop.name!r} of {element.name} record {record} has "
-                    f"negative length {length}", "non-negative list lengths",
+                    source,
+                    f"PLY list {prop.name!r} of {element.name} record {record} has "
+                    f"negative length {length}",
+                    "non-negative list lengths",
                 )
             position += length_structs[index].size + length * prop.dtype.itemsize
     if position > len(data):
@@ -72,12 +80,14 @@ def _fixed_record_dtype(element: PlyElement, byte_order: str, names: tuple[str, 
     for prop in element.properties:
         offsets.setdefault(prop.name, (prop.dtype.newbyteorder(byte_order), position))
         position += prop.dtype.itemsize
-    return np.dtype({
-        "names": list(names),
-        "formats": [offsets[name][0] for name in names],
-        "offsets": [offsets[name][1] for name in names],
-        "itemsize": position,
-    })
+    return np.dtype(
+        {
+            "names": list(names),
+            "formats": [offsets[name][0] for name in names],
+            "offsets": [offsets[name][1] for name in names],
+            "itemsize": position,
+        }
+    )
 
 
 def _decode_binary(data: bytes, header: PlyHeader, vertex_index: int, source: str) -> np.ndarray:
@@ -104,7 +114,9 @@ def _decode_binary(data: bytes, header: PlyHeader, vertex_index: int, source: st
     needed = vertex.count * record_dtype.itemsize
     if len(data) - position < needed:
         raise _truncated(
-            source, vertex, f"{len(data) - position} bytes left, {vertex.count} vertices x "
+            source,
+            vertex,
+            f"{len(data) - position} bytes left, {vertex.count} vertices x "
             f"{record_dtype.itemsize} bytes = {needed} needed",
         )
     records = np.frombuffer(data, dtype=record_dtype, count=vertex.count, offset=position)
@@ -125,8 +137,10 @@ def _row_xyz_tokens(row: list[str], vertex: PlyElement, row_index: int, source: 
         position = -1
     if position != len(row):
         raise PointCloudFormatError.build(
-            source, f"wrong field count: PLY ascii vertex row {row_index} has {len(row)} values "
-            "that do not match its properties", "one value per property (lists: length then items)",
+            source,
+            f"wrong field count: PLY ascii vertex row {row_index} has {len(row)} values "
+            "that do not match its properties",
+            "one value per property (lists: length then items)",
         )
     return [picked[name] for name in XYZ]
 
@@ -144,7 +158,9 @@ def _decode_ascii(data: bytes, header: PlyHeader, vertex_index: int, source: str
     vertex = header.elements[vertex_index]
     vertex_rows = rows[first : first + vertex.count]
     if len(vertex_rows) < vertex.count:
-        raise _truncated(source, vertex, f"{len(vertex_rows)} of {vertex.count} vertex rows present")
+        raise _truncated(
+            source, vertex, f"{len(vertex_rows)} of {vertex.count} vertex rows present"
+        )
     if vertex.has_lists:
         tokens = [_row_xyz_tokens(row, vertex, i, source) for i, row in enumerate(vertex_rows)]
         columns = [0, 1, 2]
@@ -154,7 +170,8 @@ def _decode_ascii(data: bytes, header: PlyHeader, vertex_index: int, source: str
         for index, row in enumerate(vertex_rows):
             if len(row) != per_row:
                 raise PointCloudFormatError.build(
-                    source, f"wrong field count: PLY ascii vertex row {index} has {len(row)} values",
+                    source,
+                    f"wrong field count: PLY ascii vertex row {index} has {len(row)} values",
                     f"{per_row} values ({' '.join(prop.name for prop in vertex.properties)})",
                 )
         tokens = vertex_rows
@@ -174,7 +191,8 @@ def decode_ply(data: bytes, source: str) -> np.ndarray:
     names = [element.name for element in header.elements]
     if "vertex" not in names:
         raise PointCloudFormatError.build(
-            source, f"PLY file has no vertex element (elements: {', '.join(names) or 'none'})",
+            source,
+            f"PLY file has no vertex element (elements: {', '.join(names) or 'none'})",
             "an 'element vertex <count>' with x, y, z properties",
         )
     vertex_index = names.index("vertex")
@@ -183,7 +201,8 @@ def decode_ply(data: bytes, source: str) -> np.ndarray:
     missing = [name for name in XYZ if name not in scalar_names]
     if missing:
         raise PointCloudFormatError.build(
-            source, f"PLY vertex element lacks scalar {', '.join(missing)} properties",
+            source,
+            f"PLY vertex element lacks scalar {', '.join(missing)} properties",
             "vertex properties x, y and z",
         )
     if vertex.count == 0:
@@ -200,12 +219,16 @@ def encode_ply(points: np.ndarray, encoding: str = "binary_little_endian") -> by
     if encoding not in ENCODINGS:
         raise ValueError(f"PLY encoding must be one of {', '.join(ENCODINGS)}, got {encoding!r}")
     values = writable_points(points)
-    properties = "".join(f"property float {name}\n" for name in _WRITTEN_PROPERTIES[: values.shape[1]])
+    properties = "".join(
+        f"property float {name}\n" for name in _WRITTEN_PROPERTIES[: values.shape[1]]
+    )
     header = (
         f"ply\nformat {encoding} 1.0\ncomment written by ugp_core.io\n"
         f"element vertex {values.shape[0]}\n{properties}end_header\n"
     ).encode("ascii")
     if encoding == "ascii":
-        lines = "\n".join(" ".join(_ASCII_FLOAT_FORMAT % value for value in row) for row in values.tolist())
+        lines = "\n".join(
+            " ".join(_ASCII_FLOAT_FORMAT % value for value in row) for row in values.tolist()
+        )
         return header + lines.encode("ascii") + b"\n"
     return header + values.astype(BYTE_ORDERS[encoding] + "f4").tobytes()

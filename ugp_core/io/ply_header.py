@@ -13,10 +13,22 @@ ENCODINGS = ("ascii", "binary_little_endian", "binary_big_endian")
 BYTE_ORDERS = {"binary_little_endian": "<", "binary_big_endian": ">"}
 # PLY type names, both the original and the sized spellings.
 SCALAR_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
 }
 _EXPECTED_HEADER = (
     "a PLY header: 'ply', 'format <ascii|binary_little_endian|binary_big_endian> 1.0', "
@@ -71,7 +83,9 @@ def _scalar_type(source: str, line_number: int, name: str) -> np.dtype:
 def _header_lines(data: bytes, source: str) -> tuple[list[tuple[int, str]], int]:
     """(line number, text) of the lines between the magic line and end_header; data offset."""
     lines = []
-    for line_number, line, offset in ascii_header_lines(data, lambda problem: _bad_header(source, problem)):
+    for line_number, line, offset in ascii_header_lines(
+        data, lambda problem: _bad_header(source, problem)
+    ):
         if line == _END_HEADER:
             return lines[1:], offset
         lines.append((line_number, line))
@@ -107,11 +121,15 @@ def parse_ply_header(data: bytes, source: str) -> PlyHeader:
             encoding = tokens[0]
         elif keyword == "element":
             if len(tokens) != 2 or not tokens[1].isdigit():
-                raise _bad_header(source, f"line {line_number} is not 'element <name> <count>': {line!r}")
+                raise _bad_header(
+                    source, f"line {line_number} is not 'element <name> <count>': {line!r}"
+                )
             elements.append((tokens[0], int(tokens[1]), []))
         elif keyword == "property":
             if not elements:
-                raise _bad_header(source, f"line {line_number} declares a property before any element")
+                raise _bad_header(
+                    source, f"line {line_number} declares a property before any element"
+                )
             elements[-1][2].append(_parse_property(source, line_number, line, tokens))
         else:
             raise _bad_header(source, f"line {line_number} starts with unknown keyword {keyword!r}")

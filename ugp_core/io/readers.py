@@ -49,7 +49,8 @@ def read_points(
         label = name if name is not None else BYTES_LABEL
         if format is None and name is None:
             raise PointCloudFormatError.build(
-                label, "cannot tell the format of in-memory data",
+                label,
+                "cannot tell the format of in-memory data",
                 f"format= one of {', '.join(SUPPORTED_FORMATS)} or name= with a file extension",
             )
     else:

@@ -26,7 +26,9 @@ def finalize_xyz(xyz: np.ndarray, source: str) -> np.ndarray:
     check so float64 values beyond the float32 range are reported as inf rather than passed on.
     """
     if xyz.shape[0] == 0:
-        raise PointCloudFormatError.build(source, "the file contains zero points", "at least one point")
+        raise PointCloudFormatError.build(
+            source, "the file contains zero points", "at least one point"
+        )
     points, bad_rows = float32_nonfinite_rows(xyz)
     if bad_rows.size:
         raise PointCloudFormatError.build(

@@ -40,7 +40,9 @@ def encode_points(points: np.ndarray, format: str, **options) -> bytes:
     return _ENCODERS[normalize_format(format, "<output>")](points, **options)
 
 
-def write_points(path: str | os.PathLike, points: np.ndarray, format: str | None = None, **options) -> None:
+def write_points(
+    path: str | os.PathLike, points: np.ndarray, format: str | None = None, **options
+) -> None:
     """Write ``points`` to ``path``; format from the argument or the path's extension.
 
     points: (N, 3) or (N, 4) as for ``encode_points``, which documents the options.

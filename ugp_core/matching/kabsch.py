@@ -58,7 +58,9 @@ def weighted_kabsch(
     src = np.asarray(src, dtype=np.float64)
     tgt = np.asarray(tgt, dtype=np.float64)
     if src.shape != tgt.shape or src.shape[-1] != 3 or src.ndim not in (2, 3):
-        raise ValueError(f"src and tgt must both be (n, 3) or (B, n, 3); got {src.shape} and {tgt.shape}")
+        raise ValueError(
+            f"src and tgt must both be (n, 3) or (B, n, 3); got {src.shape} and {tgt.shape}"
+        )
     unbatched = src.ndim == 2
     if unbatched:
         src, tgt = src[None], tgt[None]
@@ -69,7 +71,9 @@ def weighted_kabsch(
 
     weight_sum = weights.sum(axis=1)
     valid = weight_sum > WEIGHT_SUM_EPS
-    normalized = (weights / np.maximum(weight_sum, WEIGHT_SUM_EPS)[:, None])[:, None, :]  # (B, 1, n)
+    normalized = (weights / np.maximum(weight_sum, WEIGHT_SUM_EPS)[:, None])[
+        :, None, :
+    ]  # (B, 1, n)
     # Small matmuls (a few x n x 3) rather than einsum: same sums, several times faster.
     src_centroid = np.matmul(normalized, src)  # (B, 1, 3)
     tgt_centroid = np.matmul(normalized, tgt)
@@ -122,8 +126,13 @@ def segment_weighted_kabsch(
     return _transforms_from_covariance(covariance, src_centroid, tgt_centroid, valid)
 
 
-def refit_on_inliers(transform: np.ndarray, src: np.ndarray, tgt: np.ndarray, inlier_threshold: float,
-                     max_refits: int = 20) -> tuple[np.ndarray, np.ndarray]:
+def refit_on_inliers(
+    transform: np.ndarray,
+    src: np.ndarray,
+    tgt: np.ndarray,
+    inlier_threshold: float,
+    max_refits: int = 20,
+) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares refits of `transform` (4, 4) on its inliers (residual < inlier_threshold) of
     src[i] <-> tgt[i] (C, 3), until the inlier set stops changing (at most max_refits).
 

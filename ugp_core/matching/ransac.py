@@ -33,7 +33,9 @@ def _draw_distinct_triples(rng: np.random.Generator, num_points: int, count: int
     return np.stack([first, second, third], axis=1)
 
 
-def _rigidly_consistent(src: np.ndarray, tgt: np.ndarray, samples: np.ndarray, slack: float) -> np.ndarray:
+def _rigidly_consistent(
+    src: np.ndarray, tgt: np.ndarray, samples: np.ndarray, slack: float
+) -> np.ndarray:
     """(S,) bool: every pairwise distance of the sample agrees between src and tgt within slack."""
     src_s, tgt_s = src[samples], tgt[samples]
     consistent = np.ones(samples.shape[0], dtype=bool)

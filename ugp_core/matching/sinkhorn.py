@@ -82,7 +82,9 @@ def _log_domain_iteration(
     return row_potential, col_potential
 
 
-def _kernel(log_scores: np.ndarray, row_potential: np.ndarray, col_potential: np.ndarray) -> np.ndarray:
+def _kernel(
+    log_scores: np.ndarray, row_potential: np.ndarray, col_potential: np.ndarray
+) -> np.ndarray:
     exponent = log_scores + row_potential[:, :, None] + col_potential[:, None, :]
     kernel = np.zeros_like(exponent)
     np.exp(exponent, out=kernel, where=exponent >= LOG_KERNEL_FLOOR)
@@ -244,8 +246,12 @@ def log_optimal_transport(
         raise ValueError(f"tolerance must be > 0 or None, got {tolerance}")
     scores = np.asarray(scores, dtype=np.float32)
     batch, m, n = scores.shape
-    row_masks = np.ones((batch, m), bool) if row_masks is None else np.asarray(row_masks, dtype=bool)
-    col_masks = np.ones((batch, n), bool) if col_masks is None else np.asarray(col_masks, dtype=bool)
+    row_masks = (
+        np.ones((batch, m), bool) if row_masks is None else np.asarray(row_masks, dtype=bool)
+    )
+    col_masks = (
+        np.ones((batch, n), bool) if col_masks is None else np.asarray(col_masks, dtype=bool)
+    )
     num_valid_rows = row_masks.sum(axis=1)
     num_valid_cols = col_masks.sum(axis=1)
 
@@ -259,12 +265,26 @@ def log_optimal_transport(
 
     norm = -np.log(np.maximum(num_valid_rows + num_valid_cols, 1)).astype(np.float32)
     with np.errstate(divide="ignore"):
-        log_mu = np.concatenate(
-            [np.zeros((batch, m), np.float32), np.log(num_valid_cols)[:, None].astype(np.float32)], axis=1
-        ) + norm[:, None]
-        log_nu = np.concatenate(
-            [np.zeros((batch, n), np.float32), np.log(num_valid_rows)[:, None].astype(np.float32)], axis=1
-        ) + norm[:, None]
+        log_mu = (
+            np.concatenate(
+                [
+                    np.zeros((batch, m), np.float32),
+                    np.log(num_valid_cols)[:, None].astype(np.float32),
+                ],
+                axis=1,
+            )
+            + norm[:, None]
+        )
+        log_nu = (
+            np.concatenate(
+                [
+                    np.zeros((batch, n), np.float32),
+                    np.log(num_valid_rows)[:, None].astype(np.float32),
+                ],
+                axis=1,
+            )
+            + norm[:, None]
+        )
 
     # The output is the plan times mass = m_b + n_b, so its tolerance is tolerance / mass in mu units.
     row_tolerance = None if tolerance is None else (np.float32(tolerance) * np.exp(norm))[:, None]

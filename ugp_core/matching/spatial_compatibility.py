@@ -68,7 +68,11 @@ def sc2_registration(
         return np.eye(4), np.zeros(num_corr, dtype=bool)
     kept = np.arange(num_corr)
     if num_corr > max_correspondences:
-        order = np.arange(num_corr) if scores is None else np.argsort(-np.asarray(scores), kind="stable")
+        order = (
+            np.arange(num_corr)
+            if scores is None
+            else np.argsort(-np.asarray(scores), kind="stable")
+        )
         kept = np.sort(order[:max_correspondences])
     first_order = compatibility(src[kept], tgt[kept], compatibility_threshold)
 
@@ -82,4 +86,6 @@ def sc2_registration(
     members = np.concatenate([candidates[seeds][:, None], partners], axis=1)  # (S, size + 1)
     hypotheses = weighted_kabsch(src[kept][members], tgt[kept][members])
     counts = count_inliers(hypotheses, src, tgt, inlier_threshold)
-    return refit_on_inliers(hypotheses[int(np.argmax(counts))], src, tgt, inlier_threshold, max_refits)
+    return refit_on_inliers(
+        hypotheses[int(np.argmax(counts))], src, tgt, inlier_threshold, max_refits
+    )

@@ -51,11 +51,17 @@ def superpoint_correspondences(
     # ||a - b||^2 = 2 - 2 a.b for unit vectors; clip the rounding that pushes a.b above 1.
     scores = np.exp(2.0 * np.minimum(similarity, 1.0) - 2.0)
     if dual_normalization:
-        scores = (scores / scores.sum(axis=1, keepdims=True)) * (scores / scores.sum(axis=0, keepdims=True))
+        scores = (scores / scores.sum(axis=1, keepdims=True)) * (
+            scores / scores.sum(axis=0, keepdims=True)
+        )
 
     flat = scores.ravel()
     top = np.argpartition(-flat, k - 1)[:k] if k < flat.size else np.arange(flat.size)
     # Deterministic order: score descending, then flat index ascending.
     top = top[np.lexsort((top, -flat[top]))]
     rows, cols = np.divmod(top, scores.shape[1])
-    return src_valid[rows].astype(np.int64), tgt_valid[cols].astype(np.int64), flat[top].astype(np.float32)
+    return (
+        src_valid[rows].astype(np.int64),
+        tgt_valid[cols].astype(np.int64),
+        flat[top].astype(np.float32),
+    )

@@ -28,7 +28,9 @@ def progressive_masks(points: torch.Tensor, num_layers: int) -> torch.Tensor:
     d_ij <= (k / S) * max_j d_ij."""
     distances = pairwise_distances(points)
     d_max = distances.max(dim=1, keepdim=True).values  # (M, 1)
-    fractions = torch.arange(1, num_layers + 1, dtype=points.dtype, device=points.device) / num_layers
+    fractions = (
+        torch.arange(1, num_layers + 1, dtype=points.dtype, device=points.device) / num_layers
+    )
     return distances.unsqueeze(0) <= fractions.view(-1, 1, 1) * d_max.unsqueeze(0)
 
 
@@ -98,7 +100,11 @@ class RPESelfAttention(_MultiHead):
 class CrossAttention(_MultiHead):
     def forward(self, x: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
         """x (M, dim) queries from one cloud, memory (N, dim) the other cloud. Returns (M, dim)."""
-        q, k, v = self.heads(self.proj_q(x)), self.heads(self.proj_k(memory)), self.heads(self.proj_v(memory))
+        q, k, v = (
+            self.heads(self.proj_q(x)),
+            self.heads(self.proj_k(memory)),
+            self.heads(self.proj_v(memory)),
+        )
         return self.finish(x, q @ k.transpose(1, 2) / math.sqrt(self.head_dim), v)
 
 

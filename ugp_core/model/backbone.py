@@ -38,7 +38,10 @@ class KPConvFPNEncoder(nn.Module):
             for s in range(NUM_ENCODER_STAGES)
         )
         self.stem = nn.ModuleList(
-            [ConvBlock(model.input_dim, model.init_dim, k, g), ResidualBlock(model.init_dim, dims[0], k, g)]
+            [
+                ConvBlock(model.input_dim, model.init_dim, k, g),
+                ResidualBlock(model.init_dim, dims[0], k, g),
+            ]
         )
         self.stages = nn.ModuleList(
             nn.ModuleList(

@@ -67,7 +67,9 @@ class ResidualBlock(nn.Module):
     """Bottleneck KPConv residual block; `strided` blocks move features to the next (coarser)
     stage, with a neighbour max-pool on the shortcut."""
 
-    def __init__(self, in_dim: int, out_dim: int, kernel_size: int, group_norm: int, strided: bool = False):
+    def __init__(
+        self, in_dim: int, out_dim: int, kernel_size: int, group_norm: int, strided: bool = False
+    ):
         super().__init__()
         mid_dim = out_dim // 4
         self.strided = strided

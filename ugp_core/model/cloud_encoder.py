@@ -12,7 +12,12 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ugp_core.preprocess import ENCODER_INPUT_NAMES, ENCODER_OUTPUT_NAMES, NUM_STAGES, encoder_arrays
+from ugp_core.preprocess import (
+    ENCODER_INPUT_NAMES,
+    ENCODER_OUTPUT_NAMES,
+    NUM_STAGES,
+    encoder_arrays,
+)
 
 from .ugp import UGP
 
@@ -35,4 +40,6 @@ class CloudEncoder(nn.Module):
         subsampling = list(tensors[2 * S : 3 * S - 1])
         upsampling = list(tensors[3 * S - 1 : 4 * S - 2])
         bev_image, superpoint_bev_index = tensors[4 * S - 2], tensors[4 * S - 1]
-        return self.model.encode(points, neighbors, subsampling, upsampling, bev_image, superpoint_bev_index)
+        return self.model.encode(
+            points, neighbors, subsampling, upsampling, bev_image, superpoint_bev_index
+        )

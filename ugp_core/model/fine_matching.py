@@ -70,8 +70,12 @@ class LearnableLogOptimalTransport(nn.Module):
         num_rows = row_masks.sum(1, dtype=scores.dtype)
         num_cols = col_masks.sum(1, dtype=scores.dtype)
         norm = -torch.log(num_rows + num_cols)  # (B,)
-        log_mu = torch.cat([norm.unsqueeze(1).expand(batch, m), (torch.log(num_cols) + norm).unsqueeze(1)], 1)
-        log_nu = torch.cat([norm.unsqueeze(1).expand(batch, n), (torch.log(num_rows) + norm).unsqueeze(1)], 1)
+        log_mu = torch.cat(
+            [norm.unsqueeze(1).expand(batch, m), (torch.log(num_cols) + norm).unsqueeze(1)], 1
+        )
+        log_nu = torch.cat(
+            [norm.unsqueeze(1).expand(batch, n), (torch.log(num_rows) + norm).unsqueeze(1)], 1
+        )
         log_mu = log_mu.masked_fill(~rows, -MASK_SCORE)
         log_nu = log_nu.masked_fill(~cols, -MASK_SCORE)
 
@@ -107,8 +111,13 @@ class LearnableLogOptimalTransport(nn.Module):
             a = mu / row_denominator
             col_denominator = (a.unsqueeze(1) @ kernel).squeeze(1) + col_pad
             b = nu / col_denominator
-            smallest = torch.minimum(smallest, torch.minimum(row_denominator.min(), col_denominator.min()).detach())
-        if not (bool(torch.isfinite(a).all() and torch.isfinite(b).all()) and smallest > DENOMINATOR_FLOOR):
+            smallest = torch.minimum(
+                smallest, torch.minimum(row_denominator.min(), col_denominator.min()).detach()
+            )
+        if not (
+            bool(torch.isfinite(a).all() and torch.isfinite(b).all())
+            and smallest > DENOMINATOR_FLOOR
+        ):
             return None
         log_a = torch.log(torch.where(rows, a, torch.ones_like(a)))
         log_b = torch.log(torch.where(cols, b, torch.ones_like(b)))

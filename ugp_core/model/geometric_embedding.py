@@ -99,7 +99,9 @@ class TabulatedProjection(nn.Module):
         super().__init__()
         self.embedding = SinusoidalEmbedding(dim)
         self.proj = nn.Linear(dim, dim, bias=False)
-        self.register_buffer("grid", torch.arange(num_bins, dtype=torch.float32) * (bin_size / scale))
+        self.register_buffer(
+            "grid", torch.arange(num_bins, dtype=torch.float32) * (bin_size / scale)
+        )
 
     def table(self) -> torch.Tensor:
         """(num_bins, dim) float32: W g(.) at every bin."""
@@ -137,7 +139,9 @@ class GeometricStructureEmbedding(nn.Module):
         super().__init__()
         self.angle_k = angle_k
         num_distance_bins = round(MAX_DISTANCE / DISTANCE_BIN)
-        self.distance_projection = TabulatedProjection(dim, num_distance_bins, DISTANCE_BIN, sigma_d)
+        self.distance_projection = TabulatedProjection(
+            dim, num_distance_bins, DISTANCE_BIN, sigma_d
+        )
         self.angle_bin = math.pi / (ANGLE_BINS - 1)
         self.angle_projection = TabulatedProjection(
             dim, ANGLE_BINS, self.angle_bin, math.radians(sigma_a_deg)
@@ -150,6 +154,8 @@ class GeometricStructureEmbedding(nn.Module):
         distance_bins = torch.clamp(torch.round(distances / DISTANCE_BIN), max=max_bin).long()
         embedding = self.distance_projection(distance_bins)
         angle_bins = torch.round(triplet_angles(points, distances, self.angle_k) / self.angle_bin)
-        angle_bins = torch.clamp(angle_bins, max=ANGLE_BINS - 1).long().permute(2, 0, 1).contiguous()
+        angle_bins = (
+            torch.clamp(angle_bins, max=ANGLE_BINS - 1).long().permute(2, 0, 1).contiguous()
+        )
         # Max over the k reference neighbours, one at a time to keep the peak at (M, M, dim).
         return embedding + max_of_rows(self.angle_projection.table(), angle_bins)

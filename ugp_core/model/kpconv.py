@@ -84,9 +84,13 @@ class KernelGeometry(nn.Module):
         # distances to all K kernel points are one (M H, 5) x (5, K) product (a plain MatMul is
         # twice as fast as the Gemm a bias would need in onnxruntime). Derived from the kernel,
         # so not persistent (checkpoints hold the kernel alone).
-        projection = np.concatenate([-2.0 * kernel.T, np.ones((1, kernel_size)), (kernel**2).sum(1)[None]])
+        projection = np.concatenate(
+            [-2.0 * kernel.T, np.ones((1, kernel_size)), (kernel**2).sum(1)[None]]
+        )
         self.register_buffer(
-            "distance_projection", torch.from_numpy((projection / sigma**2).astype(np.float32)), persistent=False
+            "distance_projection",
+            torch.from_numpy((projection / sigma**2).astype(np.float32)),
+            persistent=False,
         )
 
     def forward(
@@ -112,7 +116,9 @@ class KernelGeometry(nn.Module):
         )
 
     def extra_repr(self) -> str:
-        return f"kernel_size={self.kernel.shape[0]}, radius={self.radius:.3g}, sigma={self.sigma:.3g}"
+        return (
+            f"kernel_size={self.kernel.shape[0]}, radius={self.radius:.3g}, sigma={self.sigma:.3g}"
+        )
 
 
 class KPConv(nn.Module):
@@ -130,7 +136,9 @@ class KPConv(nn.Module):
     ) -> torch.Tensor:
         """s_feats (N, C_in) float32; neighbor_indices (M, H) int64 (pad N); influence from
         KernelGeometry on the same neighbours. Returns (M, C_out) float32."""
-        neighbor_feats = gather_rows(pad_with_shadow(s_feats, 0.0), neighbor_indices)  # (M, H, C_in)
+        neighbor_feats = gather_rows(
+            pad_with_shadow(s_feats, 0.0), neighbor_indices
+        )  # (M, H, C_in)
         weighted = influence.weights.transpose(1, 2) @ neighbor_feats  # (M, K, C_in)
         # The convolution is linear, so 1 / n_q applies to the (M, C_out) output, not to the
         # (M, H, K) influences.

@@ -53,15 +53,20 @@ class OverlapCircleLoss(nn.Module):
         neg = overlaps == 0
         pos_weights = torch.clamp(dists - _MASK_OFFSET * (~pos) - c.positive_optimal, min=0.0)
         pos_weights = (pos_weights * torch.sqrt(overlaps)).detach()
-        neg_weights = torch.clamp(c.negative_optimal - (dists + _MASK_OFFSET * (~neg)), min=0.0).detach()
+        neg_weights = torch.clamp(
+            c.negative_optimal - (dists + _MASK_OFFSET * (~neg)), min=0.0
+        ).detach()
         pos_logits = c.log_scale * (dists - c.positive_margin) * pos_weights
         neg_logits = c.log_scale * (c.negative_margin - dists) * neg_weights
         losses = []
         for dim in (1, 0):
             valid = (pos.sum(dim) > 0) & (neg.sum(dim) > 0)
-            per_line = F.softplus(
-                torch.logsumexp(pos_logits, dim=dim) + torch.logsumexp(neg_logits, dim=dim)
-            ) / c.log_scale
+            per_line = (
+                F.softplus(
+                    torch.logsumexp(pos_logits, dim=dim) + torch.logsumexp(neg_logits, dim=dim)
+                )
+                / c.log_scale
+            )
             losses.append(per_line[valid].mean() if bool(valid.any()) else dists.sum() * 0.0)
         return (losses[0] + losses[1]) / 2
 

@@ -42,10 +42,13 @@ def encode_inputs(model: UGP, src: CloudInputs, tgt: CloudInputs) -> tuple[Encod
     # ugp_core.pipeline's package imports onnxruntime; importing here keeps `import ugp_core.model`
     # working with the train extra alone.
     from ugp_core.pipeline.encoding import Encoding
+
     was_training = model.training
     model.eval()
     try:
-        (src_sp, src_fine), (tgt_sp, tgt_fine) = model.encode_pair(cloud_tensors(src), cloud_tensors(tgt))
+        (src_sp, src_fine), (tgt_sp, tgt_fine) = model.encode_pair(
+            cloud_tensors(src), cloud_tensors(tgt)
+        )
     finally:
         model.train(was_training)
     return (

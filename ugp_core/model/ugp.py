@@ -80,13 +80,19 @@ class UGP(nn.Module):
         (N_{s+1}, K_s), upsampling[s] (N_s,) int64, bev_image (H, W) float32,
         superpoint_bev_index (M, 2) int64 with M = N_4 >= angle_k + 1.
         Returns superpoint_feats (M, coarse_dim) unit rows, fine_feats (N_1, fine_dim)."""
-        stage_feats, fused = self._backbone(points, neighbors, subsampling, bev_image, superpoint_bev_index)
+        stage_feats, fused = self._backbone(
+            points, neighbors, subsampling, bev_image, superpoint_bev_index
+        )
         coarse = self.attention(fused, points[-1])
         return self._heads(coarse, stage_feats, upsampling)
 
     def _encode_cloud_backbone(self, cloud: CloudTensors):
         return self._backbone(
-            cloud.points, cloud.neighbors, cloud.subsampling, cloud.bev_image, cloud.superpoint_bev_index
+            cloud.points,
+            cloud.neighbors,
+            cloud.subsampling,
+            cloud.bev_image,
+            cloud.superpoint_bev_index,
         )
 
     def encode_pair(self, src: CloudTensors, tgt: CloudTensors):

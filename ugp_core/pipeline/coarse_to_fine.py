@@ -39,7 +39,9 @@ class PairMatches:
     tgt_nodes: np.ndarray  # (P,) int64 superpoint indices of the target encoding
 
 
-def match_encodings(src: Encoding, tgt: Encoding, matching: MatchingConfig, dustbin: float) -> PairMatches:
+def match_encodings(
+    src: Encoding, tgt: Encoding, matching: MatchingConfig, dustbin: float
+) -> PairMatches:
     """Point correspondences between two encodings of the same model (dustbin: its learned
     Sinkhorn dustbin score)."""
     src_nodes, tgt_nodes, _ = superpoint_correspondences(

@@ -84,7 +84,9 @@ class ConfidenceModel:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ConfidenceModel:
         if tuple(data.get("features", ())) != FEATURE_NAMES:
-            raise ValueError(f"confidence features {data.get('features')}, expected {list(FEATURE_NAMES)}")
+            raise ValueError(
+                f"confidence features {data.get('features')}, expected {list(FEATURE_NAMES)}"
+            )
         return cls(
             intercept=float(data["intercept"]),
             weights=tuple(float(w) for w in data["weights"]),

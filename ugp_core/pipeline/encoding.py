@@ -79,7 +79,9 @@ class Encoding:
         indices = self.knn_indices[nodes]
         points = np.concatenate([self.fine_points, np.zeros((1, 3), np.float32)])[indices]
         feature_dim = self.fine_features.shape[1]
-        features = np.concatenate([self.fine_features, np.zeros((1, feature_dim), np.float32)])[indices]
+        features = np.concatenate([self.fine_features, np.zeros((1, feature_dim), np.float32)])[
+            indices
+        ]
         return points, features, self.knn_masks[nodes]
 
     @property

@@ -28,4 +28,6 @@ class InvalidPointCloud(ValueError):
     @classmethod
     def build(cls, field: str, problem: str, allowed: str) -> InvalidPointCloud:
         """Compose the standard message from its parts."""
-        return cls(f"{field}: {problem}; allowed: {allowed}", field=field, problem=problem, allowed=allowed)
+        return cls(
+            f"{field}: {problem}; allowed: {allowed}", field=field, problem=problem, allowed=allowed
+        )

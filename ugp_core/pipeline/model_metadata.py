@@ -96,7 +96,9 @@ class ModelMetadata:
         if missing:
             raise ValueError(f"{source}: not a UGP encoder export (metadata lacks {missing})")
         if values[KEY_FORMAT] != ONNX_MODEL_FORMAT:
-            raise ValueError(f"{source}: model format {values[KEY_FORMAT]!r}, expected {ONNX_MODEL_FORMAT!r}")
+            raise ValueError(
+                f"{source}: model format {values[KEY_FORMAT]!r}, expected {ONNX_MODEL_FORMAT!r}"
+            )
         return cls(
             config=UGPConfig.from_dict(values[KEY_CONFIG]),
             dustbin_score=float(values[KEY_DUSTBIN]),

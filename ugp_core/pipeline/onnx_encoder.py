@@ -27,8 +27,10 @@ def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLe
     """The level called `name` (None: $UGP_ORT_GRAPH_OPTIMIZATION, default "all")."""
     name = name or os.environ.get(GRAPH_OPTIMIZATION_ENV) or "all"
     if name not in GRAPH_OPTIMIZATION_LEVELS:
-        raise ValueError(f"graph optimisation {name!r} (from {GRAPH_OPTIMIZATION_ENV} or the caller) "
-                         f"is not one of {sorted(GRAPH_OPTIMIZATION_LEVELS)}")
+        raise ValueError(
+            f"graph optimisation {name!r} (from {GRAPH_OPTIMIZATION_ENV} or the caller) "
+            f"is not one of {sorted(GRAPH_OPTIMIZATION_LEVELS)}"
+        )
     return GRAPH_OPTIMIZATION_LEVELS[name]
 
 
@@ -48,7 +50,9 @@ def named_encoder_inputs(inputs: CloudInputs) -> dict[str, np.ndarray]:
         for stage, array in enumerate(arrays):
             named[f"{prefix}_{stage}"] = np.ascontiguousarray(array, dtype=dtype)
     named["bev_image"] = np.ascontiguousarray(inputs.bev_image, dtype=np.float32)
-    named["superpoint_bev_index"] = np.ascontiguousarray(inputs.superpoint_bev_index, dtype=np.int64)
+    named["superpoint_bev_index"] = np.ascontiguousarray(
+        inputs.superpoint_bev_index, dtype=np.int64
+    )
     return named
 
 
@@ -56,8 +60,12 @@ class OnnxEncoder:
     """onnxruntime session of a UGP encoder export plus its parsed metadata. Thread-safe: one
     session serves concurrent `run` calls."""
 
-    def __init__(self, path: str | os.PathLike, num_threads: int | None = None,
-                 graph_optimization: str | None = None):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        num_threads: int | None = None,
+        graph_optimization: str | None = None,
+    ):
         """path: .onnx file written by export/; num_threads: onnxruntime intra-op threads
         (None: $UGP_ORT_THREADS, else onnxruntime's default, one per physical core);
         graph_optimization: a key of GRAPH_OPTIMIZATION_LEVELS (None: $UGP_ORT_GRAPH_OPTIMIZATION,
@@ -66,7 +74,9 @@ class OnnxEncoder:
             try:
                 num_threads = int(os.environ[THREADS_ENV])
             except ValueError:
-                raise ValueError(f"{THREADS_ENV}={os.environ[THREADS_ENV]!r} is not an integer") from None
+                raise ValueError(
+                    f"{THREADS_ENV}={os.environ[THREADS_ENV]!r} is not an integer"
+                ) from None
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"num_threads must be >= 1 or None, got {num_threads}")
         options = ort.SessionOptions()

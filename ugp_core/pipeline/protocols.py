@@ -32,7 +32,11 @@ class Registerer(Protocol):
     # source/target are encodings returned by this registrar's own encode(); typed Any because
     # each registrar accepts only its own encoding type.
     def match(
-        self, source: Any, target: Any, estimator: str = DEFAULT_ESTIMATOR, return_correspondences: bool = False
+        self,
+        source: Any,
+        target: Any,
+        estimator: str = DEFAULT_ESTIMATOR,
+        return_correspondences: bool = False,
     ) -> Registration: ...
 
 

@@ -66,8 +66,12 @@ class Registrar:
     min_points (smallest point count that can form the superpoint level), model_path.
     """
 
-    def __init__(self, model_path: str | os.PathLike | None = None, num_threads: int | None = None,
-                 max_superpoints: int = MAX_SUPERPOINTS):
+    def __init__(
+        self,
+        model_path: str | os.PathLike | None = None,
+        num_threads: int | None = None,
+        max_superpoints: int = MAX_SUPERPOINTS,
+    ):
         if max_superpoints < 1:
             raise ValueError(f"max_superpoints must be >= 1, got {max_superpoints}")
         path = Path(model_path) if model_path is not None else DEFAULT_MODEL_PATH
@@ -172,8 +176,12 @@ class Registrar:
             confidence = confidence_model.confidence(features)
         pairs = superpoint_matches = None
         if return_correspondences:
-            pairs = np.hstack([correspondences.src_points, correspondences.tgt_points]).astype(np.float32)
-            superpoint_matches = np.stack([matches.src_nodes, matches.tgt_nodes], axis=1).astype(np.int64)
+            pairs = np.hstack([correspondences.src_points, correspondences.tgt_points]).astype(
+                np.float32
+            )
+            superpoint_matches = np.stack([matches.src_nodes, matches.tgt_nodes], axis=1).astype(
+                np.int64
+            )
         registration = Registration(
             transform=np.asarray(transform, dtype=np.float64),
             ok=confidence >= confidence_model.threshold,
@@ -208,13 +216,21 @@ class Registrar:
                     cloud = read_points(cloud)
             return self._encode(cloud, field, own), own
 
-        futures = [self._cloud_pool.submit(prepare, f, c) for f, c in (("source", source), ("target", target))]
+        futures = [
+            self._cloud_pool.submit(prepare, f, c)
+            for f, c in (("source", source), ("target", target))
+        ]
         # Both finish before anything is reported, so a refused source never leaves the target's
         # work running behind the caller's back.
         wait(futures)
         prepared = [future.result() for future in futures]
-        timings = {stage: sum(own.get(stage, 0.0) for _, own in prepared) for stage in ("read", "preprocess", "encode")}
+        timings = {
+            stage: sum(own.get(stage, 0.0) for _, own in prepared)
+            for stage in ("read", "preprocess", "encode")
+        }
         encodings = [encoding for encoding, _ in prepared]
-        registration, _ = self.match_with_features(*encodings, estimator, return_correspondences, timings)
+        registration, _ = self.match_with_features(
+            *encodings, estimator, return_correspondences, timings
+        )
         timings["total"] = 1e3 * (time.perf_counter() - start)
         return registration

@@ -18,7 +18,9 @@ def validate_points(points: object, field: str, min_points: int) -> np.ndarray:
     try:
         array = np.asarray(points)
     except (TypeError, ValueError) as exc:  # ragged nested lists
-        raise InvalidPointCloud.build(field, f"not an array ({exc})", "an (N, 3) array of numbers") from exc
+        raise InvalidPointCloud.build(
+            field, f"not an array ({exc})", "an (N, 3) array of numbers"
+        ) from exc
     if array.dtype == object or not (
         np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)
     ):
@@ -26,9 +28,13 @@ def validate_points(points: object, field: str, min_points: int) -> np.ndarray:
             field, f"dtype {array.dtype} is not a real number type", "float or int coordinates"
         )
     if array.ndim != 2 or array.shape[1] != 3:
-        raise InvalidPointCloud.build(field, f"shape {array.shape}", "(N, 3): one x, y, z row per point")
+        raise InvalidPointCloud.build(
+            field, f"shape {array.shape}", "(N, 3): one x, y, z row per point"
+        )
     if array.shape[0] < min_points:
-        raise InvalidPointCloud.build(field, f"{array.shape[0]} points", f"at least {min_points} points")
+        raise InvalidPointCloud.build(
+            field, f"{array.shape[0]} points", f"at least {min_points} points"
+        )
     array, bad_rows = float32_nonfinite_rows(array)
     if bad_rows.size:
         raise InvalidPointCloud.build(

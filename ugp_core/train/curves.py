@@ -40,8 +40,13 @@ def plot_training_curves(records: list[dict[str, Any]], path: str | os.PathLike)
         its = np.array([r["iteration"] for r in train])
         loss = np.array([r["loss"] for r in train], dtype=np.float64)
         ax_loss.plot(its, loss, color="tab:blue", alpha=0.3, lw=0.8, label="loss")
-        ax_loss.plot(its, _moving_average(loss, SMOOTHING_WINDOW), color="tab:blue", lw=1.6,
-                     label=f"loss (mean of {SMOOTHING_WINDOW})")
+        ax_loss.plot(
+            its,
+            _moving_average(loss, SMOOTHING_WINDOW),
+            color="tab:blue",
+            lw=1.6,
+            label=f"loss (mean of {SMOOTHING_WINDOW})",
+        )
         ax_loss.legend(loc="upper right")
     ax_loss.set_xlabel("iteration")
     ax_loss.set_ylabel("training loss")

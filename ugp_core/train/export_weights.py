@@ -41,7 +41,8 @@ def export_weights(
         "iteration": int(checkpoint["iteration"]),
         "wall_time_s": float(progress.get("wall_time_s", 0.0)),
         # Wall time per iteration including validation and checkpoint overheads.
-        "mean_s_per_iteration": float(progress.get("wall_time_s", 0.0)) / max(1, int(checkpoint["iteration"])),
+        "mean_s_per_iteration": float(progress.get("wall_time_s", 0.0))
+        / max(1, int(checkpoint["iteration"])),
         "data": progress.get("data", {}),
         "train_config": checkpoint["train_config"],
         "validation": progress.get("last_validation"),
@@ -60,8 +61,10 @@ def export_weights(
     size = tmp.stat().st_size
     if size > max_bytes:
         tmp.unlink()
-        raise ValueError(f"{out_path}: exported weights are {size / 2**20:.1f} MiB, over the "
-                         f"{max_bytes / 2**20:.0f} MiB limit")
+        raise ValueError(
+            f"{out_path}: exported weights are {size / 2**20:.1f} MiB, over the "
+            f"{max_bytes / 2**20:.0f} MiB limit"
+        )
     os.replace(tmp, out_path)
     return summary
 

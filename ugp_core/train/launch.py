@@ -32,31 +32,42 @@ def open_split_pairs(root: str | os.PathLike, split: str, distance: float) -> Pa
     return pairs
 
 
-def _pairs_and_info(train_config: TrainConfig, data_root: str | os.PathLike | None
-                    ) -> tuple[Sequence[RegistrationPair], Sequence[RegistrationPair], dict[str, Any]]:
+def _pairs_and_info(
+    train_config: TrainConfig, data_root: str | os.PathLike | None
+) -> tuple[Sequence[RegistrationPair], Sequence[RegistrationPair], dict[str, Any]]:
     """(training pairs, validation pairs, checkpoint "data" record) of a run."""
     if train_config.synthetic is not None:
         from ugp_core.data.synthetic_pairs import SyntheticPairs, validation_pairs
 
         val_pairs = validation_pairs(worlds_per_sensor=train_config.val_worlds_per_sensor)
-        return SyntheticPairs(train_config.synthetic), val_pairs, {
-            "synthetic": train_config.synthetic.to_dict(), "num_train_pairs": None,
-            "num_val_pairs": len(val_pairs), "val_pairs": [p.sequence for p in val_pairs],
-        }
+        return (
+            SyntheticPairs(train_config.synthetic),
+            val_pairs,
+            {
+                "synthetic": train_config.synthetic.to_dict(),
+                "num_train_pairs": None,
+                "num_val_pairs": len(val_pairs),
+                "val_pairs": [p.sequence for p in val_pairs],
+            },
+        )
     if data_root is None:
         raise ValueError("no data root given and none stored in the checkpoint")
     train_pairs = open_split_pairs(data_root, "train", train_config.pair_distance)
     val_all = open_split_pairs(data_root, "val", train_config.pair_distance)
     val_pairs = PairSubset(val_all, train_config.val_pairs)
-    return train_pairs, val_pairs, {
-        "root": str(Path(data_root).resolve()),
-        "pair_distance": train_config.pair_distance,
-        "train_sequences": [s.name for s in train_pairs.sequences],
-        "val_sequences": [s.name for s in val_all.sequences],
-        "num_train_pairs": len(train_pairs),
-        "num_val_pairs": len(val_pairs),
-        "val_pair_indices": val_pairs.indices.tolist(),
-    }
+    return (
+        train_pairs,
+        val_pairs,
+        {
+            "root": str(Path(data_root).resolve()),
+            "pair_distance": train_config.pair_distance,
+            "train_sequences": [s.name for s in train_pairs.sequences],
+            "val_sequences": [s.name for s in val_all.sequences],
+            "num_train_pairs": len(train_pairs),
+            "num_val_pairs": len(val_pairs),
+            "val_pair_indices": val_pairs.indices.tolist(),
+        },
+    )
 
 
 def launch_training(
@@ -95,8 +106,16 @@ def launch_training(
         package = load_weights(init_weights)
         config, initial_state = UGPConfig.from_dict(package["ugp_config"]), package["state_dict"]
         data_info["init_weights"] = str(init_weights)
-    trainer = Trainer(config, train_config, run_dir, train_pairs, val_pairs, data_info,
-                      checkpoint=checkpoint, show_progress=show_progress,
-                      initial_state=initial_state)
+    trainer = Trainer(
+        config,
+        train_config,
+        run_dir,
+        train_pairs,
+        val_pairs,
+        data_info,
+        checkpoint=checkpoint,
+        show_progress=show_progress,
+        initial_state=initial_state,
+    )
     del checkpoint  # the trainer holds its own copies of the state dicts
     return trainer.run(max_minutes=max_minutes)

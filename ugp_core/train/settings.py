@@ -95,5 +95,7 @@ def get_train_config(name: str, recipe: str = "paper") -> TrainConfig:
     if recipe == "product":
         # 56 mixed validation pairs (7 sensors x 2 worlds x 10/20/30/40 m) take ~70 s on
         # 2 idle cores: every 400 its (~25 min) costs ~5 % of the run.
-        config = config.replace(synthetic=SyntheticPairConfig(), val_every=400, val_worlds_per_sensor=2)
+        config = config.replace(
+            synthetic=SyntheticPairConfig(), val_every=400, val_worlds_per_sensor=2
+        )
     return config

@@ -120,7 +120,9 @@ class Trainer:
                 torch_threads=train_config.torch_threads,
             )
         elif self.last_path.exists():
-            raise FileExistsError(f"{self.last_path} exists: resume it (--resume) or use a new RUN_DIR")
+            raise FileExistsError(
+                f"{self.last_path} exists: resume it (--resume) or use a new RUN_DIR"
+            )
         self.config = config
         self.train_config = train_config
         self.train_pairs = train_pairs
@@ -130,7 +132,9 @@ class Trainer:
         self.model = UGP(config)
         self.criterion = UGPLoss(config.loss)
         self.optimizer = torch.optim.Adam(
-            self.model.parameters(), lr=train_config.learning_rate, weight_decay=train_config.weight_decay
+            self.model.parameters(),
+            lr=train_config.learning_rate,
+            weight_decay=train_config.weight_decay,
         )
         self.scheduler = torch.optim.lr_scheduler.StepLR(
             self.optimizer, step_size=train_config.lr_decay_every, gamma=train_config.lr_decay
@@ -212,13 +216,26 @@ class Trainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         records = truncate_run_log(self.log_path, self.iteration)
         log = RunLog(self.log_path)
-        log.write("event", self.iteration, message="resume" if self.iteration > 0 else "start",
-                  num_train_pairs=len(self.train_pairs), num_val_pairs=len(self.val_pairs),
-                  ugp_config=self.config.name, train_config=tc.to_dict())
+        log.write(
+            "event",
+            self.iteration,
+            message="resume" if self.iteration > 0 else "start",
+            num_train_pairs=len(self.train_pairs),
+            num_val_pairs=len(self.val_pairs),
+            ugp_config=self.config.name,
+            train_config=tc.to_dict(),
+        )
         steps = TrainingSteps(self.train_pairs, self.config, tc.augmentation, tc.seed)
         batches = iter(training_loader(steps, self.iteration, tc.max_iterations, tc.num_workers))
-        bar = tqdm(total=tc.max_iterations, initial=self.iteration, disable=not self.show_progress,
-                   dynamic_ncols=True, mininterval=1.0, smoothing=0.05, desc=f"train {self.config.name}")
+        bar = tqdm(
+            total=tc.max_iterations,
+            initial=self.iteration,
+            disable=not self.show_progress,
+            dynamic_ncols=True,
+            mininterval=1.0,
+            smoothing=0.05,
+            desc=f"train {self.config.name}",
+        )
         previous_threads = torch.get_num_threads()
         torch.set_num_threads(tc.torch_threads)
         self._session_start = last_save = time.monotonic()
@@ -244,10 +261,17 @@ class Trainer:
                     losses["step_s"] = time.monotonic() - step_start
                     window.append(losses)
                     if np.isfinite(losses["loss"]):
-                        loss_ema = losses["loss"] if loss_ema is None else 0.95 * loss_ema + 0.05 * losses["loss"]
+                        loss_ema = (
+                            losses["loss"]
+                            if loss_ema is None
+                            else 0.95 * loss_ema + 0.05 * losses["loss"]
+                        )
                     bar.update(1)
-                    bar.set_postfix(loss="nan" if loss_ema is None else f"{loss_ema:.3f}",
-                                    lr=f"{self.scheduler.get_last_lr()[0]:.2e}", refresh=False)
+                    bar.set_postfix(
+                        loss="nan" if loss_ema is None else f"{loss_ema:.3f}",
+                        lr=f"{self.scheduler.get_last_lr()[0]:.2e}",
+                        refresh=False,
+                    )
                     if self.iteration % tc.log_every == 0:
                         records.append(self._log_window(log, window))
                         window = []
@@ -264,7 +288,11 @@ class Trainer:
                         stopped_by = "max_minutes"
                         break
                 validated = (self.progress.last_validation or {}).get("iteration") == self.iteration
-                if stopped_by in ("max_iterations", "max_minutes") and not validated and self.iteration > 0:
+                if (
+                    stopped_by in ("max_iterations", "max_minutes")
+                    and not validated
+                    and self.iteration > 0
+                ):
                     records.append(self._validate(log, bar))
             finally:
                 bar.close()
@@ -274,8 +302,14 @@ class Trainer:
                 self.progress.wall_time_s = self.wall_time_s()
                 self._session_start = None
                 self.save()
-                log.write("event", self.iteration, message="finish", path=str(self.last_path),
-                          stopped_by=stopped_by, wall_time_s=self.progress.wall_time_s)
+                log.write(
+                    "event",
+                    self.iteration,
+                    message="finish",
+                    path=str(self.last_path),
+                    stopped_by=stopped_by,
+                    wall_time_s=self.progress.wall_time_s,
+                )
                 log.close()
                 plot_training_curves(read_run_log(self.log_path), self.curves_path)
         return TrainingResult(self.iteration, self.progress, stopped_by, self.run_dir)
@@ -285,17 +319,25 @@ class Trainer:
         # Skipped (non-finite) steps are left out of the means; skipped_steps counts them.
         means = {name: _finite_mean([w[name] for w in window]) for name in window[0]}
         sec_per_it = means["data_wait_s"] + means["step_s"]
-        return log.write("train", self.iteration, lr=self.scheduler.get_last_lr()[0],
-                         sec_per_it=sec_per_it, skipped_steps=self.progress.skipped_steps, **means)
+        return log.write(
+            "train",
+            self.iteration,
+            lr=self.scheduler.get_last_lr()[0],
+            sec_per_it=sec_per_it,
+            skipped_steps=self.progress.skipped_steps,
+            **means,
+        )
 
     def _validate(self, log: RunLog, bar: tqdm) -> dict:
         metrics = validate(self.model, self.val_pairs, show_progress=self.show_progress)
         record = log.write("validation", self.iteration, **metrics)
         metrics["iteration"] = self.iteration
         self.progress.last_validation = metrics
-        bar.write(f"[it {self.iteration}] val RR {100 * metrics['RR']:.1f} %  "
-                  f"RRE {metrics['RRE']:.2f} deg  RTE {metrics['RTE']:.2f} m  "
-                  f"PIR {metrics['PIR']:.3f}  IR {metrics['IR']:.3f}")
+        bar.write(
+            f"[it {self.iteration}] val RR {100 * metrics['RR']:.1f} %  "
+            f"RRE {metrics['RRE']:.2f} deg  RTE {metrics['RTE']:.2f} m  "
+            f"PIR {metrics['PIR']:.3f}  IR {metrics['IR']:.3f}"
+        )
         if self.progress.is_better(metrics):
             self.progress.best_validation = metrics
             self.save(self.best_path)

@@ -16,7 +16,12 @@ import numpy as np
 from tqdm import tqdm
 
 from ugp_core.data import RegistrationPair
-from ugp_core.metrics import inlier_ratio, patch_inlier_ratio, registration_errors, summarize_registrations
+from ugp_core.metrics import (
+    inlier_ratio,
+    patch_inlier_ratio,
+    registration_errors,
+    summarize_registrations,
+)
 from ugp_core.model import UGP, register_pair_torch_detailed
 from ugp_core.preprocess import CloudInputs
 
@@ -30,8 +35,11 @@ class PairSubset(Sequence):
     def __init__(self, pairs: Sequence[RegistrationPair], count: int) -> None:
         self.pairs = pairs
         count = min(int(count), len(pairs))
-        self.indices = np.unique(np.linspace(0, len(pairs) - 1, count).round().astype(np.int64)) \
-            if count > 0 else np.zeros(0, np.int64)
+        self.indices = (
+            np.unique(np.linspace(0, len(pairs) - 1, count).round().astype(np.int64))
+            if count > 0
+            else np.zeros(0, np.int64)
+        )
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -56,21 +64,26 @@ def pair_metrics(model: UGP, pair: RegistrationPair) -> dict[str, float]:
     return {
         "RRE": float(rre),
         "RTE": float(rte),
-        "PIR": patch_inlier_ratio(src_patches[0], tgt_patches[0], src_patches[1], tgt_patches[1],
-                                  pair.transform),
+        "PIR": patch_inlier_ratio(
+            src_patches[0], tgt_patches[0], src_patches[1], tgt_patches[1], pair.transform
+        ),
         "IR": inlier_ratio(corr.src_points, corr.tgt_points, pair.transform),
         "num_correspondences": int(len(corr.src_points)),
     }
 
 
-def validate(model: UGP, pairs: Sequence[RegistrationPair], show_progress: bool = True) -> dict[str, Any]:
+def validate(
+    model: UGP, pairs: Sequence[RegistrationPair], show_progress: bool = True
+) -> dict[str, Any]:
     """Aggregate metrics over `pairs`: RR, RRE, RTE, RRE*, RTE*, num_pairs, num_registered
     (ugp_core.metrics.summarize_registrations) + mean PIR, IR, num_correspondences + seconds."""
     if len(pairs) == 0:
         raise ValueError("validation needs at least one pair")
     start = time.perf_counter()
-    per_pair = [pair_metrics(model, pair)
-                for pair in tqdm(pairs, desc="validate", leave=False, disable=not show_progress)]
+    per_pair = [
+        pair_metrics(model, pair)
+        for pair in tqdm(pairs, desc="validate", leave=False, disable=not show_progress)
+    ]
     summary: dict[str, Any] = summarize_registrations(
         [m["RRE"] for m in per_pair], [m["RTE"] for m in per_pair]
     )
