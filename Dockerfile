@@ -1,6 +1,6 @@
 # UGP registration service: onnxruntime on the CPU, no torch.
 #
-#   docker build -t ugp-service .          (needs models/ugp_compact.onnx: `ugp export`, see docs/service.md)
+#   docker build -t ugp-service .          (needs ugp_core/assets/ugp_compact.onnx: `ugp export`, see docs/service.md)
 #   docker run --rm -p 8000:8000 ugp-service
 #
 # Settings are UGP_* environment variables (docs/service.md), e.g. -e UGP_MAX_CONCURRENT_INFERENCES=2.
@@ -20,8 +20,8 @@ COPY service ./service
 RUN pip install -c constraints.txt ".[serve]" && rm -rf build ./*.egg-info
 
 # The exported model, produced by `ugp export` (not built here: the image has no torch).
-COPY models/ugp_compact.onnx /app/models/ugp_compact.onnx
-ENV UGP_MODEL_PATH=/app/models/ugp_compact.onnx
+COPY ugp_core/assets/ugp_compact.onnx /app/ugp_core/assets/ugp_compact.onnx
+ENV UGP_MODEL_PATH=/app/ugp_core/assets/ugp_compact.onnx
 
 RUN useradd --system --uid 10001 --no-create-home --shell /usr/sbin/nologin ugp
 USER ugp

@@ -31,7 +31,7 @@ test: setup-dev
 # Speed and memory of the pipeline on one 64-beam pair (bench/bench_pipeline.py); the other
 # benchmarks (peers, matching, preprocessing, simulator) run as `python -m bench.NAME`.
 bench: setup-dev
-	$(VENV)/bin/python -m bench.bench_pipeline --model models/ugp_compact.onnx
+	$(VENV)/bin/python -m bench.bench_pipeline --model ugp_core/assets/ugp_compact.onnx
 
 # Re-resolve the lock: a throw-away venv gets the newest versions pyproject's ranges allow for every
 # extra, and constraints.txt becomes its freeze. Run `make test` on the result before committing it.

@@ -6,7 +6,7 @@ Run: .venv/bin/python -m bench.bench_pipeline [--model PATH] [--baseline-model P
 
 Pair: the first 10 m pair of the validation split of a simulated 64-beam dataset (KITTI .bin,
 ~120k points per scan; default data/sim/hdl64), else one simulated on the fly. Model: --model,
-else the bundled models/ugp_compact.onnx, else an untrained compact export (speed does not depend
+else the bundled ugp_core/assets/ugp_compact.onnx, else an untrained compact export (speed does not depend
 on the weights). Measures, in this order:
   1. end-to-end Registrar.register(source.bin, target.bin): median of each stage (read,
      preprocess, encode summed over both clouds, which register() prepares on two threads at
@@ -16,7 +16,7 @@ on the weights). Measures, in this order:
   3. peak RSS of the process so far (resource.getrusage): the pipeline alone, torch not imported
   4. onnxruntime vs torch encode time on the same preprocessed cloud, same thread count (this
      imports torch; the torch model is an untrained one of the ONNX model's config)
-  5. with --baseline-model (e.g. an earlier export, `git show REV:models/ugp_compact.onnx`):
+  5. with --baseline-model (e.g. an earlier export, `git show REV:ugp_core/assets/ugp_compact.onnx`):
      end-to-end register() of both models, alternating run by run so that the machine's drift
      hits both alike, and the median of the paired ratios (numpy code is the same for both, so
      this compares the encoder graphs)

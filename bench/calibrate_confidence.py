@@ -1,14 +1,14 @@
 """Calibrate (or evaluate) Registration.confidence / ok of an exported model on simulated data.
 
 Fit (default) on the validation split:
-    .venv/bin/python -m bench.calibrate_confidence --model models/ugp_compact.onnx --data data/sim/hdl64
+    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --data data/sim/hdl64
 Evaluate the stored parameters on the test split (issue 5 acceptance: >= 95 % of the correct
 registrations ok, >= 90 % of the wrong or impossible ones not ok, on 50 pairs + 20 non-overlapping):
-    .venv/bin/python -m bench.calibrate_confidence --model models/ugp_compact.onnx --split test --evaluate
+    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --split test --evaluate
 
 Fit on the product's mix instead (every training sensor and hdl32, 5-40 m, simulated on demand
 in worlds of their own; --split test draws other worlds):
-    .venv/bin/python -m bench.calibrate_confidence --model models/ugp_compact.onnx --data synthetic
+    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --data synthetic
 
 Pairs: --num-pairs registration pairs at --distance m (GeoTransformer protocol, evenly spaced over
 the split), labelled correct when RRE < 5 deg and RTE < 2 m; plus --num-negative non-overlapping

@@ -1,7 +1,7 @@
 """Export a trained torch checkpoint to ONNX, with the metadata inference needs and a parity check.
 
     from export import export_checkpoint
-    result = export_checkpoint("models/ugp_compact.pt", "models/ugp_compact.onnx")
+    result = export_checkpoint("models/ugp_compact.pt", "ugp_core/assets/ugp_compact.onnx")
     result.parity.max_abs, result.metadata["opset"]
 
 CLI: `ugp export CHECKPOINT --out PATH` (or `--random-init compact` for an untrained model).

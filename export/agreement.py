@@ -2,7 +2,7 @@
 registration pairs: issue 5 acceptance, "same transform within 1e-3 on 20 simulated test pairs".
 
     .venv/bin/python -m export.agreement --checkpoint models/ugp_compact.pt \
-        --model models/ugp_compact.onnx --data data/sim/hdl64 --split test --num-pairs 20
+        --model ugp_core/assets/ugp_compact.onnx --data data/sim/hdl64 --split test --num-pairs 20
 
 Both paths preprocess with ugp_core.preprocess and match with ugp_core.pipeline.coarse_to_fine;
 only the encoder differs (torch vs the exported graph). Exit status 1 if any pair disagrees.

@@ -1,11 +1,12 @@
 """Checkpoint -> ONNX encoder with metadata, checked (onnx.checker + parity) before it is written.
 
-    export_checkpoint("models/ugp_compact.pt", "models/ugp_compact.onnx")
+    export_checkpoint("models/ugp_compact.pt", "ugp_core/assets/ugp_compact.onnx")
 
 The file appears at `out` only after the checker and the parity check pass (written to a
 temporary sibling first), so a failed export never leaves a model the service would load.
-Confidence parameters come from `<checkpoint stem>.confidence.json` next to the checkpoint when
-present (written by bench/calibrate_confidence.py), so re-exports keep the calibration.
+Confidence parameters come from `<stem>.confidence.json` next to the checkpoint, else next to
+`out` (where the calibration step writes it beside the model it calibrates), so re-exports keep
+the calibration.
 """
 
 from __future__ import annotations
@@ -136,10 +137,12 @@ def export_checkpoint(
 ) -> ExportResult:
     """Export a models/*.pt weights file or a training checkpoint (see export_model)."""
     loaded = load_checkpoint_model(checkpoint)
-    calibration = (
-        Path(confidence_file) if confidence_file is not None else confidence_path(checkpoint)
-    )
-    confidence = read_confidence(calibration) if calibration.is_file() else None
+    if confidence_file is not None:
+        candidates = [Path(confidence_file)]
+    else:
+        candidates = [confidence_path(checkpoint), confidence_path(out)]
+    calibration = next((path for path in candidates if path.is_file()), None)
+    confidence = read_confidence(calibration) if calibration is not None else None
     return export_model(
         loaded.model,
         out,

@@ -27,7 +27,7 @@ class Settings(BaseSettings):
 
     model_path: Path | None = Field(
         default=None,
-        description="ONNX model file; unset: the bundled model (models/ugp_compact.onnx).",
+        description="ONNX model file; unset: the bundled model (ugp_core/assets/ugp_compact.onnx).",
     )
     num_threads: int | None = Field(
         default=None,

@@ -16,15 +16,23 @@ from ci_guard import skip_outside_ci
 from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
 
 from export.checkpoint import file_sha256
+from export.export_model import confidence_path
 from export.metadata import read_metadata
 from export.sample_clouds import synthetic_scan_sample
+from ugp_core.assets import bundled_model_path
 from ugp_core.cli import main
 from ugp_core.pipeline.onnx_encoder import OnnxEncoder
 from ugp_core.preprocess import preprocess_cloud
 
-MODELS = Path(__file__).resolve().parents[1] / "models"
-CHECKPOINT, COMMITTED = MODELS / "ugp_compact.pt", MODELS / "ugp_compact.onnx"
-EXPORT_COMMAND = ["--matching", "num_superpoint_correspondences=512"]  # as in models/MODEL_CARD.md
+CHECKPOINT = Path(__file__).resolve().parents[1] / "models" / "ugp_compact.pt"
+COMMITTED = bundled_model_path()
+# As in models/MODEL_CARD.md; the documented --out is the bundled model, beside its calibration.
+EXPORT_COMMAND = [
+    "--matching",
+    "num_superpoint_correspondences=512",
+    "--confidence",
+    str(confidence_path(COMMITTED)),
+]
 SAME_KEYS = (
     "ugp_config",
     "matching",

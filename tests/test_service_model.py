@@ -1,12 +1,11 @@
 """The service with the real Registrar and the bundled ONNX model, on simulated 64-beam pairs, over HTTP.
 
-Skipped until ugp_core.pipeline.Registrar and models/ugp_compact.onnx exist (issue 5).
+Skipped outside CI when the bundled model ugp_core/assets/ugp_compact.onnx is absent.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,9 +13,10 @@ from ci_guard import require_module, skip_outside_ci
 from test_service_support import json_body, live_server, metric, metric_values
 
 from service.settings import Settings
+from ugp_core.assets import bundled_model_path
 from ugp_core.metrics import is_registered, relative_rotation_error, relative_translation_error
 
-MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "ugp_compact.onnx"
+MODEL_PATH = bundled_model_path()
 NUM_PAIRS = 3
 PAIR_DISTANCE_M = 10.0
 

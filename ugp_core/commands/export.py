@@ -1,6 +1,6 @@
 """`ugp export`: a checkpoint (or an untrained model) -> ONNX encoder with metadata + parity check.
 
-    ugp export models/ugp_compact.pt --out models/ugp_compact.onnx
+    ugp export models/ugp_compact.pt --out ugp_core/assets/ugp_compact.onnx
     ugp export --random-init compact --seed 0 --out /tmp/ugp_random.onnx   # untrained, for CI/bench
 
 Exit status 1 (and nothing written) when the ONNX graph does not reproduce torch.

@@ -1,7 +1,7 @@
 """Inference pipeline (numpy + onnxruntime, no torch): preprocess -> ONNX encoder -> numpy
 coarse-to-fine matching -> LGR / RANSAC -> calibrated confidence.
 
-    registrar = Registrar()                           # bundled models/ugp_compact.onnx
+    registrar = Registrar()                           # bundled ugp_core/assets/ugp_compact.onnx
     result = registrar.register(source_points, target_points)
     result.transform, result.ok, result.confidence    # target ~= transform @ source
     enc = registrar.encode(points)                    # cacheable, serialisable (enc.to_bytes())

@@ -28,6 +28,7 @@ from ugp_core.pipeline.confidence import (
     confidence_features,
     superpoint_consistency,
 )
+from ugp_core.assets import bundled_model_path
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.onnx_encoder import OnnxEncoder
@@ -35,7 +36,7 @@ from ugp_core.pipeline.registration import Registration
 from ugp_core.pipeline.validation import validate_points
 from ugp_core.preprocess import preprocess_cloud
 
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[2] / "models" / "ugp_compact.onnx"
+DEFAULT_MODEL_PATH = bundled_model_path()
 
 PointSource = np.ndarray | str | os.PathLike
 # The attention's geometric embedding holds M x M x d floats per layer: the encoder's memory grows
@@ -58,7 +59,7 @@ def _timed(timings: dict[str, float], stage: str) -> Iterator[None]:
 class Registrar:
     """Registers LiDAR scans with an exported UGP encoder (onnxruntime, CPU).
 
-    model_path: .onnx file from `ugp export` (None: the bundled models/ugp_compact.onnx);
+    model_path: .onnx file from `ugp export` (None: the bundled ugp_core/assets/ugp_compact.onnx);
     num_threads: onnxruntime intra-op threads (None: onnxruntime's default);
     max_superpoints: clouds forming more superpoints are refused before the encoder (its memory
     grows with their square, see MAX_SUPERPOINTS).
