@@ -23,10 +23,10 @@ from tqdm import tqdm
 from bench.peers import PEER_FACTORIES
 from ugp_core.batch.registerer import RegistrarSpec
 from ugp_core.config import DEFAULT_ESTIMATOR
-from ugp_core.data.pairs import PairDataset
+from ugp_core.data.pairs import PairDataset, evenly_spaced
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
 from ugp_core.evaluation.protocols import PAPER_DISTANCES, Condition
-from ugp_core.evaluation.runner import evaluation_record, evenly_spaced
+from ugp_core.evaluation.runner import evaluation_record
 from ugp_core.evaluation.tables import build_table, distance_label, render_markdown
 
 OURS = "UGP (ours)"

@@ -29,8 +29,8 @@ from ugp_core.geometry import (
     point_to_node_partition,
     rasterize_bev,
 )
+from ugp_core.preprocess import FINE_STAGE
 
-FINE_STAGE = 1
 MAX_POINTS_PER_NODE = 128  # reference patch size (DESIGN.md)
 
 

@@ -19,7 +19,7 @@ import numpy as np
 import open3d as o3d
 from tqdm import tqdm
 
-from ugp_core.data.pairs import make_pair_indices, relative_transform
+from ugp_core.data.pairs import evenly_spaced, make_pair_indices, relative_transform
 from ugp_core.data.sequence import SimulatedDrive, SimulationSpec
 from ugp_core.data.splits import PRESETS, split_sequences
 from ugp_core.metrics import is_registered, registration_errors
@@ -116,9 +116,7 @@ def test_sequences(root: str | None, sensor: str) -> list[_Scans]:
 
 def registration_recall(sequences: list[_Scans], distance: float, max_pairs: int) -> None:
     pairs = [(s, i, j) for s in sequences for i, j in make_pair_indices(s.poses, distance)]
-    chosen = np.unique(
-        np.linspace(0, len(pairs) - 1, min(max_pairs, len(pairs))).round().astype(int)
-    )
+    chosen = evenly_spaced(len(pairs), max_pairs)
     registered, rres, rtes = [], [], []
     for k in tqdm(chosen, desc=f"FPFH+RANSAC @ {distance:g} m", unit="pair"):
         sequence, i, j = pairs[k]

@@ -32,6 +32,7 @@ from tqdm import tqdm
 
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.data import PairDataset, split_sequences
+from ugp_core.data.pairs import evenly_spaced
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Registrar
 from ugp_core.pipeline.confidence import (
@@ -59,10 +60,6 @@ class Samples:
         return np.array([k == "correct" for k in self.kinds])
 
 
-def _evenly_spaced(count: int, total: int) -> list[int]:
-    return sorted(set(np.linspace(0, total - 1, min(count, total)).round().astype(int).tolist()))
-
-
 def collect(
     registrar: Registrar,
     root: Path,
@@ -88,7 +85,7 @@ def collect(
         return encodings[(s, frame)]
 
     samples = Samples([], [], [])
-    jobs = [("pair", i) for i in _evenly_spaced(num_pairs, len(dataset))]
+    jobs = [("pair", i) for i in evenly_spaced(len(dataset), num_pairs)]
     jobs += [("negative", i) for i in range(num_negative)]
     for kind, i in tqdm(jobs, desc=f"register {split} pairs ({estimator})", unit="pair"):
         if kind == "pair":

@@ -20,6 +20,7 @@ from tqdm import tqdm
 from export.checkpoint import load_checkpoint_model
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.data import PairDataset, split_sequences
+from ugp_core.data.pairs import evenly_spaced
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.model import register_pair_torch_detailed
 from ugp_core.pipeline import Registrar
@@ -47,9 +48,10 @@ def main(argv: list[str] | None = None) -> int:
     model = load_checkpoint_model(args.checkpoint).model
     registrar = Registrar(args.model)
     dataset = PairDataset(split_sequences(Path(args.data), args.split), args.distance)
-    chosen = np.linspace(0, len(dataset) - 1, min(args.num_pairs, len(dataset))).round().astype(int)
     differences, registered = [], {"onnx": 0, "torch": 0}
-    for item in tqdm(sorted(set(chosen.tolist())), desc="onnx vs torch", unit="pair"):
+    for item in tqdm(
+        evenly_spaced(len(dataset), args.num_pairs), desc="onnx vs torch", unit="pair"
+    ):
         pair = dataset.ground_truth(item)
         served = registrar.register(pair.source, pair.target, estimator=args.estimator)
         # The torch path runs with the ONNX model's config: an export may carry its own matching.

@@ -28,11 +28,10 @@ from ugp_core.model import (
     encoder_arrays,
 )
 from ugp_core.pipeline.onnx_encoder import named_encoder_inputs
-from ugp_core.preprocess import CloudInputs
+from ugp_core.preprocess import FINE_STAGE, CloudInputs
 
 DEFAULT_OPSET = 17
 NUM_STAGES = 5
-FINE_STAGE = 1
 
 
 def dynamic_axes() -> dict[str, dict[int, str]]:

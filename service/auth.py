@@ -8,9 +8,8 @@ from typing import Annotated
 from fastapi import Request, Security
 from fastapi.security import APIKeyHeader
 
+from service import API_KEY_HEADER
 from service.errors import ApiError
-
-API_KEY_HEADER = "X-API-Key"
 
 api_key_header = APIKeyHeader(
     name=API_KEY_HEADER,

@@ -16,6 +16,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from ugp_core.io import PointCloudError
+
 logger = logging.getLogger("ugp.service")
 
 
@@ -36,6 +38,12 @@ class ApiError(Exception):
         self.problem = problem
         self.allowed = allowed
         self.headers = dict(headers or {})
+
+
+def point_cloud_error(field: str, exc: PointCloudError) -> ApiError:
+    """The 422 of a refusal by ugp_core (a reader or the pipeline), reported against the request's
+    field: the service's names ("source", "target.points") replace the library's."""
+    return ApiError(422, field, exc.problem or str(exc), exc.allowed or "a usable point cloud")
 
 
 def error_body(field: str, problem: str, allowed: str) -> dict[str, Any]:

@@ -17,7 +17,7 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import Request
 
-from service.errors import ApiError, validation_error
+from service.errors import ApiError, point_cloud_error, validation_error
 from service.schemas import ESTIMATORS, Estimator, RegisterJSONRequest
 from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.io import SUPPORTED_FORMATS, PointCloudFormatError, format_from_name, read_points
@@ -126,21 +126,14 @@ def _format_of(part: str, upload: UploadFile, format_field: str | None) -> str:
     try:
         return format_from_name(upload.filename)
     except PointCloudFormatError as exc:
-        raise _format_error(part, exc) from None
-
-
-def _format_error(part: str, exc: PointCloudFormatError) -> ApiError:
-    # ugp_core.io keeps the parts of its message; fall back to the whole message if a reader did not.
-    problem = getattr(exc, "problem", None) or str(exc)
-    expected = getattr(exc, "expected", None) or f"a valid {_FORMATS_TEXT} file"
-    return ApiError(422, part, problem, expected)
+        raise point_cloud_error(part, exc) from None
 
 
 def _decode_cloud(part: str, data: bytes, format: str, filename: str | None) -> np.ndarray:
     try:
         return read_points(data, format=format, name=filename or part)
     except PointCloudFormatError as exc:
-        raise _format_error(part, exc) from None
+        raise point_cloud_error(part, exc) from None
 
 
 async def _read_multipart(request: Request) -> RegisterJob:

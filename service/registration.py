@@ -14,13 +14,14 @@ from typing import Any
 import numpy as np
 from starlette.requests import Request
 
-from service.errors import ApiError
+from service.errors import point_cloud_error
 from service.limiter import InferenceLimiter
 from service.metrics import ServiceMetrics
 from service.parsing import RegisterJob, read_register_request
 from service.schemas import CacheInfo, ModelInfo, RegisterResponse
 from service.validation import check_cloud, check_distinct
 from ugp_core.pipeline.cache import EncodingCache, points_key
+from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.protocols import RegistrarLike
 from ugp_core.pipeline.registration import Registration
 
@@ -130,36 +131,25 @@ class RegistrationService:
 
         try:
             return self._cache.get_or_compute(key, compute)
-        except ValueError as exc:
-            # The pipeline refuses clouds it cannot encode (e.g. too small an extent to form the
-            # superpoint level) with a ValueError (ugp_core.pipeline.InvalidPointCloud, which keeps
-            # problem/allowed): a property of the input, so the client's 422, not a 500.
-            problem = getattr(exc, "problem", None) or str(exc)
-            allowed = getattr(exc, "allowed", None) or "a scan the pipeline can encode"
-            raise ApiError(422, field, f"cannot be encoded: {problem}", allowed) from None
+        except InvalidPointCloud as exc:
+            # Refusals found while encoding (too small an extent to form the superpoint level, too
+            # many superpoints) are properties of the input: the client's 422, not a 500.
+            raise point_cloud_error(field, exc) from None
 
     def _response(
         self, job: RegisterJob, computed: _Computed, timings_ms: dict[str, float]
     ) -> RegisterResponse:
-        registration = computed.registration
-        transform = np.asarray(registration.transform, dtype=np.float64)
-        # The fields of `ugp register --json` (Registration.to_dict), typed, plus the service's own.
-        payload: dict[str, Any] = dict(
-            transform=transform.tolist(),
-            rotation=transform[:3, :3].tolist(),
-            translation=transform[:3, 3].tolist(),
-            ok=bool(registration.ok),
-            confidence=float(registration.confidence),
-            inliers=int(registration.inliers),
-            num_correspondences=int(registration.num_correspondences),
-            timings_ms=timings_ms,
-            estimator=str(registration.estimator),
-            correspondences=None,
-            model=model_info(self._registrar.metadata),
-            cache=CacheInfo(source_hit=computed.hits["source"], target_hit=computed.hits["target"]),
-        )
-        if job.return_correspondences and registration.correspondences is not None:
-            payload["correspondences"] = np.asarray(
-                registration.correspondences, dtype=np.float64
-            ).tolist()
+        # The fields of `ugp register --json` (Registration.to_dict) plus the service's own; the
+        # timings are the whole request's.
+        payload = computed.registration.to_dict(include_correspondences=job.return_correspondences)
+        transform = np.asarray(payload["transform"])
+        payload |= {
+            "rotation": transform[:3, :3].tolist(),
+            "translation": transform[:3, 3].tolist(),
+            "timings_ms": timings_ms,
+            "model": model_info(self._registrar.metadata),
+            "cache": CacheInfo(
+                source_hit=computed.hits["source"], target_hit=computed.hits["target"]
+            ),
+        }
         return RegisterResponse.model_validate(payload)

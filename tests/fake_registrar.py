@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ugp_core.config import DEFAULT_ESTIMATOR
+from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.registration import Registration
 
 TESTS_DIR = Path(__file__).resolve().parent
@@ -97,9 +98,11 @@ class FakeRegistrar:
     def _encode(self, points: np.ndarray) -> FakeEncoding:
         time.sleep(self.encode_delay_s)
         if len(points) < self.min_points:
-            raise ValueError(f"too few points: {len(points)} < {self.min_points}")
+            raise InvalidPointCloud.build(
+                "points", f"too few points: {len(points)}", f"at least {self.min_points}"
+            )
         if np.ptp(points, axis=0).max() == 0.0:
-            raise ValueError("all points coincide")
+            raise InvalidPointCloud.build("points", "all points coincide", "a cloud with extent")
         return FakeEncoding(np.asarray(points, np.float32).copy())
 
     def match(

@@ -6,10 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ugp_core.data.pairs import evenly_spaced
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.evaluation.plots import recall_curve
 from ugp_core.evaluation.protocols import Condition
-from ugp_core.evaluation.runner import evaluation_record, evenly_spaced
+from ugp_core.evaluation.runner import evaluation_record
 from ugp_core.evaluation.tables import build_table, render_markdown, split_result
 from ugp_core.geometry import make_transform, rotation_from_axis_angle
 from ugp_core.pipeline import Registration

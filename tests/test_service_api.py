@@ -23,6 +23,7 @@ from test_service_support import (
 from service.app import create_app
 from service.settings import Settings
 from ugp_core.config import DEFAULT_ESTIMATOR
+from ugp_core.pipeline.errors import InvalidPointCloud
 
 
 @pytest.fixture
@@ -143,8 +144,30 @@ class FarSourceRefused(FakeRegistrar):
     def _encode(self, points: np.ndarray):
         encoding = super()._encode(points)
         if points[:, 0].min() > 1000.0:
-            raise ValueError("beyond 1 km")
+            raise InvalidPointCloud.build("points", "beyond 1 km", "a local frame")
         return encoding
+
+
+class BuggyEncoder(FakeRegistrar):
+    """An internal bug that happens to raise ValueError (as numpy does for many mistakes); after
+    the start-up self-check, which must pass for the service to become ready."""
+
+    def _encode(self, points: np.ndarray):
+        if self.encode_calls > 2:
+            raise ValueError("operands could not be broadcast together")
+        return super()._encode(points)
+
+
+def test_an_internal_value_error_is_a_logged_500_not_the_clients_422():
+    with TestClient(
+        create_app(Settings(cache_memory_mb=0), BuggyEncoder()), raise_server_exceptions=False
+    ) as client:
+        wait_ready(client.get)
+        pair = make_pair(seed=8)
+        response = client.post("/register", json=json_body(pair.source, pair.target))
+        assert response.status_code == 500
+        assert response.json()["error"]["field"] == "service"
+        assert metric(metric_values(client.get("/metrics").text), "ugp_unhandled_errors_total") == 1
 
 
 def test_a_bad_source_is_answered_only_after_its_target_encode_ends():

@@ -17,6 +17,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ugp_core.geometry.se3 import rotation_angle_deg
+
 MAX_RRE_DEG = 5.0
 MAX_RTE_M = 2.0
 PIR_THRESHOLD_M = 0.6
@@ -32,11 +34,7 @@ def relative_rotation_error(r_est: np.ndarray, r_gt: np.ndarray) -> float | np.n
     T[..., :3, :3]). Returns a float for single matrices, else (...,) float64.
     """
     r_est = np.asarray(r_est, dtype=np.float64)
-    r_gt = np.asarray(r_gt, dtype=np.float64)
-    trace = np.einsum("...ij,...ij->...", r_est, r_gt)  # trace(R_est^T R_gt)
-    # Rounding can push the cosine just outside [-1, 1]; arccos would return NaN.
-    angle = np.degrees(np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0)))
-    return float(angle) if angle.ndim == 0 else angle
+    return rotation_angle_deg(np.swapaxes(r_est, -1, -2) @ np.asarray(r_gt, dtype=np.float64))
 
 
 def relative_translation_error(t_est: np.ndarray, t_gt: np.ndarray) -> float | np.ndarray:

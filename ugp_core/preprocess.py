@@ -29,7 +29,7 @@ from ugp_core.geometry import (
     rasterize_bev,
 )
 
-FINE_STAGE = 1  # dense matching level (spec)
+FINE_STAGE = 1  # pyramid level of the dense features that point matching uses (the paper's)
 
 # The per-cloud encoder's inputs, in order (torch's CloudEncoder, the ONNX graph, onnxruntime).
 ENCODER_INPUT_NAMES: tuple[str, ...] = (

@@ -14,16 +14,15 @@ from typing import Any
 from ugp_core.batch.manifest import PairSpec
 from ugp_core.batch.records import done_record, error_record
 from ugp_core.config import DEFAULT_ESTIMATOR
-from ugp_core.io import read_points
-from ugp_core.pipeline.cache import EncodingCache
+from ugp_core.io import PointCloudError, read_points
+from ugp_core.pipeline.cache import MIB, EncodingCache
 from ugp_core.pipeline.protocols import Registerer
 
-MIB = 1024 * 1024
 DEFAULT_CACHE_MB = 1024
 
-# Deterministic per-pair failures: unreadable or malformed files (PointCloudFormatError is a
-# ValueError), and scans the pipeline refuses (too few points raises ValueError).
-PAIR_ERRORS = (OSError, ValueError)
+# Deterministic per-pair failures: unreadable files, malformed content and scans the pipeline
+# refuses. Anything else is a bug and stops the job.
+PAIR_ERRORS = (OSError, PointCloudError)
 
 
 class InProcessBackend:
@@ -55,15 +54,7 @@ class InProcessBackend:
         run["timings_ms"] = dict(registration.timings_ms) | {
             "pair_total": (time.perf_counter() - start) * 1e3
         }
-        fields = {
-            "transform": registration.transform,
-            "ok": registration.ok,
-            "confidence": registration.confidence,
-            "inliers": registration.inliers,
-            "num_correspondences": registration.num_correspondences,
-            "estimator": registration.estimator,
-        }
-        return done_record(pair, fields, run)
+        return done_record(pair, registration.to_dict(), run)
 
     def records(self, pairs: Iterable[PairSpec]) -> Iterator[dict[str, Any]]:
         """Records in the order of `pairs`, one at a time."""

@@ -18,13 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+from service import API_KEY_HEADER
 from ugp_core.batch.manifest import PairSpec
 from ugp_core.batch.records import done_record, error_record
 
 T = TypeVar("T")
 R = TypeVar("R")
-
-API_KEY_HEADER = "X-API-Key"
 
 
 @dataclass(frozen=True)

@@ -25,16 +25,15 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from ugp_core.batch.in_process import MIB
 from ugp_core.batch.results import RUN_FIELD, ResultsFile
-from ugp_core.data.pairs import PairDataset
+from ugp_core.data.pairs import PairDataset, evenly_spaced
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.evaluation.datasets import TestData, select_test_data
 from ugp_core.evaluation.pose_check import check_ground_truth
 from ugp_core.evaluation.protocols import Condition, Protocol
 from ugp_core.evaluation.tables import distance_label
 from ugp_core.metrics import inlier_ratio, is_registered, patch_inlier_ratio, registration_errors
-from ugp_core.pipeline.cache import EncodingCache
+from ugp_core.pipeline.cache import MIB, EncodingCache
 from ugp_core.pipeline.protocols import Registerer
 
 PIR_NOTE = "PIR: n/a, this registrar's results carry no superpoint matches; IR from its point correspondences."
@@ -46,13 +45,6 @@ class EvaluationConfig:
     max_pairs: int | None = None  # per condition and split; an evenly spaced subset
     cache_mb: float = 2048.0
     seed: int = 0  # of the noise / sparse corruption
-
-
-def evenly_spaced(count: int, limit: int | None) -> list[int]:
-    """limit indices spread over range(count) (all of them when limit is None or >= count)."""
-    if limit is None or limit >= count:
-        return list(range(count))
-    return sorted({int(index) for index in np.linspace(0, count - 1, limit).round()})
 
 
 def superpoint_match_pir(

@@ -84,11 +84,14 @@ def random_transform(
     return make_transform(rotation, rng.uniform(-max_translation, max_translation, size=3))
 
 
-def rotation_angle_deg(rotation: np.ndarray) -> float:
-    """Geodesic angle (degrees, in [0, 180]) of a (3, 3) rotation: arccos((trace - 1) / 2)."""
+def rotation_angle_deg(rotation: np.ndarray) -> float | np.ndarray:
+    """Geodesic angle (degrees, in [0, 180]) of rotations: arccos((trace - 1) / 2).
+    rotation: (..., 3, 3); returns a float for one matrix, else (...,) float64."""
     rotation = np.asarray(rotation, dtype=np.float64)
-    cos_angle = (np.trace(rotation) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0))))
+    cos_angle = (np.trace(rotation, axis1=-2, axis2=-1) - 1.0) / 2.0
+    # Rounding can push the cosine just outside [-1, 1]; arccos would return NaN.
+    angle = np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0)))
+    return float(angle) if angle.ndim == 0 else angle
 
 
 def is_rotation(rotation: np.ndarray, atol: float = 1e-6) -> bool:

@@ -3,13 +3,14 @@
 Every reader returns ``(N, 3) float32``; every malformed input raises PointCloudFormatError.
 """
 
-from ugp_core.io.errors import PointCloudFormatError
+from ugp_core.io.errors import PointCloudError, PointCloudFormatError
 from ugp_core.io.formats import SUPPORTED_FORMATS, format_from_name
 from ugp_core.io.readers import read_points
 from ugp_core.io.writers import encode_points, write_points
 
 __all__ = [
     "SUPPORTED_FORMATS",
+    "PointCloudError",
     "PointCloudFormatError",
     "encode_points",
     "format_from_name",

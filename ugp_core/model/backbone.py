@@ -21,11 +21,10 @@ from torch import nn
 
 from ugp_core.config import NUM_ENCODER_STAGES, ModelConfig
 from ugp_core.geometry import PyramidConfig
+from ugp_core.preprocess import FINE_STAGE
 
 from .blocks import ConvBlock, ResidualBlock, UnaryBlock
 from .kpconv import KernelGeometry, gather_rows
-
-FINE_STAGE = 1
 
 
 class KPConvFPNEncoder(nn.Module):

@@ -25,6 +25,7 @@ from typing import Generic, Protocol, TypeVar
 import numpy as np
 
 # 128-bit digests: collisions are out of reach for any realistic number of scans.
+MIB = 1024 * 1024  # cache capacities are given in MiB (settings, CLI options)
 KEY_DIGEST_BYTES = 16
 
 

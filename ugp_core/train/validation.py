@@ -16,6 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ugp_core.data import RegistrationPair
+from ugp_core.data.pairs import evenly_spaced
 from ugp_core.metrics import (
     inlier_ratio,
     patch_inlier_ratio,
@@ -34,12 +35,7 @@ class PairSubset(Sequence):
 
     def __init__(self, pairs: Sequence[RegistrationPair], count: int) -> None:
         self.pairs = pairs
-        count = min(int(count), len(pairs))
-        self.indices = (
-            np.unique(np.linspace(0, len(pairs) - 1, count).round().astype(np.int64))
-            if count > 0
-            else np.zeros(0, np.int64)
-        )
+        self.indices = np.asarray(evenly_spaced(len(pairs), int(count)), dtype=np.int64)
 
     def __len__(self) -> int:
         return len(self.indices)
