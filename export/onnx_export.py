@@ -25,10 +25,8 @@ from ugp_core.model import (
     ENCODER_OUTPUT_NAMES,
     UGP,
     CloudEncoder,
-    encoder_arrays,
 )
-from ugp_core.pipeline.onnx_encoder import named_encoder_inputs
-from ugp_core.preprocess import FINE_STAGE, CloudInputs
+from ugp_core.preprocess import FINE_STAGE, CloudInputs, named_encoder_arrays
 
 DEFAULT_OPSET = 17
 NUM_STAGES = 5
@@ -61,21 +59,6 @@ def check_example_sizes(named: dict[str, np.ndarray]) -> None:
             f"example cloud unsuitable for tracing: point counts {dynamic} (problem axes {problems}); "
             f"need distinct counts > 1 that differ from the static sizes {sorted(static)}"
         )
-
-
-def check_input_names(inputs: CloudInputs) -> None:
-    """The pipeline's torch-free named_encoder_inputs must equal the model's encoder_arrays."""
-    named = named_encoder_inputs(inputs)
-    arrays = encoder_arrays(inputs)
-    if tuple(named) != tuple(ENCODER_INPUT_NAMES):
-        raise RuntimeError(
-            f"pipeline input names {tuple(named)} differ from the model's {ENCODER_INPUT_NAMES}"
-        )
-    for name, array in zip(ENCODER_INPUT_NAMES, arrays, strict=True):
-        if named[name].dtype != array.dtype or not np.array_equal(named[name], array):
-            raise RuntimeError(
-                f"pipeline input {name!r} differs from ugp_core.model.encoder_arrays"
-            )
 
 
 def written_opset(proto: onnx.ModelProto) -> int:
@@ -142,8 +125,7 @@ def export_encoder(model: UGP, example: CloudInputs, opset: int = DEFAULT_OPSET)
 
     Raises ValueError for unsuitable example inputs and RuntimeError when the written graph does
     not have the requested opset or dynamic axes."""
-    check_input_names(example)
-    named = named_encoder_inputs(example)
+    named = named_encoder_arrays(example)
     check_example_sizes(named)
     encoder = CloudEncoder(onnx_compatible_copy(model)).eval()
     args = tuple(torch.from_numpy(named[name]) for name in ENCODER_INPUT_NAMES)

@@ -23,8 +23,7 @@ from export.sample_clouds import synthetic_scan_sample
 from ugp_core.cli import main
 from ugp_core.config import UGPConfig
 from ugp_core.pipeline.confidence import ConfidenceModel
-from ugp_core.pipeline.onnx_encoder import named_encoder_inputs
-from ugp_core.preprocess import preprocess_cloud
+from ugp_core.preprocess import named_encoder_arrays, preprocess_cloud
 from ugp_core.train.export_weights import WEIGHTS_FORMAT
 
 RANSAC_CALIBRATION = ConfidenceModel(-4.0, (1.0, 3.0, 2.0), 0.6, True, "test calibration")
@@ -126,7 +125,7 @@ def test_parity_check_detects_a_model_that_differs(model, exported):
 
 def test_export_refuses_example_inputs_with_repeated_or_unit_sizes(model):
     inputs = preprocess_cloud(synthetic_scan_sample(11, 160), model.config.preprocess)
-    named = named_encoder_inputs(inputs)
+    named = named_encoder_arrays(inputs)
     check_example_sizes(named)
     repeated = dict(named, points_3=named["points_4"])
     with pytest.raises(ValueError, match="num_points_3"):

@@ -95,14 +95,26 @@ def preprocess_cloud(points: np.ndarray, config: PreprocessConfig) -> CloudInput
 def encoder_arrays(inputs: CloudInputs) -> tuple[np.ndarray, ...]:
     """Encoder inputs in ENCODER_INPUT_NAMES order: points_s (N_s, 3) float32, neighbors_s
     (N_s, K_s) int64, subsampling_s (N_{s+1}, K_s) int64, upsampling_s (N_s,) int64, bev_image
-    (H, W) float32, superpoint_bev_index (M, 2) int64; all C-contiguous."""
+    (H, W) float32, superpoint_bev_index (M, 2) int64; all C-contiguous. The one flattening
+    of a preprocessed cloud: torch's CloudEncoder, the ONNX export and onnxruntime all take it."""
     p = inputs.pyramid
-    arrays = (
-        *(x.astype(np.float32, copy=False) for x in p.points),
-        *p.neighbors,
-        *p.subsampling,
-        *p.upsampling,
-        inputs.bev_image.astype(np.float32, copy=False),
-        inputs.superpoint_bev_index,
+
+    def floats(array: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(array, dtype=np.float32)
+
+    def indices(array: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(array, dtype=np.int64)
+
+    return (
+        *(floats(x) for x in p.points),
+        *(indices(x) for x in p.neighbors),
+        *(indices(x) for x in p.subsampling),
+        *(indices(x) for x in p.upsampling),
+        floats(inputs.bev_image),
+        indices(inputs.superpoint_bev_index),
     )
-    return tuple(np.ascontiguousarray(a) for a in arrays)
+
+
+def named_encoder_arrays(inputs: CloudInputs) -> dict[str, np.ndarray]:
+    """encoder_arrays by name (ENCODER_INPUT_NAMES -> array), as an onnxruntime feed."""
+    return dict(zip(ENCODER_INPUT_NAMES, encoder_arrays(inputs), strict=True))

@@ -1,7 +1,7 @@
 """`ugp sample`: where the bundled sample pair is, so examples run on any install.
 
-    ugp register $(ugp sample) --json      # registers the two scans
-    ugp sample --transform                 # the true 4 x 4 source -> target transform (JSON)
+ugp register $(ugp sample) --json      # registers the two scans
+ugp sample --transform                 # the true 4 x 4 source -> target transform (JSON)
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ import numpy as np
 import onnxruntime as ort
 
 from ugp_core.pipeline.model_metadata import ModelMetadata
-from ugp_core.preprocess import CloudInputs
+from ugp_core.preprocess import CloudInputs, named_encoder_arrays
 
 # onnxruntime graph optimisation levels by name. Every level computes the same function up to float
 # reassociation; UGP_ORT_GRAPH_OPTIMIZATION picks one for a whole process (the parity tests run
@@ -32,28 +32,6 @@ def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLe
             f"is not one of {sorted(GRAPH_OPTIMIZATION_LEVELS)}"
         )
     return GRAPH_OPTIMIZATION_LEVELS[name]
-
-
-def named_encoder_inputs(inputs: CloudInputs) -> dict[str, np.ndarray]:
-    """Every encoder input by its ONNX name (ugp_core.model.ENCODER_INPUT_NAMES; export/ checks
-    that this torch-free twin of ugp_core.model.encoder_arrays agrees with it):
-    points_s (N_s, 3) float32, neighbors_s (N_s, K_s) int64, subsampling_s (N_{s+1}, K_s) int64,
-    upsampling_s (N_s,) int64, bev_image (H, W) float32, superpoint_bev_index (M, 2) int64."""
-    pyramid = inputs.pyramid
-    named: dict[str, np.ndarray] = {}
-    for prefix, arrays, dtype in (
-        ("points", pyramid.points, np.float32),
-        ("neighbors", pyramid.neighbors, np.int64),
-        ("subsampling", pyramid.subsampling, np.int64),
-        ("upsampling", pyramid.upsampling, np.int64),
-    ):
-        for stage, array in enumerate(arrays):
-            named[f"{prefix}_{stage}"] = np.ascontiguousarray(array, dtype=dtype)
-    named["bev_image"] = np.ascontiguousarray(inputs.bev_image, dtype=np.float32)
-    named["superpoint_bev_index"] = np.ascontiguousarray(
-        inputs.superpoint_bev_index, dtype=np.int64
-    )
-    return named
 
 
 class OnnxEncoder:
@@ -103,7 +81,7 @@ class OnnxEncoder:
 
     def run(self, inputs: CloudInputs) -> tuple[np.ndarray, np.ndarray]:
         """Preprocessed cloud -> (superpoint_features (M, d), fine_features (N1, df)) float32."""
-        named = named_encoder_inputs(inputs)
+        named = named_encoder_arrays(inputs)
         feed = {name: named[name] for name in self.metadata.input_names}
         superpoint_features, fine_features = self.session.run(self._output_names, feed)
         return superpoint_features, fine_features
