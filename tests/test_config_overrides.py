@@ -41,3 +41,21 @@ def test_bad_items_are_refused_by_name(item, names):
     with pytest.raises(ValueError) as error:
         MatchingConfig.parse_overrides([item])
     assert item in str(error.value) and names in str(error.value)
+
+
+@pytest.mark.parametrize(
+    "path",
+    [("preprocess",), ("preprocess", "pyramid"), ("preprocess", "bev"), ("matching",), ()],
+    ids=["preprocess", "pyramid", "bev", "matching", "top-level"],
+)
+def test_an_unknown_key_anywhere_in_a_stored_config_raises(path):
+    from ugp_core.config import CONFIGS, UGPConfig
+
+    stored = CONFIGS["compact"].to_dict()
+    assert UGPConfig.from_dict(stored) == CONFIGS["compact"]
+    section = stored
+    for key in path:
+        section = section[key]
+    section["voxel_size_typo"] = 0.3
+    with pytest.raises(ValueError, match="unknown keys.*voxel_size_typo"):
+        UGPConfig.from_dict(stored)

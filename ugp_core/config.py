@@ -41,14 +41,17 @@ def _to_plain(value: Any) -> Any:
     return value
 
 
-def _from_plain(cls: type, data: dict[str, Any]) -> Any:
-    """Inverse of _to_plain for a flat dataclass whose sequence fields are tuples.
-
-    Unknown keys raise (a checkpoint from a newer code version must not load silently wrong)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - names
+def _check_keys(cls: type, data: dict[str, Any]) -> None:
+    """Unknown keys raise: a checkpoint or model from a newer code version must not load silently
+    wrong, least of all in preprocessing, which training and serving must share exactly."""
+    unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
     if unknown:
         raise ValueError(f"{cls.__name__}: unknown keys {sorted(unknown)}")
+
+
+def _from_plain(cls: type, data: dict[str, Any]) -> Any:
+    """Inverse of _to_plain for a flat dataclass whose sequence fields are tuples."""
+    _check_keys(cls, data)
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
     return cls(**kwargs)
 
@@ -69,6 +72,7 @@ class PreprocessConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PreprocessConfig:
+        _check_keys(cls, data)
         return cls(
             pyramid=_from_plain(PyramidConfig, data["pyramid"]),
             bev=_from_plain(BEVConfig, data["bev"]),
@@ -249,6 +253,7 @@ class UGPConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> UGPConfig:
+        _check_keys(cls, data)
         return cls(
             name=data["name"],
             description=data["description"],
