@@ -1,4 +1,4 @@
-"""Speed of the numpy matching/estimation core (issue 2 target: LGR <= 30 ms median).
+"""Speed of the numpy matching/estimation core (target: LGR <= 30 ms median).
 
 Run: .venv/bin/python -m bench.bench_matching [--runs 20]
 

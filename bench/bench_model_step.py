@@ -19,8 +19,8 @@ import torch
 from ugp_core.config import get_config
 from ugp_core.data import PairDataset, split_sequences
 from ugp_core.model import UGP, UGPLoss, make_pair_batch
+from ugp_core.model.supervision import build_pair_supervision
 from ugp_core.preprocess import preprocess_cloud
-from ugp_core.supervision import build_pair_supervision
 
 
 def main() -> None:

@@ -21,7 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bench.peers import PEER_FACTORIES
-from ugp_core.batch.registerer import RegistrarSpec
+from ugp_core.batch.registrar_spec import RegistrarSpec
 from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.data.pairs import PairDataset, evenly_spaced
 from ugp_core.evaluation.datasets import open_test_data, select_test_data

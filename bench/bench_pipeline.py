@@ -1,5 +1,4 @@
-"""End-to-end speed and memory of the onnxruntime pipeline (issue 5 targets on 2 CPU cores:
-end-to-end <= 1.0 s median, cached match <= 150 ms median, peak RSS <= 1.5 GB).
+"""End-to-end speed and memory of the onnxruntime pipeline on 2 CPU cores.
 
 Run: .venv/bin/python -m bench.bench_pipeline [--model PATH] [--baseline-model PATH] [--data ROOT]
      [--threads 2] [--repeats 9]

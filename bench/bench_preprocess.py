@@ -2,7 +2,7 @@
 
 Run: .venv/bin/python -m bench.bench_preprocess [--repeats 20] [--seed 0]
 
-Times, per repeat on the same synthetic scan (bench/synthetic_scan.py, ~125k points):
+Times, per repeat on the same synthetic scan (ugp_core/data/analytic_scan.py, ~125k points):
 build_pyramid (5 stages, default PyramidConfig), bev (bev_grid + rasterize_bev of stage 0),
 bev_patch_index of the superpoints, point_to_node_partition of the stage-1 points around the
 superpoints, and their total. Target on the 2-core dev machine: total median <= 150 ms.
@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from bench.synthetic_scan import synthetic_scan
+from ugp_core.data.analytic_scan import analytic_scan
 from ugp_core.geometry import (
     BEVConfig,
     PyramidConfig,
@@ -63,7 +63,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
-    points = synthetic_scan(args.seed)
+    points = analytic_scan(args.seed)
     pyramid_config, bev_config = PyramidConfig(), BEVConfig()
     pyramid = build_pyramid(points, pyramid_config)
     sizes = ", ".join(str(len(p)) for p in pyramid.points)

@@ -1,5 +1,5 @@
 """End-to-end agreement of the served path (onnxruntime Registrar) with the torch path on
-registration pairs: issue 5 acceptance, "same transform within 1e-3 on 20 simulated test pairs".
+registration pairs: the same transform within 1e-3 on every pair (e.g. 20 simulated test pairs).
 
     .venv/bin/python -m export.agreement --checkpoint models/ugp_compact.pt \
         --model ugp_core/assets/ugp_compact.onnx --data data/sim/hdl64 --split test --num-pairs 20

@@ -1,5 +1,5 @@
 """Default real-geometry clouds for tracing and the parity check: analytic 64-beam scans
-(bench/synthetic_scan.py: ground rings, cars, buildings, poles, trees, range noise) at reduced
+(ugp_core/data/analytic_scan.py: ground rings, cars, buildings, poles, trees, range noise) at reduced
 angular resolution and range, so export + parity stay within CI's time budget on 2 CPU cores.
 
 The two parity clouds are the same scene at two azimuth resolutions (different sizes at every
@@ -9,12 +9,9 @@ at a third size. Pass real scans instead through `ugp export --parity-clouds`.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-from types import ModuleType
-
 import numpy as np
+
+from ugp_core.data.analytic_scan import ScanConfig, analytic_scan
 
 PARITY_SCENE_SEED = 7
 TRACE_SCENE_SEED = 3
@@ -24,34 +21,12 @@ TRACE_AZIMUTHS = 360
 SCENE = dict(
     max_range=40.0, scene_half_extent=40.0, num_cars=25, num_buildings=4, num_poles=30, num_trees=60
 )
-_SCAN_MODULE = Path(__file__).resolve().parents[1] / "bench" / "synthetic_scan.py"
-
-
-def _scan_module() -> ModuleType:
-    """bench.synthetic_scan, imported by package name or, outside the repository root's
-    sys.path (the installed `ugp` script), from the checkout next to this package."""
-    try:
-        import bench.synthetic_scan as module
-
-        return module
-    except ImportError:
-        if not _SCAN_MODULE.is_file():
-            raise RuntimeError(
-                f"the default parity/tracing clouds need {_SCAN_MODULE} (a repository checkout); "
-                "pass real scans instead: ugp export --parity-clouds A B"
-            ) from None
-        spec = importlib.util.spec_from_file_location("bench_synthetic_scan", _SCAN_MODULE)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module  # dataclasses resolve their module through sys.modules
-        spec.loader.exec_module(module)
-        return module
 
 
 def synthetic_scan_sample(seed: int, num_azimuths: int) -> np.ndarray:
     """(N, 3) float32 scan of scene `seed` (SCENE layout) with `num_azimuths` columns x 64 beams;
     the same seed gives the same scene at any resolution."""
-    module = _scan_module()
-    return module.synthetic_scan(seed, module.ScanConfig(num_azimuths=num_azimuths, **SCENE))
+    return analytic_scan(seed, ScanConfig(num_azimuths=num_azimuths, **SCENE))
 
 
 def parity_clouds() -> list[tuple[str, np.ndarray]]:

@@ -18,14 +18,14 @@ from service.body_limit import BodySizeLimitMiddleware
 from service.errors import install_error_handlers
 from service.lifecycle import ServiceState
 from service.limiter import InferenceLimiter
-from service.metrics import MetricsMiddleware, ServiceMetrics
+from service.monitoring import MetricsMiddleware, ServiceMetrics
 from service.openapi import install_openapi
 from service.parsing import ALLOWED_BY_FIELD
 from service.routes import operations, register
 from service.settings import Settings
 from ugp_core import __version__
 from ugp_core.pipeline.cache import EncodingCache
-from ugp_core.pipeline.protocols import RegistrarLike
+from ugp_core.pipeline.interfaces import ServableRegistrar
 
 DESCRIPTION = (
     "Registers two outdoor LiDAR scans and returns the rigid transform between them (UGP, CVPR 2025: "
@@ -34,7 +34,9 @@ DESCRIPTION = (
 )
 
 
-def create_app(settings: Settings | None = None, registrar: RegistrarLike | None = None) -> FastAPI:
+def create_app(
+    settings: Settings | None = None, registrar: ServableRegistrar | None = None
+) -> FastAPI:
     """settings: None reads UGP_* from the environment. registrar: None loads Registrar(settings.model_path)."""
     settings = settings or Settings()
     cache_ = EncodingCache(settings.cache_max_bytes)

@@ -9,7 +9,7 @@ from fastapi import Depends, Request
 from service.errors import ApiError
 from service.lifecycle import ServiceState
 from service.registration import RegistrationService
-from ugp_core.pipeline.protocols import RegistrarLike
+from ugp_core.pipeline.interfaces import ServableRegistrar
 
 # A model load plus warm-up takes seconds; ask clients to come back after about that long.
 NOT_READY_RETRY_AFTER_S = 5
@@ -22,7 +22,7 @@ def get_state(request: Request) -> ServiceState:
 State = Annotated[ServiceState, Depends(get_state)]
 
 
-def get_registrar(state: State) -> RegistrarLike:
+def get_registrar(state: State) -> ServableRegistrar:
     if not state.ready or state.registrar is None:
         raise ApiError(
             503,
@@ -35,7 +35,7 @@ def get_registrar(state: State) -> RegistrarLike:
 
 
 def get_registration_service(
-    state: State, registrar: Annotated[RegistrarLike, Depends(get_registrar)]
+    state: State, registrar: Annotated[ServableRegistrar, Depends(get_registrar)]
 ) -> RegistrationService:
     assert state.limiter is not None  # created by the lifespan, before any request
     return RegistrationService(

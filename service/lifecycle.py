@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 
 from service.limiter import InferenceLimiter
-from service.metrics import ServiceMetrics
+from service.monitoring import ServiceMetrics
 from service.settings import Settings
 from ugp_core.pipeline.cache import EncodingCache
-from ugp_core.pipeline.protocols import RegistrarLike
+from ugp_core.pipeline.interfaces import ServableRegistrar
 
 logger = logging.getLogger("ugp.service")
 
@@ -46,13 +46,13 @@ def synthetic_pair(num_points: int, config: WarmupConfig) -> tuple[np.ndarray, n
     return source.astype(np.float32), target.astype(np.float32)
 
 
-def warm_up(registrar: RegistrarLike, config: WarmupConfig = WarmupConfig()) -> None:
+def warm_up(registrar: ServableRegistrar, config: WarmupConfig = WarmupConfig()) -> None:
     """Encode and match a synthetic pair once (outside the cache: it is nobody's scan)."""
     source, target = synthetic_pair(max(config.min_points, registrar.min_points), config)
     registrar.match(registrar.encode(source), registrar.encode(target))
 
 
-def load_registrar(settings: Settings) -> RegistrarLike:
+def load_registrar(settings: Settings) -> ServableRegistrar:
     from ugp_core.pipeline import Registrar  # onnxruntime loads here, not at import of the app
 
     return Registrar(
@@ -69,13 +69,13 @@ class ServiceState:
     settings: Settings
     metrics: ServiceMetrics
     cache: EncodingCache[Any]
-    registrar: RegistrarLike | None = None
+    registrar: ServableRegistrar | None = None
     limiter: InferenceLimiter | None = None
     ready: bool = False
     failed: bool = False  # loading or warm-up raised: the process cannot serve, /healthz says so
     detail: str = "loading model"
 
-    async def start(self, registrar: RegistrarLike | None) -> None:
+    async def start(self, registrar: ServableRegistrar | None) -> None:
         """Load (unless injected) and warm up in a thread; sets ready or failed."""
         try:
             self.registrar = (

@@ -20,7 +20,7 @@ from contextlib import asynccontextmanager
 from typing import TypeVar
 
 from service.errors import ApiError
-from service.metrics import ServiceMetrics
+from service.monitoring import ServiceMetrics
 
 T = TypeVar("T")
 

@@ -16,13 +16,13 @@ from starlette.requests import Request
 
 from service.errors import point_cloud_error
 from service.limiter import InferenceLimiter
-from service.metrics import ServiceMetrics
+from service.limits import check_cloud, check_distinct
+from service.monitoring import ServiceMetrics
 from service.parsing import RegisterJob, read_register_request
 from service.schemas import CacheInfo, ModelInfo, RegisterResponse
-from service.validation import check_cloud, check_distinct
 from ugp_core.pipeline.cache import EncodingCache, points_key
 from ugp_core.pipeline.errors import InvalidPointCloud
-from ugp_core.pipeline.protocols import RegistrarLike
+from ugp_core.pipeline.interfaces import ServableRegistrar
 from ugp_core.pipeline.registration import Registration
 
 MS_PER_S = 1000.0
@@ -45,7 +45,7 @@ class _Computed:
 class RegistrationService:
     def __init__(
         self,
-        registrar: RegistrarLike,
+        registrar: ServableRegistrar,
         cache: EncodingCache[Any],
         limiter: InferenceLimiter,
         metrics: ServiceMetrics,

@@ -2,7 +2,7 @@
 
 It registers index-aligned clouds with a Kabsch fit (target row i ~= T @ source row i), so on
 pairs built that way (tests' make_pair, the synthetic KITTI drives of test_batch_support) it
-recovers the true transform exactly. It implements ugp_core.pipeline.protocols.RegistrarLike,
+recovers the true transform exactly. It implements ugp_core.pipeline.interfaces.ServableRegistrar,
 counts its encode calls, and can be slowed (encode_delay_s, or UGP_TEST_ENCODE_DELAY_S for
 make_fake_registrar) or held back (release).
 

@@ -132,8 +132,8 @@ def pair_inputs(
     config: UGPConfig, seed: int = 0, num_points: int = 2000, radius: float = 15.0, **pair_kwargs
 ):
     """(src CloudInputs, tgt CloudInputs, T, PairSupervision) of scan_pair(seed, ...)."""
+    from ugp_core.model.supervision import build_pair_supervision
     from ugp_core.preprocess import preprocess_cloud
-    from ugp_core.supervision import build_pair_supervision
 
     src, tgt, transform = scan_pair(seed, num_points, radius, **pair_kwargs)
     src_inputs = preprocess_cloud(src, config.preprocess)

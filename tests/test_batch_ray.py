@@ -16,7 +16,7 @@ from test_batch_support import chain_manifest, write_synthetic_drive  # noqa: E4
 from ugp_core.batch.in_process import InProcessBackend  # noqa: E402
 from ugp_core.batch.manifest import read_manifest  # noqa: E402
 from ugp_core.batch.ray_runner import RayBackend, RayConfig, contiguous_chunks  # noqa: E402
-from ugp_core.batch.registerer import RegistrarSpec  # noqa: E402
+from ugp_core.batch.registrar_spec import RegistrarSpec  # noqa: E402
 from ugp_core.batch.results import ResultsFile, comparable_records  # noqa: E402
 from ugp_core.batch.runner import run_batch  # noqa: E402
 

@@ -1,4 +1,4 @@
-"""The committed ONNX model is the export of the committed checkpoint (issue 5: CI exports it).
+"""The committed ONNX model is the export of the committed checkpoint (CI re-exports it).
 
 Re-exports models/ugp_compact.pt with the documented command (ugp export, 512 superpoint matches,
 the calibration file beside the checkpoint), which runs the parity gate, then checks that the

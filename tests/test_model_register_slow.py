@@ -9,8 +9,8 @@ from model_scenes import scan_pair, single_torch_thread, tiny_config  # noqa: F4
 
 from ugp_core.geometry import rotation_angle_deg
 from ugp_core.model import UGP, UGPLoss, make_pair_batch, register_pair_torch_detailed
+from ugp_core.model.supervision import build_pair_supervision
 from ugp_core.preprocess import preprocess_cloud
-from ugp_core.supervision import build_pair_supervision
 
 
 @pytest.mark.slow

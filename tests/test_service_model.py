@@ -129,7 +129,7 @@ def test_a_scan_shared_by_two_pairs_is_encoded_once(pairs, registrar):
 
 
 def test_a_lattice_of_too_many_superpoints_gets_422_not_gigabytes(pairs, registrar):
-    """Issue 15's 67 KB request: a 12^3 lattice of points 5 m apart as JSON. It forms 1728
+    """A hostile 67 KB request: a 12^3 lattice of points 5 m apart as JSON. It forms 1728
     superpoints; the answer names the field and the limit, and the server keeps serving."""
     axis = np.arange(12) * 5.0
     lattice = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)

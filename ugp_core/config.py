@@ -199,7 +199,7 @@ class MatchingConfig:
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Ground truth (ugp_core.supervision) and losses (GeoTransformer KITTI values)."""
+    """Ground truth (ugp_core.model.supervision) and losses (GeoTransformer KITTI values)."""
 
     matching_radius: float = 0.6  # GT point pair: distance under the GT transform < this (m)
     positive_overlap: float = 0.1  # superpoint pair is positive above this patch overlap

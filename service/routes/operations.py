@@ -14,8 +14,8 @@ from service.errors import error_body
 from service.openapi import error_responses
 from service.registration import model_info
 from service.schemas import ErrorResponse, HealthResponse, ModelResponse, ReadyResponse
+from ugp_core.pipeline.interfaces import ServableRegistrar
 from ugp_core.pipeline.model_metadata import json_safe
-from ugp_core.pipeline.protocols import RegistrarLike
 
 public = APIRouter()
 protected = APIRouter(dependencies=[Depends(require_api_key)])
@@ -59,7 +59,7 @@ def readyz(state: State) -> Any:
     responses=error_responses(401, 503),
 )
 def model(
-    state: State, registrar: Annotated[RegistrarLike, Depends(get_registrar)]
+    state: State, registrar: Annotated[ServableRegistrar, Depends(get_registrar)]
 ) -> ModelResponse:
     info = model_info(registrar.metadata)
     return ModelResponse(

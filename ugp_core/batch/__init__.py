@@ -5,17 +5,17 @@ on rerun, records in manifest order and deterministic apart from their `run` fie
 """
 
 from ugp_core.batch.manifest import ManifestError, PairSpec, read_manifest
-from ugp_core.batch.registerer import RegistrarSpec
+from ugp_core.batch.registrar_spec import RegistrarSpec
 from ugp_core.batch.results import ResultsFile, comparable_records
 from ugp_core.batch.runner import BatchOutcome, run_batch
-from ugp_core.pipeline.protocols import Registerer
+from ugp_core.pipeline.interfaces import ScanMatcher
 
 __all__ = [
     "BatchOutcome",
     "ManifestError",
     "PairSpec",
     "RegistrarSpec",
-    "Registerer",
+    "ScanMatcher",
     "ResultsFile",
     "comparable_records",
     "read_manifest",

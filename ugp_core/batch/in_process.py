@@ -16,7 +16,7 @@ from ugp_core.batch.records import done_record, error_record
 from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.io import PointCloudError, read_points
 from ugp_core.pipeline.cache import MIB, EncodingCache
-from ugp_core.pipeline.protocols import Registerer
+from ugp_core.pipeline.interfaces import ScanMatcher
 
 DEFAULT_CACHE_MB = 1024
 
@@ -28,7 +28,7 @@ PAIR_ERRORS = (OSError, PointCloudError)
 class InProcessBackend:
     def __init__(
         self,
-        registrar: Registerer,
+        registrar: ScanMatcher,
         estimator: str = DEFAULT_ESTIMATOR,
         cache_mb: float = DEFAULT_CACHE_MB,
         worker: str = "local",

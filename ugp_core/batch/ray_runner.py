@@ -18,7 +18,7 @@ from typing import Any
 
 from ugp_core.batch.in_process import DEFAULT_CACHE_MB, InProcessBackend
 from ugp_core.batch.manifest import PairSpec
-from ugp_core.batch.registerer import RegistrarSpec
+from ugp_core.batch.registrar_spec import RegistrarSpec
 from ugp_core.config import DEFAULT_ESTIMATOR
 
 DEFAULT_CHUNK_PAIRS = 32

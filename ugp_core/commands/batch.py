@@ -44,7 +44,7 @@ def add_registrar_options(parser: argparse.ArgumentParser, with_estimator: bool 
 
 
 def registrar_spec(args: argparse.Namespace):
-    from ugp_core.batch.registerer import RegistrarSpec
+    from ugp_core.batch.registrar_spec import RegistrarSpec
 
     return RegistrarSpec(
         model_path=args.model, num_threads=args.num_threads, factory=args.registrar_factory

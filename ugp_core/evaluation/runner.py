@@ -34,7 +34,7 @@ from ugp_core.evaluation.protocols import Condition, Protocol
 from ugp_core.evaluation.tables import distance_label
 from ugp_core.metrics import inlier_ratio, is_registered, patch_inlier_ratio, registration_errors
 from ugp_core.pipeline.cache import MIB, EncodingCache
-from ugp_core.pipeline.protocols import Registerer
+from ugp_core.pipeline.interfaces import ScanMatcher
 
 PIR_NOTE = "PIR: n/a, this registrar's results carry no superpoint matches; IR from its point correspondences."
 
@@ -131,7 +131,7 @@ class ProtocolEvaluation:
 
     def __init__(
         self,
-        registrar: Registerer,
+        registrar: ScanMatcher,
         protocol: Protocol,
         test_data: dict[str, TestData],
         config: EvaluationConfig,

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 # Leaf size of the KD-trees: on the pyramid's queries (k ~ 50 within 4.25 voxels) 32 costs ~5%
-# less CPU than scipy's default 16 (bench/synthetic_scan.py scans; 64 is no better).
+# less CPU than scipy's default 16 (ugp_core/data/analytic_scan.py scans; 64 is no better).
 KDTREE_LEAF_SIZE = 32
 
 

@@ -31,7 +31,7 @@ from .neighbors import (
 from .voxel import grid_subsample
 
 # Calibrated with calibrate_neighbor_limits(percentile=80) on 20 synthetic 64-beam outdoor scans
-# (bench/synthetic_scan.py defaults, seeds 0..19: ground, cars, buildings, poles, trees; ~125k
+# (ugp_core/data/analytic_scan.py defaults, seeds 0..19: ground, cars, buildings, poles, trees; ~125k
 # points, ~20k at stage 0) at voxel 0.3 m, radius 4.25 x voxel (95th percentile would be
 # 61/62/65/67/79). A stand-in until calibration on simulator / KITTI training data.
 DEFAULT_NEIGHBOR_LIMITS: tuple[int, ...] = (52, 52, 54, 58, 70)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ugp_core.io.coordinates import finalize_xyz, writable_points
 from ugp_core.io.errors import PointCloudFormatError
-from ugp_core.io.validation import finalize_xyz, writable_points
 
 _RECORD_DTYPE = np.dtype("<f4")
 _VALUES_PER_RECORD = 4

@@ -7,8 +7,8 @@ from types import ModuleType
 
 import numpy as np
 
+from ugp_core.io.coordinates import finalize_xyz, writable_points
 from ugp_core.io.errors import PointCloudFormatError
-from ugp_core.io.validation import finalize_xyz, writable_points
 
 _INSTALL_HINT = "install the las extra: pip install 'ugp[las]'"
 # LAS header byte 104 is the point data format id; LAZ writers set bit 7 (bit 6 in old files).

@@ -6,8 +6,8 @@ import io
 
 import numpy as np
 
+from ugp_core.io.coordinates import finalize_xyz, writable_points
 from ugp_core.io.errors import PointCloudFormatError
-from ugp_core.io.validation import finalize_xyz, writable_points
 
 _MAGIC = b"\x93NUMPY"
 _NUMERIC_KINDS = "iuf"

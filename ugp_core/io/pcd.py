@@ -7,10 +7,10 @@ import struct
 
 import numpy as np
 
+from ugp_core.io.coordinates import finalize_xyz, writable_points
 from ugp_core.io.errors import PointCloudFormatError
 from ugp_core.io.lzf import lzf_compress, lzf_decompress
 from ugp_core.io.pcd_header import DATA_MODES, XYZ, PcdHeader, parse_pcd_header
-from ugp_core.io.validation import finalize_xyz, writable_points
 
 # binary_compressed data starts with two little-endian uint32: compressed and raw byte counts.
 _COMPRESSED_PREFIX = struct.Struct("<II")

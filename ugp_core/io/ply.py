@@ -11,9 +11,9 @@ import struct
 
 import numpy as np
 
+from ugp_core.io.coordinates import finalize_xyz, writable_points
 from ugp_core.io.errors import PointCloudFormatError
 from ugp_core.io.ply_header import BYTE_ORDERS, ENCODINGS, PlyElement, PlyHeader, parse_ply_header
-from ugp_core.io.validation import finalize_xyz, writable_points
 
 XYZ = ("x", "y", "z")
 _STRUCT_CODES = {"i1": "b", "u1": "B", "i2": "h", "u2": "H", "i4": "i", "u4": "I"}

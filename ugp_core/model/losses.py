@@ -18,7 +18,7 @@ from torch import nn
 
 from ugp_core.config import LossConfig
 
-from .batch import PairBatch
+from .pair_batch import PairBatch
 from .ugp import UGPOutput
 
 _MASK_OFFSET = 1e5  # pushes masked entries out of the circle-loss logsumexp (GeoTransformer)

@@ -22,7 +22,7 @@ from ugp_core.preprocess import CloudInputs, preprocess_cloud
 if TYPE_CHECKING:
     from ugp_core.pipeline.encoding import Encoding
 
-from .batch import cloud_tensors
+from .pair_batch import cloud_tensors
 from .ugp import UGP
 
 

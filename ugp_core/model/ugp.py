@@ -21,9 +21,9 @@ from ugp_core.config import UGPConfig
 
 from .attention import SuperpointAttention
 from .backbone import KPConvFPNDecoder, KPConvFPNEncoder
-from .batch import CloudTensors, PairBatch
 from .bev_encoder import BEVEncoder
 from .fine_matching import LearnableLogOptimalTransport, patch_scores
+from .pair_batch import CloudTensors, PairBatch
 
 
 @dataclass

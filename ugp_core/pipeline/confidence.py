@@ -13,7 +13,7 @@ coarse matches agree too; a non-overlapping pair has few of either.
 
 confidence = sigmoid(intercept + weights . features) is a logistic model of
 P(registration is correct | features), "correct" being RRE < 5 deg and RTE < 2 m (the RR
-criterion). It is fitted by `bench/calibrate_confidence.py` on validation pairs (correct and
+criterion). It is fitted by `export/calibrate_confidence.py` on validation pairs (correct and
 wrong registrations) plus non-overlapping pairs (impossible by construction), and that script also
 picks `threshold`: ok = confidence >= threshold keeps >= 95 % of the correct registrations on the
 calibration set while rejecting as many wrong ones as possible. The fitted parameters are stored in
@@ -103,7 +103,7 @@ UNCALIBRATED_PRIOR = ConfidenceModel(
     weights=(1.0, 2.0, 4.0),
     threshold=0.5,
     calibrated=False,
-    provenance="uncalibrated prior (run bench/calibrate_confidence.py on a trained model)",
+    provenance="uncalibrated prior (run export/calibrate_confidence.py on a trained model)",
 )
 
 

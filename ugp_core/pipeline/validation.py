@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ugp_core.io.validation import float32_nonfinite_rows
+from ugp_core.io.coordinates import float32_nonfinite_rows
 from ugp_core.pipeline.errors import InvalidPointCloud
 
 

@@ -12,7 +12,7 @@ from .export_weights import MAX_SHIPPED_BYTES, export_weights, load_model, load_
 from .launch import launch_training, open_split_pairs
 from .settings import TRAIN_CONFIGS, TrainConfig, get_train_config
 from .trainer import Trainer, TrainingResult
-from .validation import PairSubset, validate
+from .validation_run import PairSubset, validate
 
 __all__ = [
     "BEST_CHECKPOINT",

@@ -21,7 +21,7 @@ from .checkpoint import LAST_CHECKPOINT, load_checkpoint
 from .export_weights import load_weights
 from .settings import TrainConfig, get_train_config
 from .trainer import Trainer, TrainingResult
-from .validation import PairSubset
+from .validation_run import PairSubset
 
 
 def open_split_pairs(root: str | os.PathLike, split: str, distance: float) -> PairDataset:
@@ -59,7 +59,8 @@ def _pairs_and_info(
         train_pairs,
         val_pairs,
         {
-            "root": str(Path(data_root).resolve()),
+            # As given (relative to where training runs), so committed runs name no machine path.
+            "root": str(data_root),
             "pair_distance": train_config.pair_distance,
             "train_sequences": [s.name for s in train_pairs.sequences],
             "val_sequences": [s.name for s in val_all.sequences],

@@ -4,7 +4,7 @@ Record kinds (field "kind"):
     "train"      iteration, loss, the loss terms, grad_norm, lr, sec_per_it = data_wait_s + step_s
                  (means over the finite steps since the previous record; data_wait_s > 0: the
                  loader lags), skipped_steps (run total of non-finite steps, no update applied)
-    "validation" iteration, RR, RRE, RTE, PIR, IR, ... (see ugp_core.train.validation)
+    "validation" iteration, RR, RRE, RTE, PIR, IR, ... (see ugp_core.train.validation_run)
     "event"      iteration, message (start, resume, checkpoint, interrupt, finish)
 
 Every record carries "iteration" (optimizer steps completed) and "time" (unix seconds). A resumed

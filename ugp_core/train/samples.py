@@ -1,7 +1,7 @@
 """The torch Dataset of training steps: iteration -> augmented, preprocessed, supervised pair.
 
 All the numpy work of a step (augmentation, `ugp_core.preprocess.preprocess_cloud` on both clouds,
-`ugp_core.supervision.build_pair_supervision`) runs in `__getitem__`, i.e. in the DataLoader worker
+`ugp_core.model.supervision.build_pair_supervision`) runs in `__getitem__`, i.e. in the DataLoader worker
 processes, so it overlaps the forward/backward of the previous step. The item is indexed by the
 ITERATION, not the pair: `pair_order` maps it to the pair and to the augmentation seed, which makes
 the data stream of a resumed run identical to an uninterrupted one.
@@ -20,8 +20,8 @@ from torch.utils.data import DataLoader, Dataset
 from ugp_core.config import UGPConfig
 from ugp_core.data import AugmentConfig, RegistrationPair, augment_pair
 from ugp_core.model import PairBatch, make_pair_batch
+from ugp_core.model.supervision import build_pair_supervision
 from ugp_core.preprocess import preprocess_cloud
-from ugp_core.supervision import build_pair_supervision
 
 from .pair_order import IterationSampler, augmentation_rng, pair_index_at
 

@@ -38,7 +38,7 @@ from .run_log import RunLog, read_run_log, truncate_run_log
 from .samples import TrainingSteps, training_loader
 from .settings import TrainConfig
 from .stop_signals import StopRequest
-from .validation import validate
+from .validation_run import validate
 
 LOG_FILE = "log.jsonl"
 CURVES_FILE = "curves.png"

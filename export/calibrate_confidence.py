@@ -1,14 +1,14 @@
 """Calibrate (or evaluate) Registration.confidence / ok of an exported model on simulated data.
 
 Fit (default) on the validation split:
-    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --data data/sim/hdl64
-Evaluate the stored parameters on the test split (issue 5 acceptance: >= 95 % of the correct
+    .venv/bin/python -m export.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --data data/sim/hdl64
+Evaluate the stored parameters on the test split (the release bar: >= 95 % of the correct
 registrations ok, >= 90 % of the wrong or impossible ones not ok, on 50 pairs + 20 non-overlapping):
-    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --split test --evaluate
+    .venv/bin/python -m export.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --split test --evaluate
 
 Fit on the product's mix instead (every training sensor and hdl32, 5-40 m, simulated on demand
 in worlds of their own; --split test draws other worlds):
-    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --data synthetic
+    .venv/bin/python -m export.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --data synthetic
 
 Pairs: --num-pairs registration pairs at --distance m (GeoTransformer protocol, evenly spaced over
 the split), labelled correct when RRE < 5 deg and RTE < 2 m; plus --num-negative non-overlapping
@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from export.export_model import confidence_path
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.data import PairDataset, split_sequences
 from ugp_core.data.pairs import evenly_spaced
@@ -46,7 +47,6 @@ from ugp_core.pipeline.model_metadata import KEY_CONFIDENCE, encode_metadata
 
 NUM_FOLDS = 5
 TARGET_REJECTION = 0.90  # share of wrong / impossible registrations that must come out not ok
-CONFIDENCE_SUFFIX = ".confidence.json"
 
 
 @dataclass
@@ -210,7 +210,7 @@ def _print_rates(title: str, shares: dict[str, float], counts: dict[str, int]) -
 def write_parameters(
     model_path: Path, estimator: str, model: ConfidenceModel, write_model: bool
 ) -> Path:
-    json_path = model_path.with_name(model_path.stem + CONFIDENCE_SUFFIX)
+    json_path = confidence_path(model_path)
     stored = json.loads(json_path.read_text()) if json_path.exists() else {}
     stored[estimator] = model.to_dict()
     json_path.write_text(json.dumps(stored, indent=2) + "\n")
@@ -340,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
         cv = {k: float(cv_ok[kinds == k].mean()) for k in counts if counts[k]}
         _print_rates(f"{NUM_FOLDS}-fold cross-validated", cv, counts)
     provenance = (
-        f"bench/calibrate_confidence.py on {Path(args.data).name}/{args.split}: {counts['correct']} correct, "
+        f"export/calibrate_confidence.py on {Path(args.data).name}/{args.split}: {counts['correct']} correct, "
         f"{counts['wrong']} wrong ({distances} pairs), {counts['impossible']} non-overlapping; "
         f"AUC {separation:.3f}; in-sample ok rates {json.dumps({k: round(v, 3) for k, v in in_sample.items()})}"
     )

@@ -2,7 +2,7 @@
 
 `RegistrarSpec` is a small picklable recipe: a Ray actor or a subprocess rebuilds the same
 registrar from it instead of receiving a loaded model. What the built object must offer is
-`ugp_core.pipeline.protocols.Registerer`.
+`ugp_core.pipeline.interfaces.ScanMatcher`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ugp_core.pipeline.protocols import Registerer
+from ugp_core.pipeline.interfaces import ScanMatcher
 
 
 @dataclass(frozen=True)
@@ -26,7 +26,7 @@ class RegistrarSpec:
     num_threads: int | None = None
     factory: str | None = None
 
-    def build(self) -> Registerer:
+    def build(self) -> ScanMatcher:
         if self.factory is not None:
             return resolve_factory(self.factory)()
         from ugp_core.pipeline import Registrar
@@ -35,7 +35,7 @@ class RegistrarSpec:
         return Registrar(model_path, num_threads=self.num_threads)
 
 
-def resolve_factory(reference: str) -> Callable[[], Registerer]:
+def resolve_factory(reference: str) -> Callable[[], ScanMatcher]:
     """ "package.module:callable" -> the callable. Raises ValueError for a malformed reference."""
     module_name, sep, attribute = reference.partition(":")
     if not sep or not module_name or not attribute:

@@ -1,4 +1,5 @@
-"""Analytic 64-beam-like LiDAR scan for benchmarks and neighbour-limit calibration (numpy only).
+"""Analytic 64-beam-like LiDAR scan (numpy only): the export's tracing and parity clouds,
+benchmarks and neighbour-limit calibration.
 
 A spinning sensor 1.73 m above a ground plane casts rays at 64 elevations (-24.8..+2 deg, the
 HDL-64E span) x `num_azimuths` azimuths; each ray returns its first hit among the ground, random
@@ -66,7 +67,7 @@ def _ray_sphere(origin, dirs, centre, radius):
     return np.where((disc >= 0) & (t > 0), t, np.inf)
 
 
-def synthetic_scan(seed: int = 0, config: ScanConfig = ScanConfig()) -> np.ndarray:
+def analytic_scan(seed: int = 0, config: ScanConfig = ScanConfig()) -> np.ndarray:
     """One scan in the sensor frame: (N, 3) float32."""
     rng = np.random.default_rng(seed)
     elevation = np.deg2rad(

@@ -22,7 +22,7 @@ class EncodingLike(Protocol):
     def nbytes(self) -> int: ...
 
 
-class Registerer(Protocol):
+class ScanMatcher(Protocol):
     """Encode once, match many: what batch jobs and evaluation call."""
 
     def encode(self, points: np.ndarray) -> EncodingLike:
@@ -40,8 +40,8 @@ class Registerer(Protocol):
     ) -> Registration: ...
 
 
-class RegistrarLike(Registerer, Protocol):
-    """A Registerer that also describes its model: what the service needs."""
+class ServableRegistrar(ScanMatcher, Protocol):
+    """A ScanMatcher that also describes its model: what the service needs."""
 
     @property
     def metadata(self) -> dict[str, Any]: ...  # model name, version, config, training data, ...

@@ -1,7 +1,7 @@
 """numpy preprocessing outputs -> torch tensors for the model (one cloud, or one training pair).
 
 `cloud_tensors` wraps a `ugp_core.preprocess.CloudInputs` without copying (torch.from_numpy);
-`make_pair_batch` adds the transform and the numpy ground truth of `ugp_core.supervision`.
+`make_pair_batch` adds the transform and the numpy ground truth of `ugp_core.model.supervision`.
 A batch is ONE pair: clouds have different sizes, and GeoTransformer trains the same way.
 """
 
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ugp_core.model.supervision import PairSupervision
 from ugp_core.preprocess import CloudInputs
-from ugp_core.supervision import PairSupervision
 
 
 @dataclass(frozen=True)
