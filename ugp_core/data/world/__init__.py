@@ -6,4 +6,12 @@ from ugp_core.data.world.materials import Material
 from ugp_core.data.world.mesh import TriangleMesh
 from ugp_core.data.world.styles import STYLES, WorldStyle
 
-__all__ = ["World", "generate_world", "resolve_style", "Material", "TriangleMesh", "STYLES", "WorldStyle"]
+__all__ = [
+    "World",
+    "generate_world",
+    "resolve_style",
+    "Material",
+    "TriangleMesh",
+    "STYLES",
+    "WorldStyle",
+]
