@@ -53,7 +53,10 @@ def main(argv: list[str] | None = None) -> int:
         evenly_spaced(len(dataset), args.num_pairs), desc="onnx vs torch", unit="pair"
     ):
         pair = dataset.ground_truth(item)
-        served = registrar.register(pair.source, pair.target, estimator=args.estimator)
+        # Unrefined: the torch path has no ICP stage; this compares the encoders.
+        served = registrar.register(
+            pair.source, pair.target, estimator=args.estimator, refine=False
+        )
         # The torch path runs with the ONNX model's config: an export may carry its own matching.
         reference = register_pair_torch_detailed(
             model, pair.source, pair.target, config=registrar.config, estimator=args.estimator

@@ -149,6 +149,24 @@ class RegisterResponse(BaseModel):
     estimator: Estimator = Field(
         description="The estimator that produced transform.", examples=[DEFAULT_ESTIMATOR]
     )
+    refined: bool = Field(
+        description="ICP refinement after the global estimate was applied (it kept or raised "
+        "the overlap fitness).",
+        examples=[True],
+    )
+    fitness: float = Field(
+        ge=0.0,
+        le=1.0,
+        description="Share of the source's voxelised points within 0.6 m of a target point "
+        "under transform.",
+        examples=[0.52],
+    )
+    translation_conditioning: float | None = Field(
+        description="Smallest / largest translational eigenvalue of the refinement's normal "
+        "equations: near 0, one direction (e.g. along a straight road) is barely constrained. "
+        "null without refinement.",
+        examples=[0.31],
+    )
     correspondences: list[Annotated[list[float], Field(min_length=6, max_length=6)]] | None = Field(
         default=None,
         description="Present when requested: rows [xs, ys, zs, xt, yt, zt].",

@@ -22,6 +22,9 @@ RESULT_KEYS = {
     "inliers",
     "num_correspondences",
     "estimator",
+    "refined",
+    "fitness",
+    "translation_conditioning",
     "timings_ms",
 }
 
@@ -73,6 +76,7 @@ def test_json_output_is_exactly_the_result_object(model_path, scan_files, capsys
         "encode",
         "match",
         "estimate",
+        "refine",
         "total",
     }
     assert result["timings_ms"]["read"] > 0

@@ -32,6 +32,9 @@ RESULT_KEYS = {
     "inliers",
     "num_correspondences",
     "estimator",
+    "refined",
+    "fitness",
+    "translation_conditioning",
     "timings_ms",
 }
 
@@ -64,7 +67,8 @@ def pair():
 
 @pytest.fixture(scope="module")
 def registration(registrar, pair):
-    return registrar.register(*pair, return_correspondences=True)
+    """Without refinement: the torch path (the paper's network and estimators) has none."""
+    return registrar.register(*pair, return_correspondences=True, refine=False)
 
 
 def test_onnx_pipeline_agrees_with_the_torch_path(model, registration, pair):
@@ -95,13 +99,14 @@ def test_superpoint_matches_only_when_correspondences_are_asked_for(registrar, p
 def test_matching_cached_encodings_reproduces_register(registrar, registration, pair):
     source, target = (registrar.encode(points) for points in pair)
     restored = [Encoding.from_bytes(e.to_bytes()) for e in (source, target)]
-    for result in (registrar.match(source, target), registrar.match(*restored)):
+    for encodings in ((source, target), restored):
+        result = registrar.match(*encodings, refine=False)
         np.testing.assert_array_equal(result.transform, registration.transform)
         assert (result.inliers, result.confidence) == (
             registration.inliers,
             registration.confidence,
         )
-        assert set(result.timings_ms) == {"match", "estimate"}
+        assert set(result.timings_ms) == {"match", "estimate", "refine"}
 
 
 def test_registration_fields(registrar, registration):
@@ -113,12 +118,12 @@ def test_registration_fields(registrar, registration):
     assert registration.ok == (registration.confidence >= threshold)
     assert 0 <= registration.inliers <= registration.num_correspondences
     timings = registration.timings_ms
-    assert set(timings) == {"read", "preprocess", "encode", "match", "estimate", "total"}
+    assert set(timings) == {"read", "preprocess", "encode", "match", "estimate", "refine", "total"}
     # The two clouds are prepared on two threads: their stages overlap but never exceed twice
     # the wall time; match and estimate run after both, one at a time.
     per_cloud = timings["read"] + timings["preprocess"] + timings["encode"]
     assert 0 < per_cloud <= 2 * timings["total"]
-    assert 0 < timings["match"] + timings["estimate"] <= timings["total"]
+    assert 0 < timings["match"] + timings["estimate"] + timings["refine"] <= timings["total"]
     assert registration.correspondences.shape == (registration.num_correspondences, 6)
     assert registration.correspondences.dtype == np.float32
 
@@ -302,3 +307,17 @@ def test_too_many_superpoints_are_refused_before_the_encoder(model_path, monkeyp
     with pytest.raises(InvalidPointCloud, match="at most 100 superpoints"):
         small.encode(_lattice(5))  # 125 superpoints
     assert small.encode(_lattice(4)).superpoints.shape[0] == 64
+
+
+def test_refinement_is_kept_only_when_it_verifies(registrar, registration, pair):
+    """The refined answer's overlap fitness is never below the global estimate's, and the
+    unrefined answer reports the global estimate's own fitness."""
+    source, target = (registrar.encode(points) for points in pair)
+    refined = registrar.match(source, target)
+    assert 0.0 <= registration.fitness <= 1.0 and not registration.refined
+    assert registration.translation_conditioning is None
+    assert refined.fitness >= registration.fitness
+    if refined.refined:
+        assert 0.0 <= refined.translation_conditioning <= 1.0
+    else:
+        np.testing.assert_array_equal(refined.transform, registration.transform)

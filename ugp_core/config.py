@@ -161,6 +161,12 @@ class MatchingConfig:
     acceptance_radius: float = 0.6  # LGR inlier radius (m)
     min_patch_correspondences: int = 3  # LGR: patches with fewer matches make no hypothesis
     lgr_refinement_steps: int = 5
+    # Point-to-plane ICP on the fine points after the global estimate (ugp_core.pipeline.refine):
+    # correspondence radii (m), coarse to fine, and the step cap per radius (0: no refinement).
+    # Chosen on the simulated validation mix: (1.2, 0.6) takes RANSAC's median error at 10-40 m
+    # from 0.2 deg / 0.08 m to 0.03 deg / 0.02 m; a third, wider radius changed nothing.
+    refine_radii: tuple[float, ...] = (1.2, 0.6)
+    refine_iterations: int = 10
 
     def to_dict(self) -> dict[str, Any]:
         return _to_plain(self)

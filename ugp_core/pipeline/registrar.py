@@ -10,6 +10,7 @@ depend on the scan it is matched against. No torch anywhere on this path.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Iterator
@@ -24,6 +25,7 @@ from ugp_core.assets import bundled_model_path
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.io import read_points
 from ugp_core.pipeline.coarse_to_fine import estimate_transform, match_encodings
+from ugp_core.pipeline.refine import refine_transform
 from ugp_core.pipeline.confidence import (
     ConfidenceModel,
     confidence_features,
@@ -141,10 +143,14 @@ class Registrar:
         target: Encoding,
         estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
+        refine: bool = True,
     ) -> Registration:
         """Register two encodings of this model; the transform maps source into target.
-        timings_ms: match, estimate."""
-        return self.match_with_features(source, target, estimator, return_correspondences)[0]
+        refine: ICP refinement after the global estimate (ugp_core.pipeline.refine).
+        timings_ms: match, estimate, refine."""
+        return self.match_with_features(
+            source, target, estimator, return_correspondences, refine=refine
+        )[0]
 
     def match_with_features(
         self,
@@ -153,6 +159,7 @@ class Registrar:
         estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
         timings: dict[str, float] | None = None,
+        refine: bool = True,
     ) -> tuple[Registration, np.ndarray]:
         """`match`, plus the (3,) float64 confidence features of the result (FEATURE_NAMES of
         ugp_core.pipeline.confidence) that export/calibrate_confidence.py fits on. `timings` is
@@ -166,6 +173,15 @@ class Registrar:
         correspondences = matches.correspondences
         with _timed(timings, "estimate"):
             transform, inliers = estimate_transform(correspondences, estimator, matching)
+        with _timed(timings, "refine"):
+            refinement = refine_transform(
+                source,
+                target,
+                transform,
+                matching if refine else dataclasses.replace(matching, refine_iterations=0),
+            )
+            transform = refinement.transform
+        with _timed(timings, "estimate"):
             consistency = superpoint_consistency(
                 source.superpoints[matches.src_nodes],
                 target.superpoints[matches.tgt_nodes],
@@ -191,6 +207,9 @@ class Registrar:
             num_correspondences=len(correspondences),
             timings_ms=timings,
             estimator=estimator,
+            refined=refinement.applied,
+            fitness=refinement.fitness,
+            translation_conditioning=refinement.translation_conditioning,
             correspondences=pairs,
             superpoint_matches=superpoint_matches,
         )
@@ -202,6 +221,7 @@ class Registrar:
         target: PointSource,
         estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
+        refine: bool = True,
     ) -> Registration:
         """Register two clouds: (N, 3) arrays, or paths of any format ugp_core.io reads.
         The two clouds are read, preprocessed and encoded concurrently (two threads: numpy and
@@ -231,7 +251,7 @@ class Registrar:
         }
         encodings = [encoding for encoding, _ in prepared]
         registration, _ = self.match_with_features(
-            *encodings, estimator, return_correspondences, timings
+            *encodings, estimator, return_correspondences, timings, refine=refine
         )
         timings["total"] = 1e3 * (time.perf_counter() - start)
         return registration

@@ -13,8 +13,13 @@ class Registration:
     """transform: (4, 4) float64, maps source points into the target frame (target ~= T @ source).
     ok: confidence >= the model's calibrated threshold (see ugp_core.pipeline.confidence).
     confidence: float in [0, 1]. inliers: correspondences within the acceptance radius under
-    `transform`. num_correspondences: point correspondences fed to the estimator.
+    the global estimate (before refinement). num_correspondences: point correspondences fed to the estimator.
     timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr", "ransac" or "sc2".
+    refined: ICP refinement was applied (it verified: the overlap fitness did not drop).
+    fitness: share of the source's fine points within 0.6 m of a target point under `transform`.
+    translation_conditioning: smallest / largest translational eigenvalue of the refinement's
+    normal equations (small: one direction, e.g. along a straight road, barely constrained);
+    None without refinement.
     correspondences: (C, 6) float32 [source xyz, target xyz] when requested, else None.
     superpoint_matches: (P, 2) int64 [source, target] superpoint indices into the two encodings
     (the coarse matches the correspondences come from) when correspondences are requested, else
@@ -28,12 +33,15 @@ class Registration:
     num_correspondences: int
     timings_ms: dict[str, float]
     estimator: str
+    refined: bool = False
+    fitness: float = 0.0
+    translation_conditioning: float | None = None
     correspondences: np.ndarray | None = None
     superpoint_matches: np.ndarray | None = None
 
     def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
-        num_correspondences, estimator, timings_ms; plus "correspondences" ((C, 6) nested lists) when asked
+        num_correspondences, estimator, refined, fitness, translation_conditioning, timings_ms; plus "correspondences" ((C, 6) nested lists) when asked
         and available."""
         result: dict[str, Any] = {
             "transform": np.asarray(self.transform, dtype=np.float64).tolist(),
@@ -42,6 +50,11 @@ class Registration:
             "inliers": int(self.inliers),
             "num_correspondences": int(self.num_correspondences),
             "estimator": self.estimator,
+            "refined": bool(self.refined),
+            "fitness": float(self.fitness),
+            "translation_conditioning": None
+            if self.translation_conditioning is None
+            else float(self.translation_conditioning),
             "timings_ms": {stage: float(ms) for stage, ms in self.timings_ms.items()},
         }
         if include_correspondences and self.correspondences is not None:
