@@ -143,36 +143,66 @@ def _decode_cloud(part: str, data: bytes, format: str, filename: str | None) -> 
         raise _format_error(part, exc) from None
 
 
-async def _read_multipart(request: Request) -> RegisterJob:
+async def read_form(request: Request, parts: tuple[str, ...], parameters: tuple[str, ...]) -> Any:
+    """The multipart form, once every field is one of parts + parameters, each at most once.
+
+    The caller closes it (`await form.close()`). Malformed multipart: 400; an unknown or repeated
+    field: 422.
+    """
+    names = parts + parameters
     try:
         # Counting the clouds among the plain fields too lets a cloud sent as text get its own 422.
-        form = await request.form(
-            max_files=len(CLOUD_PARTS), max_fields=len(CLOUD_PARTS + FORM_PARAMETERS)
-        )
+        form = await request.form(max_files=len(parts), max_fields=len(names))
     except StarletteHTTPException as exc:  # malformed multipart, too many parts
         raise ApiError(
             400,
             "body",
             f"malformed multipart body: {exc.detail}",
-            "multipart/form-data with files source and target",
+            f"multipart/form-data with files {' and '.join(parts)}",
         ) from None
     try:
         for name in form.keys():
-            if name not in CLOUD_PARTS + FORM_PARAMETERS:
+            if name not in names:
                 raise ApiError(
                     422,
                     name or "(unnamed form field)",
                     "unknown form field",
-                    f"fields {', '.join(CLOUD_PARTS + FORM_PARAMETERS)}",
+                    f"fields {', '.join(names)}",
                 )
             if len(form.getlist(name)) > 1:
                 raise ApiError(422, name, "given more than once", "each field at most once")
-        format_field = None
-        if "format" in form:
-            raw = _form_value(_TEXT, form["format"], "format")
-            format_field = raw.lower().lstrip(".")
-            if format_field not in SUPPORTED_FORMATS:
-                raise ApiError(422, "format", f"unknown format {raw!r}", ALLOWED_BY_FIELD["format"])
+    except BaseException:
+        await form.close()
+        raise
+    return form
+
+
+def read_format_field(form: Any) -> str | None:
+    """The form's `format` field, normalised ("bin", ...); None when absent (each filename's)."""
+    if "format" not in form:
+        return None
+    raw = _form_value(_TEXT, form["format"], "format")
+    format_field = raw.lower().lstrip(".")
+    if format_field not in SUPPORTED_FORMATS:
+        raise ApiError(422, "format", f"unknown format {raw!r}", ALLOWED_BY_FIELD["format"])
+    return str(format_field)
+
+
+async def read_cloud_part(form: Any, part: str, format_field: str | None) -> np.ndarray:
+    """(N, 3) float32 decoded from the form's file `part`; 422 naming `part` if missing or bad."""
+    upload = form.get(part)
+    if not isinstance(upload, UploadFile):
+        problem = "missing file" if upload is None else "must be a file part (with a filename)"
+        raise ApiError(422, part, problem, f"a {_FORMATS_TEXT} file")
+    fmt = _format_of(part, upload, format_field)
+    data = await upload.read()
+    return await run_in_threadpool(_decode_cloud, part, data, fmt, upload.filename)
+
+
+async def _read_multipart(request: Request) -> RegisterJob:
+    form = await read_form(request, CLOUD_PARTS, FORM_PARAMETERS)
+    try:
+        format_field = read_format_field(form)
         estimator = (
             _form_value(_ESTIMATOR, form["estimator"], "estimator")
             if "estimator" in form
@@ -182,17 +212,7 @@ async def _read_multipart(request: Request) -> RegisterJob:
         return_correspondences = (
             _form_value(_FLAG, flag, "return_correspondences") if flag is not None else False
         )
-        clouds = {}
-        for part in CLOUD_PARTS:
-            upload = form.get(part)
-            if not isinstance(upload, UploadFile):
-                problem = (
-                    "missing file" if upload is None else "must be a file part (with a filename)"
-                )
-                raise ApiError(422, part, problem, f"a {_FORMATS_TEXT} file")
-            fmt = _format_of(part, upload, format_field)
-            data = await upload.read()
-            clouds[part] = await run_in_threadpool(_decode_cloud, part, data, fmt, upload.filename)
+        clouds = {part: await read_cloud_part(form, part, format_field) for part in CLOUD_PARTS}
     finally:
         await form.close()
     return RegisterJob(

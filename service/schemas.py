@@ -210,3 +210,30 @@ class ModelResponse(BaseModel):
         description="Everything stored with the model: config, training data, checkpoint hash, ...",
         examples=[{"name": "ugp_compact", "version": "0.1.0", "voxel_size": 0.3}],
     )
+
+
+class PreviewMultipartRequest(BaseModel):
+    """multipart/form-data body of POST /v1/preview (documentation only; service.preview parses)."""
+
+    cloud: bytes = Field(
+        description="One scan file, any format POST /register reads.", examples=["000000.pcd"]
+    )
+    format: FormatName | SkipJsonSchema[None] = Field(
+        default=None,
+        description="File format (bin, npy, pcd, ply, las, laz); unset: the filename's extension.",
+        examples=["pcd"],
+    )
+
+
+class PreviewResponse(BaseModel):
+    """A scan decoded by the service's readers, decimated for display (the web page's 3D view)."""
+
+    points: list[Point] = Field(
+        description="At most display_limit [x, y, z] rows in metres (every k-th point of the scan, "
+        "rounded to the millimetre).",
+        examples=[_EXAMPLE_POINTS],
+    )
+    num_points: int = Field(ge=1, description="Points in the whole scan.", examples=[121347])
+    display_limit: int = Field(
+        ge=1, description="Most rows this service returns in points.", examples=[60000]
+    )
