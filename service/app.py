@@ -21,7 +21,7 @@ from service.limiter import InferenceLimiter
 from service.metrics import MetricsMiddleware, ServiceMetrics
 from service.openapi import install_openapi
 from service.parsing import ALLOWED_BY_FIELD
-from service.routes import operations, register
+from service.routes import operations, page, preview, register
 from service.settings import Settings
 from ugp_core import __version__
 from ugp_core.pipeline.cache import EncodingCache
@@ -65,7 +65,13 @@ def create_app(settings: Settings | None = None, registrar: RegistrarLike | None
     app.state.ugp = state
     app.state.metrics = metrics
     install_error_handlers(app, ALLOWED_BY_FIELD)
-    routers = (operations.public, operations.protected, register.router)
+    routers = (
+        operations.public,
+        operations.protected,
+        register.router,
+        preview.router,
+        page.router,
+    )
     for router in routers:
         app.include_router(router)
     install_openapi(app)
