@@ -16,10 +16,13 @@ $(VENV)/bin/python:
 setup: $(VENV)/bin/python
 	$(PIP) install -q $(LOCKED) -e '.[serve]'
 
-# Everything: training (torch==2.13.0 CPU), simulator (open3d-cpu), tests.
+# Everything: training (torch==2.13.0 CPU), simulator (open3d-cpu), tests. From Debian when
+# missing: libusb (open3d-cpu) and the headless Chromium + chromedriver of tests/test_web_page.py.
 setup-dev: $(VENV)/bin/python
 	@command -v apt-get >/dev/null && ! ldconfig -p | grep -q libusb-1.0 && \
 		(apt-get update -qq && apt-get install -y -qq libusb-1.0-0) || true
+	@command -v apt-get >/dev/null && ! command -v chromedriver >/dev/null && \
+		(apt-get update -qq && apt-get install -y -qq chromium chromium-driver) || true
 	$(PIP) install -q $(LOCKED) -e '.[serve,sim,train,las,dev,ray]'
 
 serve: setup
