@@ -103,12 +103,23 @@ function updateControls() {
 }
 
 async function loadSample() {
-  const pair = await (await fetch("/sample/pair.json")).json();
-  const fetchFile = async (url, name) => new File([await (await fetch(url)).blob()], name);
-  const [source, target] = await Promise.all([
-    fetchFile(pair.source, "sample-source.bin"), fetchFile(pair.target, "sample-target.bin"),
-  ]);
-  await Promise.all([setFile("source", source, pair.transform), setFile("target", target, pair.transform)]);
+  const fetchOk = async (url) => {
+    const response = await fetch(url);
+    if (!response.ok) throw new Error(`${url}: HTTP ${response.status}`);
+    return response;
+  };
+  try {
+    const pair = await (await fetchOk("/sample/pair.json")).json();
+    const fetchFile = async (url, name) => new File([await (await fetchOk(url)).blob()], name);
+    const [source, target] = await Promise.all([
+      fetchFile(pair.source, "sample-source.bin"), fetchFile(pair.target, "sample-target.bin"),
+    ]);
+    await Promise.all([
+      setFile("source", source, pair.transform), setFile("target", target, pair.transform),
+    ]);
+  } catch {
+    showError(0, null, null); // the sample comes from the service: it could not be reached
+  }
 }
 
 function showProgress(fraction, text) {
@@ -209,6 +220,10 @@ for (const type of ["dragover", "drop"]) window.addEventListener(type, (event) =
 $("load-sample").addEventListener("click", loadSample);
 $("register").addEventListener("click", register);
 $("download").addEventListener("click", download);
+// A format chosen by hand changes how the chosen files read: show them again.
+$("format").addEventListener("change", () => {
+  for (const part of PARTS) if (state.files[part]) setFile(part, state.files[part], state.truth);
+});
 for (const id of ["show-before", "show-after", "colour-by", "show-correspondences"]) {
   $(id).addEventListener("change", updateControls);
 }
