@@ -110,6 +110,7 @@ def test_preview_keeps_a_small_scan_whole(client):
         ("scan.bin", kitti_bin(np.zeros((100_001, 3))), {}, 422, "cloud", "too many points"),
         ("scan.bin", kitti_bin(np.full((20, 3), 2e5)), {}, 422, "cloud", "beyond"),
     ],
+    ids=["truncated", "unknown-extension", "unknown-format", "too-few", "too-many", "too-far"],
 )
 def test_preview_refuses_what_register_refuses(client, name, data, fields, status, field, problem):
     response = preview(client, name, data, **fields)
