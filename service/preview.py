@@ -14,8 +14,8 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse
 
 from service.errors import ApiError
+from service.limits import check_cloud
 from service.parsing import read_cloud_part, read_form, read_format_field
-from service.validation import check_cloud
 
 CLOUD_PART = "cloud"
 # Enough for a scan's shape in the page's 3D view; a 64-beam scan (~120k points) shows every 2nd.

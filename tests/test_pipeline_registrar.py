@@ -196,7 +196,7 @@ def _nan_row(points):
         (_nan_row, "NaN/inf"),
         (lambda p: p[:, :2], "shape"),
         (lambda p: p[:, :, None], "shape"),
-        (lambda p: p[:3], "3 points"),
+        (lambda p: p[:3], "too few points: 3"),
         (lambda p: p.astype(str), "dtype"),
         (lambda p: np.full_like(p, 1e39, dtype=np.float64), "NaN/inf"),  # beyond float32 range
         (

@@ -12,7 +12,7 @@ from service.dependencies import State, get_registrar
 from service.openapi import error_responses
 from service.preview import DISPLAY_LIMIT, read_preview
 from service.schemas import PreviewMultipartRequest, PreviewResponse
-from ugp_core.pipeline.protocols import RegistrarLike
+from ugp_core.pipeline.interfaces import ServableRegistrar
 
 router = APIRouter(dependencies=[Depends(require_api_key)])
 
@@ -40,6 +40,6 @@ PREVIEW_REQUEST_BODY = {
     openapi_extra=PREVIEW_REQUEST_BODY,
 )
 async def preview(
-    request: Request, state: State, registrar: Annotated[RegistrarLike, Depends(get_registrar)]
+    request: Request, state: State, registrar: Annotated[ServableRegistrar, Depends(get_registrar)]
 ) -> JSONResponse:
     return await read_preview(request, registrar.min_points, state.settings.max_points)

@@ -33,7 +33,7 @@ def validate_points(points: object, field: str, min_points: int) -> np.ndarray:
         )
     if array.shape[0] < min_points:
         raise InvalidPointCloud.build(
-            field, f"{array.shape[0]} points", f"at least {min_points} points"
+            field, f"too few points: {array.shape[0]}", f"at least {min_points} points"
         )
     array, bad_rows = float32_nonfinite_rows(array)
     if bad_rows.size:
