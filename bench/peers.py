@@ -84,6 +84,7 @@ class FPFHRansacPeer:
         target: FPFHEncoding,
         estimator: str = "ransac",
         return_correspondences: bool = False,
+        refine: bool = True,  # unused: the peer runs its own pipeline end to end
     ) -> Registration:
         registration = self.o3d.pipelines.registration
         self.o3d.utility.random.seed(self.seed)
@@ -149,6 +150,7 @@ class KissMatcherPeer:
         target: PointsEncoding,
         estimator: str = "kiss",
         return_correspondences: bool = False,
+        refine: bool = True,  # unused: the peer runs its own pipeline end to end
     ) -> Registration:
         km = self.kiss_matcher
         matcher = km.KISSMatcher(km.KISSMatcherConfig(self.voxel_size))

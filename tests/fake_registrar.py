@@ -111,6 +111,7 @@ class FakeRegistrar:
         target: FakeEncoding,
         estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
+        refine: bool = True,  # unused: the fake has no refinement stage
     ) -> Registration:
         start = time.perf_counter()
         count = min(len(source.points), len(target.points))

@@ -176,15 +176,32 @@ def test_sparse_samples_5000_points(tmp_path):
     assert len(records) == 1 and records[0]["num_correspondences"] == 5000
 
 
-def test_estimator_protocol_passes_each_estimator(sensors_root, tmp_path):
+class RefineRecorder(FakeRegistrar):
+    """Records the refine flag of every match."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.refine_flags: list[bool] = []
+
+    def match(self, source, target, estimator="ransac", return_correspondences=False, refine=True):
+        self.refine_flags.append(refine)
+        return super().match(source, target, estimator, return_correspondences)
+
+
+def test_estimator_protocol_passes_each_estimator_with_and_without_refinement(
+    sensors_root, tmp_path
+):
+    registrar = RefineRecorder()
     records = _evaluate(
         "estimator",
         sensors_root / "hdl32",
-        FakeRegistrar(),
+        registrar,
         tmp_path / "p.jsonl",
         distances=(10.0,),
         max_pairs=2,
     )
-    assert [(r["condition"], r["estimator"]) for r in records] == (
-        [("UGP+LGR", "lgr")] * 2 + [("UGP+RANSAC", "ransac")] * 2 + [("UGP+SC2", "sc2")] * 2
-    )
+    estimators = [("LGR", "lgr"), ("RANSAC", "ransac"), ("SC2", "sc2")]
+    expected = [(f"UGP+{name}", code) for name, code in estimators for _ in range(2)]
+    expected += [(f"UGP+{name}, no ICP", code) for name, code in estimators for _ in range(2)]
+    assert [(r["condition"], r["estimator"]) for r in records] == expected
+    assert registrar.refine_flags == [True] * 6 + [False] * 6

@@ -8,7 +8,8 @@ distance splits (table columns).
   at 10 m; the model's training sensor is named in the title when its metadata says.
 - noise: Gaussian point noise sigma 0.01/0.03/0.05 m clipped at 3 sigma, both clouds.
 - sparse: farthest point sampling of both clouds to 5000 points.
-- estimator: LGR vs RANSAC vs SC^2 on the same correspondences.
+- estimator: LGR vs RANSAC vs SC^2 on the same correspondences, each with and without the final
+  ICP refinement.
 Noise and sparse variants come from ugp_core.data (PAPER_VARIANTS).
 """
 
@@ -32,6 +33,7 @@ class Condition:
     variant: RobustnessVariant | None = None  # test-time corruption of both clouds
     estimator: str = DEFAULT_ESTIMATOR
     sensor: str | None = None  # only sequences recorded with this sensor
+    refine: bool = True  # the pipeline's final ICP stage
 
 
 @dataclass(frozen=True)
@@ -73,11 +75,14 @@ PROTOCOLS: dict[str, Protocol] = {
         ),
         Protocol(
             "estimator",
-            "Estimator: LGR vs RANSAC vs SC2",
+            "Estimator: LGR vs RANSAC vs SC2, with and without ICP refinement",
             (
                 Condition("UGP+LGR", estimator="lgr"),
                 Condition("UGP+RANSAC", estimator="ransac"),
                 Condition("UGP+SC2", estimator="sc2"),
+                Condition("UGP+LGR, no ICP", estimator="lgr", refine=False),
+                Condition("UGP+RANSAC, no ICP", estimator="ransac", refine=False),
+                Condition("UGP+SC2, no ICP", estimator="sc2", refine=False),
             ),
             PAPER_DISTANCES,
         ),

@@ -208,9 +208,13 @@ class ProtocolEvaluation:
                 source = self._encode(pair.source, f"{sequence}/{i}" if clean else None)
                 target = self._encode(pair.target, f"{sequence}/{j}" if clean else None)
                 registration = self.registrar.match(
-                    source, target, estimator=condition.estimator, return_correspondences=True
+                    source,
+                    target,
+                    estimator=condition.estimator,
+                    return_correspondences=True,
+                    refine=condition.refine,
                 )
-            except ValueError as exc:  # a scan the pipeline refuses (too few points after FPS, ...)
+            except PointCloudError as exc:  # a scan the pipeline refuses (too few after FPS, ...)
                 record = failed_record(
                     pair_id, condition, distance, pair, f"{type(exc).__name__}: {exc}"
                 )

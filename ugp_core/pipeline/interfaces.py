@@ -37,7 +37,8 @@ class ScanMatcher(Protocol):
         target: Any,
         estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
-    ) -> Registration: ...
+        refine: bool = True,
+    ) -> Registration: ...  # refine: the final ICP stage where a registrar has one
 
 
 class ServableRegistrar(ScanMatcher, Protocol):
