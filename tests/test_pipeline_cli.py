@@ -116,6 +116,6 @@ def test_unreadable_or_unusable_input_exits_2(model_path, scan_files, tmp_path, 
     tiny = tmp_path / "tiny.npy"
     np.save(tiny, np.zeros((2, 3), np.float32))
     assert main(["register", str(tiny), str(source), "--model", str(model_path)]) == 2
-    assert "source: 2 points" in capsys.readouterr().err
+    assert "source: too few points: 2" in capsys.readouterr().err
     assert main(["register", str(source), str(source), "--model", str(tmp_path / "none.onnx")]) == 2
     assert "ugp export" in capsys.readouterr().err

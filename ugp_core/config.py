@@ -18,16 +18,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from ugp_core.estimators import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.geometry import BEVConfig, PyramidConfig
 from ugp_core.matching.sinkhorn import DEFAULT_TOLERANCE as SINKHORN_TOLERANCE
-
-# Rigid estimators on the point correspondences (ugp_core.pipeline.coarse_to_fine). RANSAC is the
-# default: it registers more pairs than LGR on the same correspondences. Chosen on the val split
-# with an early compact checkpoint (10 m: 26 vs 14 of 31 pairs; 20 m: 8 vs 1 of 16); with the
-# shipped one on the test worlds both register every 10 m pair, and mRR over 10-40 m is 76.5 vs
-# 60.0 % (eval/estimator). Few all-inlier patches leave LGR's per-patch hypotheses all wrong.
-ESTIMATORS: tuple[str, ...] = ("lgr", "ransac", "sc2")
-DEFAULT_ESTIMATOR = "ransac"
 
 NUM_ENCODER_STAGES = 5  # the architecture (GeoTransformer KITTI KPConv-FPN) has exactly 5 stages
 
@@ -344,6 +337,8 @@ def get_config(name: str) -> UGPConfig:
 
 __all__ = [
     "CONFIGS",
+    "DEFAULT_ESTIMATOR",
+    "ESTIMATORS",
     "COMPACT",
     "LossConfig",
     "MatchingConfig",

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
+from ugp_core.estimators import DEFAULT_ESTIMATOR, ESTIMATORS
 
 LOCAL_RAY = "local"
 EXIT_INTERRUPTED = 130

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
+from ugp_core.estimators import DEFAULT_ESTIMATOR, ESTIMATORS
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
