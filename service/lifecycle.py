@@ -16,6 +16,7 @@ import numpy as np
 
 from service.limiter import InferenceLimiter
 from service.monitoring import ServiceMetrics
+from service.registration import model_info
 from service.settings import Settings
 from ugp_core.pipeline.cache import EncodingCache
 from ugp_core.pipeline.interfaces import ServableRegistrar
@@ -92,6 +93,5 @@ class ServiceState:
             return
         self.ready = True
         self.detail = "ready"
-        logger.info(
-            "model ready: %s", {k: self.registrar.metadata.get(k) for k in ("name", "version")}
-        )
+        info = model_info(self.registrar.metadata)
+        logger.info("model ready: %s %s", info.name, info.version)
