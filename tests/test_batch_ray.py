@@ -6,13 +6,13 @@ from __future__ import annotations
 import os
 
 import pytest
-from ci_guard import require_module
+
+from helpers.ci_guard import require_module
 
 ray = require_module("ray")
 
-from fake_registrar import FACTORY, TESTS_DIR, FakeRegistrar  # noqa: E402
-from test_batch_support import chain_manifest, write_synthetic_drive  # noqa: E402
-
+from helpers.batch_drives import chain_manifest, write_synthetic_drive  # noqa: E402
+from helpers.fake_registrar import FACTORY, TESTS_DIR, FakeRegistrar  # noqa: E402
 from ugp_core.batch.in_process import InProcessBackend  # noqa: E402
 from ugp_core.batch.manifest import read_manifest  # noqa: E402
 from ugp_core.batch.ray_runner import RayBackend, RayConfig, contiguous_chunks  # noqa: E402
@@ -49,6 +49,7 @@ def test_contiguous_chunks_cover_the_pairs_in_order():
         contiguous_chunks(pairs, 0)
 
 
+@pytest.mark.slow  # starts a local Ray cluster
 def test_ray_results_equal_in_process_results(local_ray, tmp_path):
     poses = write_synthetic_drive(tmp_path, num_frames=NUM_PAIRS + 1)
     pairs = read_manifest(chain_manifest(tmp_path, poses, tmp_path / "pairs.jsonl"))

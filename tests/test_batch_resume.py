@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fake_registrar import ENCODE_DELAY_ENV, FACTORY, TESTS_DIR, FakeRegistrar
-from test_batch_support import chain_manifest, write_synthetic_drive
 
+from helpers.batch_drives import chain_manifest, write_synthetic_drive
+from helpers.fake_registrar import ENCODE_DELAY_ENV, FACTORY, TESTS_DIR, FakeRegistrar
 from ugp_core.batch.in_process import InProcessBackend
 from ugp_core.batch.manifest import read_manifest
 from ugp_core.batch.results import ResultsFile, comparable_records
@@ -41,7 +41,8 @@ def _count_lines(path: Path) -> int:
 def _batch_process(manifest: Path, out: Path, delay_s: float, sigint: object) -> subprocess.Popen:
     """`ugp batch` in a child whose SIGINT disposition is `sigint` when it starts (SIG_DFL, or
     SIG_IGN as a background job gets it), whatever this test process has."""
-    env = os.environ | {"PYTHONPATH": str(TESTS_DIR), ENCODE_DELAY_ENV: str(delay_s)}
+    python_path = os.pathsep.join([str(TESTS_DIR), os.environ.get("PYTHONPATH", "")])
+    env = os.environ | {"PYTHONPATH": python_path, ENCODE_DELAY_ENV: str(delay_s)}
     command = [
         sys.executable,
         "-m",
@@ -159,7 +160,8 @@ def test_each_scan_of_a_drive_is_encoded_once(drive, tmp_path):
         record["run"]["source_cache_hit"] + record["run"]["target_cache_hit"] for record in records
     )
     assert hits == 2 * len(pairs) - len(scans)
-    for record, pair in zip(records, pairs):
+    assert len(records) == len(pairs)
+    for record in records:
         i, j = (int(name) for name in record["pair_id"].split("/")[1].split("-"))
         np.testing.assert_allclose(
             record["gt_transform"], np.linalg.inv(poses[j]) @ poses[i], atol=1e-6

@@ -1,18 +1,19 @@
 """`ugp batch --server`: the same records as in-process through a live service (multipart
-uploads, bounded concurrency), the pair's own 4xx as an error record, a dead service stops the job."""
+uploads, bounded concurrency), the pair's own 4xx as an error record, a dead service stops the
+job."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from ci_guard import require_module
+
+from helpers.ci_guard import require_module
 
 require_module("fastapi")
 
-from fake_registrar import FakeRegistrar  # noqa: E402
-from test_batch_support import chain_manifest, write_manifest, write_synthetic_drive  # noqa: E402
-from test_service_support import live_server  # noqa: E402
-
+from helpers.batch_drives import chain_manifest, write_manifest, write_synthetic_drive  # noqa: E402
+from helpers.fake_registrar import FakeRegistrar  # noqa: E402
+from helpers.live_service import live_server  # noqa: E402
 from ugp_core.batch.in_process import InProcessBackend  # noqa: E402
 from ugp_core.batch.manifest import read_manifest  # noqa: E402
 from ugp_core.batch.results import ResultsFile, comparable_records  # noqa: E402

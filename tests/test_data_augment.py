@@ -1,4 +1,5 @@
-"""Augmentations and robustness variants: exact ground truth, rotation ranges, clipped noise, FPS."""
+"""Augmentations and robustness variants: exact ground truth, rotation ranges, clipped noise,
+FPS."""
 
 from __future__ import annotations
 

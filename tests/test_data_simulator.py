@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ci_guard import require_module
 from scipy.spatial import cKDTree
+
+from helpers.ci_guard import require_module
 
 require_module("open3d")
 
@@ -13,6 +14,9 @@ from ugp_core.cli import main as ugp_main  # noqa: E402
 from ugp_core.data import SENSORS, KittiSequence, PairDataset  # noqa: E402
 from ugp_core.data.sequence import SimulatedDrive, SimulationSpec, write_kitti_sequence  # noqa: E402
 from ugp_core.geometry.se3 import apply_transform, inverse_transform, rotation_about_z  # noqa: E402
+
+# Every test simulates scans or whole sequences (seconds each on 2 cores).
+pytestmark = pytest.mark.slow
 
 SPEC = SimulationSpec(style="urban", sensor="hdl64", num_frames=14, seed=3)
 # Real sensors' scan sizes (KITTI HDL-64E ~120k, nuScenes HDL-32E ~35k, VLP-16 20-30k in town).

@@ -1,10 +1,12 @@
-"""The product recipe's data: beam tables, randomised sensors, ego occlusion, the simulated stream."""
+"""The product recipe's data: beam tables, randomised sensors, ego occlusion, the simulated
+stream."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from ci_guard import require_module
+
+from helpers.ci_guard import require_module
 
 require_module("open3d")
 
@@ -14,9 +16,9 @@ from ugp_core.data import SENSORS  # noqa: E402
 from ugp_core.data.raycast import ego_body_hits  # noqa: E402
 from ugp_core.data.sensor_variants import SensorVariation, randomized_sensor  # noqa: E402
 from ugp_core.data.sequence import SimulatedDrive, SimulationSpec  # noqa: E402
-from ugp_core.data.synthetic_pairs import (
+from ugp_core.data.synthetic_pairs import (  # noqa: E402
     HELD_OUT_SENSORS,
-    TRAIN_SENSORS,  # noqa: E402
+    TRAIN_SENSORS,
     SyntheticPairConfig,
     SyntheticPairs,
     frames_apart,
@@ -24,6 +26,8 @@ from ugp_core.data.synthetic_pairs import (
 )
 from ugp_core.geometry.se3 import apply_transform, make_transform  # noqa: E402
 from ugp_core.train.settings import TrainConfig, get_train_config  # noqa: E402
+
+pytestmark = pytest.mark.torch
 
 
 def _share_within(pair, radius: float = 0.3) -> float:

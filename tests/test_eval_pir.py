@@ -1,4 +1,5 @@
-"""PIR in evaluation records: a registration's superpoint matches scored on the encodings' patches."""
+"""PIR in evaluation records: a registration's superpoint matches scored on the encodings'
+patches."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ PATCH = 4  # points per patch
 
 
 def _encoding(points: np.ndarray) -> Encoding:
-    """Encoding whose superpoint i owns fine points [PATCH*i, PATCH*(i+1)); the last patch is padded."""
+    """Encoding whose superpoint i owns fine points [PATCH*i, PATCH*(i+1)); the last patch is
+    padded."""
     num_nodes = len(points) // PATCH
     knn = np.arange(num_nodes * PATCH, dtype=np.int64).reshape(num_nodes, PATCH)
     masks = np.ones_like(knn, dtype=bool)

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fake_registrar import FACTORY, FakeRegistrar
-from test_batch_support import write_synthetic_drive
 
+from helpers.batch_drives import write_synthetic_drive
+from helpers.fake_registrar import FACTORY, FakeRegistrar
 from ugp_core.cli import main
 from ugp_core.evaluation.datasets import open_test_data
 from ugp_core.evaluation.protocols import PROTOCOLS

@@ -1,12 +1,13 @@
-"""A user's drive as a scan folder (scans in any format + poses.txt) and the ICP check of its poses."""
+"""A user's drive as a scan folder (scans in any format + poses.txt) and the ICP check of its
+poses."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from fake_registrar import FACTORY, FakeRegistrar
 
 from export.sample_clouds import synthetic_scan_sample
+from helpers.fake_registrar import FACTORY, FakeRegistrar
 from ugp_core.cli import main
 from ugp_core.data import RegistrationPair
 from ugp_core.data.scan_folder import ScanFolderSequence, read_pose_rows
@@ -21,6 +22,8 @@ from ugp_core.geometry.se3 import (
     rotation_about_z,
 )
 from ugp_core.io import write_points
+
+pytestmark = pytest.mark.torch
 
 NUM_FRAMES = 24
 STEP_M = 1.5

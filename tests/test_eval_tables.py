@@ -21,7 +21,8 @@ RTE = [0.1, 2.5, 0.2, 0.3]
 
 def _records(rre, rte, condition="UGP", distance=10.0):
     return [
-        {"condition": condition, "distance": distance, "rre": a, "rte": b} for a, b in zip(rre, rte)
+        {"condition": condition, "distance": distance, "rre": a, "rte": b}
+        for a, b in zip(rre, rte, strict=True)
     ]
 
 
@@ -60,7 +61,7 @@ def test_table_rows_mrr_and_markdown():
         + _records([0.2, 0.4], [0.05, 3.0], distance=20.0)
         + _records([9.0], [0.1], condition="other", distance=10.0)
     )
-    for record, ir in zip(records, [0.5, 0.7, 0.1, 0.9, 0.4, 0.2, 0.3]):
+    for record, ir in zip(records, [0.5, 0.7, 0.1, 0.9, 0.4, 0.2, 0.3], strict=True):
         record["ir"] = ir
     table = build_table(records, ["UGP", "other"], [10.0, 20.0], "Cross-distance")
     ugp, other = table.rows
@@ -70,8 +71,8 @@ def test_table_rows_mrr_and_markdown():
     assert any("other: no pairs at 20m" in note for note in table.notes)
     markdown = render_markdown(table)
     assert (
-        "| UGP | 0.750 | 0.200 | 2.625 | 0.775 | 50.0 | 0.200 | 0.050 | 0.300 | 1.525 | 50.0 | 50.0 | n/a | 46.7 |"
-        in markdown
+        "| UGP | 0.750 | 0.200 | 2.625 | 0.775 | 50.0 | 0.200 | 0.050 | 0.300 | 1.525 | 50.0 | "
+        "50.0 | n/a | 46.7 |" in markdown
     )
     assert table.to_dict()["rows"][0]["splits"]["20"]["RR"] == pytest.approx(0.5)
 
@@ -82,8 +83,12 @@ def test_recall_curve_matches_a_loop():
     rte = np.abs(rng.normal(0, 1.5, 200))
     rre[:5] = np.inf  # pairs with no estimate
     thresholds = [0.5, 1.0, 2.0, 5.0, 8.0]
-    expected_rre = [sum(a < t and b < 2.0 for a, b in zip(rre, rte)) / 200 for t in thresholds]
-    expected_rte = [sum(a < 5.0 and b < t for a, b in zip(rre, rte)) / 200 for t in thresholds]
+    expected_rre = [
+        sum(a < t and b < 2.0 for a, b in zip(rre, rte, strict=True)) / 200 for t in thresholds
+    ]
+    expected_rte = [
+        sum(a < 5.0 and b < t for a, b in zip(rre, rte, strict=True)) / 200 for t in thresholds
+    ]
     np.testing.assert_allclose(recall_curve(rre, rte, thresholds, "rre"), expected_rre)
     np.testing.assert_allclose(recall_curve(rre, rte, thresholds, "rte"), expected_rte)
     assert np.all(np.diff(recall_curve(rre, rte, thresholds, "rre")) >= 0)

@@ -12,17 +12,18 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
-from ci_guard import skip_outside_ci
-from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
 
 from export.checkpoint import file_sha256
 from export.export_model import confidence_path
 from export.metadata import read_metadata
 from export.sample_clouds import synthetic_scan_sample
+from helpers.ci_guard import skip_outside_ci
 from ugp_core.assets import bundled_model_path
 from ugp_core.cli import main
 from ugp_core.pipeline.onnx_encoder import OnnxEncoder
 from ugp_core.preprocess import preprocess_cloud
+
+pytestmark = pytest.mark.torch
 
 CHECKPOINT = Path(__file__).resolve().parents[1] / "models" / "ugp_compact.pt"
 COMMITTED = bundled_model_path()

@@ -11,6 +11,7 @@ import warnings
 import numpy as np
 import onnx
 import onnxruntime as ort
+import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -18,6 +19,8 @@ from torch import nn
 
 from export.numerics import ProductStatisticsGroupNorm, exact_atan2_symbolic, onnx_compatible_copy
 from ugp_core.model.blocks import PointGroupNorm
+
+pytestmark = pytest.mark.torch
 
 
 def _run_onnx(

@@ -10,8 +10,6 @@ import numpy as np
 import onnx
 import pytest
 import torch
-from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
-from random_compact import export_dir, random_compact_model
 
 from export import PARITY_TOLERANCE, ParityError, ParityReport, check_parity
 from export.checkpoint import file_sha256
@@ -20,12 +18,15 @@ from export.metadata import read_metadata
 from export.onnx_export import check_example_sizes, dynamic_axes, written_opset
 from export.parity import CloudParity
 from export.sample_clouds import synthetic_scan_sample
+from helpers.random_compact import export_dir, random_compact_model
 from ugp_core.cli import main
 from ugp_core.config import UGPConfig
 from ugp_core.pipeline.confidence import ConfidenceModel
 from ugp_core.pipeline.onnx_encoder import named_encoder_inputs
 from ugp_core.preprocess import preprocess_cloud
 from ugp_core.train.export_weights import WEIGHTS_FORMAT
+
+pytestmark = pytest.mark.torch
 
 RANSAC_CALIBRATION = ConfidenceModel(-4.0, (1.0, 3.0, 2.0), 0.6, True, "test calibration")
 

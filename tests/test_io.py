@@ -1,4 +1,5 @@
-"""Round trips through every ugp_core.io writer/reader pair, bytes vs path input, format detection."""
+"""Round trips through every ugp_core.io writer/reader pair, bytes vs path input, format
+detection."""
 
 from __future__ import annotations
 

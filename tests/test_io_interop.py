@@ -1,4 +1,5 @@
-"""PCD and PLY files laid out the way other tools (PCL, Open3D, CloudCompare, meshing) write them."""
+"""PCD and PLY files laid out the way other tools (PCL, Open3D, CloudCompare, meshing) write
+them."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Every malformed-input case raises PointCloudFormatError naming the file, the problem, the expectation."""
+"""Every malformed-input case raises PointCloudFormatError naming the file, the problem, the
+expectation."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ POINTS = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]], np.float3
 
 
 def assert_format_error(data: bytes, name: str, *problem_parts: str) -> PointCloudFormatError:
-    """Read ``data`` as file ``name``; the error must name it, each problem part, and an expectation."""
+    """Read ``data`` as file ``name``; the error must name it, each problem part, and an
+    expectation."""
     with pytest.raises(PointCloudFormatError) as info:
         read_points(data, name=name)
     message = str(info.value)

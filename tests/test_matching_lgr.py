@@ -3,7 +3,8 @@
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from matching_scenes import (
+
+from helpers.matching_scenes import (
     SCENE_HIGH,
     SCENE_LOW,
     apply,
@@ -11,7 +12,6 @@ from matching_scenes import (
     patch_structured_correspondences,
     rotation_error_deg,
 )
-
 from ugp_core.matching import Correspondences, local_to_global_registration
 
 

@@ -57,7 +57,7 @@ def test_equals_naive_loop(seed, batch, K, L, k, mutual, threshold):
     assert isinstance(result, Correspondences) and len(result) == len(expected)
     if not expected:
         return
-    b, i, j = map(np.array, zip(*expected))
+    b, i, j = map(np.array, zip(*expected, strict=True))
     np.testing.assert_array_equal(result.patch_index, b)
     np.testing.assert_array_equal(result.src_points, src_points[b, i])
     np.testing.assert_array_equal(result.tgt_points, tgt_points[b, j])

@@ -3,14 +3,14 @@
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from matching_scenes import (
+
+from helpers.matching_scenes import (
     SCENE_HIGH,
     SCENE_LOW,
     clustered_correspondences,
     lidar_like_transform,
     rotation_error_deg,
 )
-
 from ugp_core.matching import ransac, ransac_registration
 from ugp_core.matching.inliers import squared_residuals
 from ugp_core.matching.kabsch import weighted_kabsch

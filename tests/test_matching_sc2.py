@@ -3,8 +3,12 @@
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from matching_scenes import clustered_correspondences, lidar_like_transform, rotation_error_deg
 
+from helpers.matching_scenes import (
+    clustered_correspondences,
+    lidar_like_transform,
+    rotation_error_deg,
+)
 from ugp_core.matching import sc2_registration
 from ugp_core.matching.spatial_compatibility import compatibility
 

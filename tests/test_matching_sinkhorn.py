@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ci_guard import skip_outside_ci
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import logsumexp
 
+from helpers.ci_guard import skip_outside_ci
 from ugp_core.matching import (
     extract_point_correspondences,
     log_optimal_transport,

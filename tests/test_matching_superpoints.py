@@ -27,7 +27,9 @@ def test_finds_planted_matches(seed, m, extra):
         src, tgt.astype(np.float32), num_correspondences=m
     )
     assert src_idx.dtype == np.int64 and tgt_idx.dtype == np.int64 and scores.dtype == np.float32
-    assert sorted(zip(src_idx.tolist(), tgt_idx.tolist())) == [(i, int(perm[i])) for i in range(m)]
+    assert sorted(zip(src_idx.tolist(), tgt_idx.tolist(), strict=True)) == [
+        (i, int(perm[i])) for i in range(m)
+    ]
     assert np.all(np.diff(scores) <= 0)
 
 
@@ -61,7 +63,7 @@ def test_scores_match_definition_with_masks(seed, m, n, k, dual):
     full = np.zeros((m, n))
     full[np.ix_(valid_s, valid_t)] = matrix
     assert src_masks[src_idx].all() and tgt_masks[tgt_idx].all()
-    assert len(set(zip(src_idx.tolist(), tgt_idx.tolist()))) == expected_k
+    assert len(set(zip(src_idx.tolist(), tgt_idx.tolist(), strict=True))) == expected_k
     np.testing.assert_allclose(scores, full[src_idx, tgt_idx], rtol=1e-4, atol=1e-7)
     # Nothing left out beats the smallest selected score.
     left_out = np.ones((m, n), bool)

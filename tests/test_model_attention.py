@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 import torch
-from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
 
 from ugp_core.model.attention import RPESelfAttention, progressive_masks
 from ugp_core.model.geometric_embedding import (
@@ -15,6 +14,8 @@ from ugp_core.model.geometric_embedding import (
     SinusoidalEmbedding,
     triplet_angles,
 )
+
+pytestmark = pytest.mark.torch
 
 
 @pytest.mark.parametrize("seed,num_layers", [(0, 2), (1, 3), (2, 6)])

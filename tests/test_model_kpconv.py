@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 import torch
-from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
 
 from ugp_core.geometry import radius_neighbors
 from ugp_core.model.kpconv import KERNEL_SHELL_RATIO, KernelGeometry, KPConv, kernel_points
+
+pytestmark = pytest.mark.torch
 
 
 def naive_kpconv(s_feats, q_points, s_points, neighbors, kernel, sigma, weights):

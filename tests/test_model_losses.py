@@ -1,16 +1,19 @@
-"""Ground truth, losses and the training Sinkhorn against literal / numpy references; tiny overfit."""
+"""Ground truth, losses and the training Sinkhorn against literal / numpy references; tiny
+overfit."""
 
 import numpy as np
 import pytest
 import torch
-from model_scenes import pair_inputs, single_torch_thread, tiny_config  # noqa: F401 (autouse fixture)
 
+from helpers.model_scenes import pair_inputs, tiny_config
 from ugp_core.config import LossConfig
 from ugp_core.geometry import apply_transform
 from ugp_core.matching import log_optimal_transport
 from ugp_core.model import UGP, UGPLoss, make_pair_batch
 from ugp_core.model.fine_matching import LearnableLogOptimalTransport
 from ugp_core.model.losses import OverlapCircleLoss
+
+pytestmark = pytest.mark.torch
 
 
 def brute_force_overlaps(src, tgt, transform, radius):
@@ -38,7 +41,7 @@ def test_superpoint_overlaps_equal_brute_force():
     want = brute_force_overlaps(src, tgt, transform, config.loss.matching_radius)
     got = {
         tuple(map(int, ij)): float(o)
-        for ij, o in zip(sup.node_corr_indices, sup.node_corr_overlaps)
+        for ij, o in zip(sup.node_corr_indices, sup.node_corr_overlaps, strict=True)
     }
     assert len(want) > 10 and got.keys() == want.keys()
     np.testing.assert_allclose([got[k] for k in want], list(want.values()), rtol=1e-6)

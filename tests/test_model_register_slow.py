@@ -5,12 +5,14 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from model_scenes import scan_pair, single_torch_thread, tiny_config  # noqa: F401 (autouse fixture)
 
+from helpers.model_scenes import scan_pair, tiny_config
 from ugp_core.geometry import rotation_angle_deg
 from ugp_core.model import UGP, UGPLoss, make_pair_batch, register_pair_torch_detailed
 from ugp_core.preprocess import preprocess_cloud
 from ugp_core.supervision import build_pair_supervision
+
+pytestmark = pytest.mark.torch
 
 
 @pytest.mark.slow

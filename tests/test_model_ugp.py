@@ -4,8 +4,8 @@ import json
 
 import pytest
 import torch
-from model_scenes import pair_inputs, single_torch_thread, tiny_config  # noqa: F401 (autouse fixture)
 
+from helpers.model_scenes import pair_inputs, tiny_config
 from ugp_core.config import CONFIGS, UGPConfig
 from ugp_core.model import (
     UGP,
@@ -15,6 +15,8 @@ from ugp_core.model import (
     encoder_arrays,
     make_pair_batch,
 )
+
+pytestmark = pytest.mark.torch
 
 
 def build(config, seed=0):
@@ -101,7 +103,7 @@ def test_per_cloud_encoder_matches_pair_forward_and_flat_export_wrapper():
 
 
 def test_config_round_trip_and_preset_sizes():
-    for name, config in CONFIGS.items():
+    for config in CONFIGS.values():
         assert UGPConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
     paper = sum(p.numel() for p in UGP(CONFIGS["paper"]).parameters())
     compact = sum(p.numel() for p in UGP(CONFIGS["compact"]).parameters())

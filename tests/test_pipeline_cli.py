@@ -7,13 +7,15 @@ import json
 
 import numpy as np
 import pytest
-from random_compact import random_compact_model, shared_export
 
 from export.sample_clouds import synthetic_scan_sample
+from helpers.random_compact import random_compact_model, shared_export
 from ugp_core.cli import main
 from ugp_core.geometry import apply_transform, make_transform, rotation_about_z
 from ugp_core.io import read_points, write_points
 from ugp_core.pipeline import Registrar
+
+pytestmark = pytest.mark.torch
 
 RESULT_KEYS = {
     "transform",

@@ -15,13 +15,14 @@ import time
 
 import numpy as np
 import pytest
-from model_scenes import single_torch_thread  # noqa: F401 (autouse fixture)
-from random_compact import random_compact_model, shared_export
 
 from export.sample_clouds import synthetic_scan_sample
+from helpers.random_compact import random_compact_model, shared_export
 from ugp_core.geometry import apply_transform, inverse_transform, make_transform, rotation_about_z
 from ugp_core.model import register_pair_torch_detailed
 from ugp_core.pipeline import Encoding, InvalidPointCloud, Registrar, Registration
+
+pytestmark = pytest.mark.torch
 
 SCENE = 21
 TRANSFORM = make_transform(rotation_about_z(np.deg2rad(20.0)), np.array([3.0, -2.0, 0.2]))
@@ -268,7 +269,8 @@ def test_pipeline_imports_no_torch(model_path, pair, tmp_path):
     script = (
         "import sys\n"
         "from ugp_core.pipeline import Registrar\n"
-        f"result = Registrar({str(model_path)!r}, num_threads=1).register({str(tmp_path / 'source.npy')!r}, "
+        f"result = Registrar({str(model_path)!r}, "
+        f"num_threads=1).register({str(tmp_path / 'source.npy')!r}, "
         f"{str(tmp_path / 'target.npy')!r})\n"
         "assert result.timings_ms['read'] > 0\n"
         "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.')))\n"

@@ -1,4 +1,5 @@
-"""The HTTP layer in-process (TestClient) with the fake Kabsch registrar: answers, cache, metrics, auth, readiness."""
+"""The HTTP layer in-process (TestClient) with the fake Kabsch registrar: answers, cache, metrics,
+auth, readiness."""
 
 from __future__ import annotations
 
@@ -7,10 +8,11 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from fake_registrar import FakeRegistrar
 from fastapi.testclient import TestClient
 from pydantic import SecretStr
-from test_service_support import (
+
+from helpers.fake_registrar import FakeRegistrar
+from helpers.live_service import (
     bin_files,
     json_body,
     make_pair,
@@ -19,7 +21,6 @@ from test_service_support import (
     npy_bytes,
     wait_ready,
 )
-
 from service.app import create_app
 from service.settings import Settings
 from ugp_core.config import DEFAULT_ESTIMATOR

@@ -7,7 +7,8 @@ import sys
 import time
 
 import httpx
-from test_service_support import free_port
+
+from helpers.live_service import free_port
 
 STARTUP_TIMEOUT_S = 30.0
 

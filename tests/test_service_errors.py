@@ -1,4 +1,4 @@
-"""The bad-input matrix: every malformed request gets the documented 4xx naming the field; no 5xx, ever.
+"""The bad-input matrix: every malformed request gets the documented 4xx naming the field; no 5xx.
 
 Each case runs in-process (TestClient) and against a real uvicorn on 127.0.0.1, where the body
 limit meets a real streamed upload. After the matrix, the catch-all 500 handler must not have
@@ -12,9 +12,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fake_registrar import FAKE_MIN_POINTS, FakeRegistrar
 from fastapi.testclient import TestClient
-from test_service_support import (
+
+from helpers.fake_registrar import FAKE_MIN_POINTS, FakeRegistrar
+from helpers.live_service import (
     kitti_bin,
     live_server,
     make_pair,
@@ -23,7 +24,6 @@ from test_service_support import (
     npy_bytes,
     wait_ready,
 )
-
 from service.app import create_app
 from service.settings import Settings
 

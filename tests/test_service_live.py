@@ -7,8 +7,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import numpy as np
-from fake_registrar import FakeRegistrar
-from test_service_support import (
+
+from helpers.fake_registrar import FakeRegistrar
+from helpers.live_service import (
     bin_files,
     json_body,
     live_server,
@@ -16,7 +17,6 @@ from test_service_support import (
     metric,
     metric_values,
 )
-
 from service.settings import Settings
 
 SLOW_ENCODE_S = 1.0

@@ -1,4 +1,5 @@
-"""The service with the real Registrar and the bundled ONNX model, on simulated 64-beam pairs, over HTTP.
+"""The service with the real Registrar and the bundled ONNX model over HTTP, on simulated 64-beam
+pairs.
 
 Skipped outside CI when the bundled model ugp_core/assets/ugp_compact.onnx is absent.
 """
@@ -9,12 +10,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from ci_guard import require_module, skip_outside_ci
-from test_service_support import json_body, live_server, metric, metric_values
 
+from helpers.ci_guard import require_module, skip_outside_ci
+from helpers.live_service import json_body, live_server, metric, metric_values
 from service.settings import Settings
 from ugp_core.assets import bundled_model_path
 from ugp_core.metrics import is_registered, relative_rotation_error, relative_translation_error
+
+# Real encodes of 64-beam pairs: tens of seconds on 2 cores.
+pytestmark = pytest.mark.slow
 
 MODEL_PATH = bundled_model_path()
 NUM_PAIRS = 3
@@ -81,7 +85,8 @@ def assert_registered(body: dict, truth: np.ndarray) -> None:
 
 
 def test_real_pairs_are_registered_and_json_equals_multipart(pairs, registrar):
-    # No cache: the JSON request must re-encode, so equality proves both parsers give the same points.
+    # No cache: the JSON request must re-encode, so equality proves both parsers give the same
+    # points.
     with live_server(Settings(cache_memory_mb=0), registrar) as server:
         for pair in pairs:
             as_files = server.client.post("/register", files=bin_parts(pair))

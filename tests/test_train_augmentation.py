@@ -9,13 +9,15 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
-from test_train_support import PAIR_DISTANCE, tiny_config, write_tiny_dataset
 
+from helpers.train_dataset import PAIR_DISTANCE, tiny_config, write_tiny_dataset
 from ugp_core.data import AugmentConfig
 from ugp_core.geometry import apply_transform, rotation_angle_deg
 from ugp_core.train import open_split_pairs
 from ugp_core.train.pair_order import pair_index_at
 from ugp_core.train.samples import TrainingSteps
+
+pytestmark = pytest.mark.torch
 
 SEED = 7
 # The tiny world is sampled on a 0.8 m grid and thinned per scan; with the right transform most

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 import torch
-from test_train_support import PAIR_DISTANCE, tiny_config, write_tiny_dataset
 
+from helpers.train_dataset import PAIR_DISTANCE, tiny_config, write_tiny_dataset
 from ugp_core.cli import main
 from ugp_core.config import get_config
 from ugp_core.model import cloud_tensors
@@ -22,6 +22,8 @@ from ugp_core.train import (
     open_split_pairs,
 )
 from ugp_core.train.run_log import read_run_log
+
+pytestmark = pytest.mark.torch
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +53,7 @@ def test_export_is_small_loadable_and_the_same_network(tmp_path, root):
     with torch.no_grad():
         expected = trainer.model.encode_pair(cloud, cloud)
         actual = model.encode_pair(cloud, cloud)
-    for a, b in zip(expected, actual):
+    for a, b in zip(expected, actual, strict=True):
         assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
 
 

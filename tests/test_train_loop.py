@@ -8,11 +8,13 @@ import signal
 import numpy as np
 import pytest
 import torch
-from test_train_support import PAIR_DISTANCE, tiny_config, write_tiny_dataset
 
+from helpers.train_dataset import PAIR_DISTANCE, tiny_config, write_tiny_dataset
 from ugp_core.train import PairSubset, TrainConfig, Trainer, load_checkpoint, open_split_pairs
 from ugp_core.train.run_log import read_run_log
 from ugp_core.train.samples import TrainingSteps
+
+pytestmark = pytest.mark.torch
 
 # One thread and no workers: deterministic, and robust on a shared 2-core machine.
 BASE = TrainConfig(

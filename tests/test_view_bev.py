@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fake_registrar import FACTORY
 from scipy.spatial import cKDTree
-from test_batch_support import write_manifest, write_synthetic_drive
 
+from helpers.batch_drives import write_manifest, write_synthetic_drive
+from helpers.fake_registrar import FACTORY
 from ugp_core.cli import main
 from ugp_core.geometry import inverse_transform, make_transform, rotation_about_z
 

@@ -1,7 +1,7 @@
 """A deterministic fake registrar for the service, batch, eval and view tests. Holds no tests.
 
 It registers index-aligned clouds with a Kabsch fit (target row i ~= T @ source row i), so on
-pairs built that way (tests' make_pair, the synthetic KITTI drives of test_batch_support) it
+pairs built that way (tests' make_pair, the synthetic KITTI drives of helpers/batch_drives.py) it
 recovers the true transform exactly. It implements ugp_core.pipeline.protocols.RegistrarLike,
 counts its encode calls, and can be slowed (encode_delay_s, or UGP_TEST_ENCODE_DELAY_S for
 make_fake_registrar) or held back (release).
@@ -23,8 +23,8 @@ import numpy as np
 from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.pipeline.registration import Registration
 
-TESTS_DIR = Path(__file__).resolve().parent
-FACTORY = "fake_registrar:make_fake_registrar"
+TESTS_DIR = Path(__file__).resolve().parents[1]
+FACTORY = "helpers.fake_registrar:make_fake_registrar"
 ENCODE_DELAY_ENV = "UGP_TEST_ENCODE_DELAY_S"
 FAKE_MIN_POINTS = 16
 INLIER_RADIUS_M = 0.1
@@ -81,7 +81,8 @@ class FakeRegistrar:
         self._lock = threading.Lock()
 
     def encode(self, points: np.ndarray) -> FakeEncoding:
-        """points: (N, 3) float. Raises ValueError (as the real pipeline does) for too few or coincident points."""
+        """points: (N, 3) float. Raises ValueError (as the real pipeline does) for too few or
+        coincident points."""
         if self.release is not None:
             self.release.wait()
         with self._lock:

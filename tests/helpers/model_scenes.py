@@ -11,8 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pytest
-import torch
 
 from ugp_core.config import LossConfig, MatchingConfig, ModelConfig, PreprocessConfig, UGPConfig
 from ugp_core.geometry import (
@@ -142,14 +140,3 @@ def pair_inputs(
         src_inputs, tgt_inputs, transform, config.loss, np.random.default_rng(seed)
     )
     return src_inputs, tgt_inputs, transform, supervision
-
-
-@pytest.fixture(scope="module", autouse=True)
-def single_torch_thread():
-    """Torch tests run on one thread (import this autouse fixture into the module): on the shared
-    2-core machine intra-op threads competing with other processes are 6-25x slower than one
-    (OpenMP spin-waiting). Module scope, so module-scoped fixtures (a model, its export) get it."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)

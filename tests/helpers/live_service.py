@@ -1,8 +1,8 @@
 """Shared pieces of the service tests: scan pairs, request bodies, metrics, a live uvicorn.
 
-The service runs tests/fake_registrar.py, whose Kabsch fit on index-aligned clouds (target row
-i ~= T @ source row i, as make_pair builds them) lets every HTTP answer be checked against the
-true transform. Holds no tests itself.
+The service runs tests/helpers/fake_registrar.py, whose Kabsch fit on index-aligned clouds
+(target row i ~= T @ source row i, as make_pair builds them) lets every HTTP answer be checked
+against the true transform. Holds no tests itself.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from typing import Any
 import httpx
 import numpy as np
 import uvicorn
-from fake_registrar import FakeRegistrar
 from prometheus_client.parser import text_string_to_metric_families
 
+from helpers.fake_registrar import FakeRegistrar
 from service.app import create_app
 from service.settings import Settings
 
@@ -117,7 +117,8 @@ class LiveServer:
 def live_server(
     settings: Settings | None = None, registrar: FakeRegistrar | None = None
 ) -> Iterator[LiveServer]:
-    """A real uvicorn serving create_app(settings, registrar) on 127.0.0.1 at a free port, in a thread."""
+    """A real uvicorn serving create_app(settings, registrar) on 127.0.0.1 at a free port, in a
+    thread."""
     registrar = registrar or FakeRegistrar()
     app = create_app(settings or Settings(), registrar)
     port = free_port()

@@ -1,5 +1,5 @@
 """Shared pieces of the batch / eval / view tests: synthetic KITTI-layout drives and manifests.
-Holds no tests itself; the fake registrar they run is tests/fake_registrar.py.
+Holds no tests itself; the fake registrar they run is tests/helpers/fake_registrar.py.
 
 On these drives every scan is the same world points seen from the frame's pose (row i of every
 scan is world point i), so the fake's index-aligned Kabsch fit recovers the ground truth exactly.
