@@ -136,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     ]
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
     print(
-        f"numpy {np.__version__}, {os.cpu_count()} CPUs, OPENBLAS_NUM_THREADS={threads}, {args.runs} runs"
+        f"numpy {np.__version__}, {os.cpu_count()} CPUs, OPENBLAS_NUM_THREADS={threads}, "
+        f"{args.runs} runs"
     )
     for name, fn in workloads:
         median, p90, cpu = time_ms(fn, args.runs)

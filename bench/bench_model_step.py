@@ -65,9 +65,9 @@ def main() -> None:
                 walls.append(wall)
                 cpus.append(cpu)
         print(
-            f"pair {int(index)}: N0 {len(src.pyramid.points[0])}/{len(tgt.pyramid.points[0])} "
-            f"M {len(src.superpoints)}/{len(tgt.superpoints)} fine targets {len(batch.fine_node_corr)} "
-            f"wall {wall:.2f} s cpu {cpu:.2f} s"
+            f"pair {int(index)}: N0 {len(src.pyramid.points[0])}/{len(tgt.pyramid.points[0])} M "
+            f"{len(src.superpoints)}/{len(tgt.superpoints)} fine targets "
+            f"{len(batch.fine_node_corr)} wall {wall:.2f} s cpu {cpu:.2f} s"
         )
     params = sum(p.numel() for p in model.parameters())
     print(

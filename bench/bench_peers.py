@@ -1,8 +1,9 @@
-"""UGP beside its peers on the same pairs in the same run: RR per distance split (+ mRR) and
+r"""UGP beside its peers on the same pairs in the same run: RR per distance split (+ mRR) and
 median seconds per pair, with each peer's time as a multiple of ours.
 
     python -m bench.bench_peers --data data/sim/hdl64 --max-pairs 20
-    python -m bench.bench_peers --data data/sim --sensor hdl32 --peers fpfh-100k kiss --out bench_out/peers
+    python -m bench.bench_peers --data data/sim --sensor hdl32 --peers fpfh-100k kiss \
+        --out bench_out/peers
 
 Seconds per pair = encoding both clouds + matching, no cache (a cold pair), on this machine.
 Needs the `bench` extra (open3d-cpu, kiss-matcher). Writes OUT/peers.md, OUT/peers.json and

@@ -6,8 +6,8 @@ Run: .venv/bin/python -m bench.bench_pipeline [--model PATH] [--baseline-model P
 
 Pair: the first 10 m pair of the validation split of a simulated 64-beam dataset (KITTI .bin,
 ~120k points per scan; default data/sim/hdl64), else one simulated on the fly. Model: --model,
-else the bundled ugp_core/assets/ugp_compact.onnx, else an untrained compact export (speed does not depend
-on the weights). Measures, in this order:
+else the bundled ugp_core/assets/ugp_compact.onnx, else an untrained compact export (speed does not
+depend on the weights). Measures, in this order:
   1. end-to-end Registrar.register(source.bin, target.bin): median of each stage (read,
      preprocess, encode summed over both clouds, which register() prepares on two threads at
      once, match, estimate) and of the total; and, as the baseline in the same process, the
@@ -16,7 +16,8 @@ on the weights). Measures, in this order:
   3. peak RSS of the process so far (resource.getrusage): the pipeline alone, torch not imported
   4. onnxruntime vs torch encode time on the same preprocessed cloud, same thread count (this
      imports torch; the torch model is an untrained one of the ONNX model's config)
-  5. with --baseline-model (e.g. an earlier export, `git show REV:ugp_core/assets/ugp_compact.onnx`):
+  5. with --baseline-model (e.g. an earlier export,
+     `git show REV:ugp_core/assets/ugp_compact.onnx`):
      end-to-end register() of both models, alternating run by run so that the machine's drift
      hits both alike, and the median of the paired ratios (numpy code is the same for both, so
      this compares the encoder graphs)
@@ -150,7 +151,7 @@ def _paired_end_to_end(registrar, baseline, pair, repeats: int) -> tuple[float, 
         )
         for _ in range(repeats)
     ]
-    model_ms, baseline_ms = (statistics.median(column) for column in zip(*rounds))
+    model_ms, baseline_ms = (statistics.median(column) for column in zip(*rounds, strict=True))
     return model_ms, baseline_ms, statistics.median(b / m for m, b in rounds)
 
 
@@ -193,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"pair: {pair[0]} ({len(points[0])} points) -> {pair[1]} ({len(points[1])} points)")
         print(
-            f"threads: {args.threads}, repeats: {args.repeats}, load average before: {os.getloadavg()[0]:.2f}"
+            f"threads: {args.threads}, repeats: {args.repeats}, load average before: "
+            f"{os.getloadavg()[0]:.2f}"
         )
 
         registrar.register(*pair)  # warm-up: onnxruntime allocations, page cache
@@ -231,12 +233,13 @@ def main(argv: list[str] | None = None) -> int:
         f"-> concurrent clouds are {sequential_ms / medians['total']:.2f}x faster"
     )
     print(
-        f"cached match (two stored encodings): {cached_match_ms:.1f} ms (target <= {TARGET_CACHED_MATCH_MS:.0f}): "
-        f"{verdict(cached_match_ms, TARGET_CACHED_MATCH_MS)}"
+        f"cached match (two stored encodings): {cached_match_ms:.1f} ms (target <= "
+        f"{TARGET_CACHED_MATCH_MS:.0f}): {verdict(cached_match_ms, TARGET_CACHED_MATCH_MS)}"
     )
     print(
         f"peak RSS, pipeline only: {pipeline_rss_mb:.0f} MB (target <= {TARGET_PEAK_RSS_MB:.0f}): "
-        f"{verdict(pipeline_rss_mb, TARGET_PEAK_RSS_MB)}; after the torch comparison: {_peak_rss_mb():.0f} MB"
+        f"{verdict(pipeline_rss_mb, TARGET_PEAK_RSS_MB)}; after the torch comparison: "
+        f"{_peak_rss_mb():.0f} MB"
     )
     print(
         f"encode one cloud: onnxruntime {onnx_ms:.0f} ms, torch {torch_ms:.0f} ms "
@@ -245,8 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     if paired is not None:
         model_ms, baseline_ms, ratio = paired
         print(
-            f"against --baseline-model {args.baseline_model}, run for run: end-to-end {model_ms:.0f} ms vs "
-            f"{baseline_ms:.0f} ms (medians) -> baseline/model = {ratio:.2f}x (median of paired ratios)"
+            f"against --baseline-model {args.baseline_model}, run for run: end-to-end "
+            f"{model_ms:.0f} ms vs {baseline_ms:.0f} ms (medians) -> baseline/model = "
+            f"{ratio:.2f}x (median of paired ratios)"
         )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0

@@ -79,11 +79,12 @@ def throughput(num_scans: int) -> None:
         times.append(time.perf_counter() - start)
     median = float(np.median(times))
     print(
-        f"world generation ({plan.style}, {drive.world.mesh.num_triangles} triangles): {world_seconds:.2f} s"
+        f"world generation ({plan.style}, {drive.world.mesh.num_triangles} triangles): "
+        f"{world_seconds:.2f} s"
     )
     print(
-        f"hdl64 scan: median {median * 1000:.1f} ms over {num_scans} scans -> {1 / median:.1f} scans/s "
-        f"(median {int(np.median(counts))} points of {drive.sensor.rays_per_scan} rays)"
+        f"hdl64 scan: median {median * 1000:.1f} ms over {num_scans} scans -> {1 / median:.1f} "
+        f"scans/s (median {int(np.median(counts))} points of {drive.sensor.rays_per_scan} rays)"
     )
 
 
@@ -130,8 +131,9 @@ def registration_recall(sequences: list[_Scans], distance: float, max_pairs: int
         registered.append(is_registered(rre, rte))
     share = float(np.mean(registered))
     print(
-        f"FPFH+RANSAC @ {distance:g} m: {share * 100:.1f} % registered ({int(np.sum(registered))}/{len(chosen)} "
-        f"of {len(pairs)} test pairs), median RRE {np.median(rres):.2f} deg, median RTE {np.median(rtes):.2f} m"
+        f"FPFH+RANSAC @ {distance:g} m: {share * 100:.1f} % registered "
+        f"({int(np.sum(registered))}/{len(chosen)} of {len(pairs)} test pairs), median RRE "
+        f"{np.median(rres):.2f} deg, median RTE {np.median(rtes):.2f} m"
     )
 
 

@@ -1,14 +1,17 @@
-"""Calibrate (or evaluate) Registration.confidence / ok of an exported model on simulated data.
+r"""Calibrate (or evaluate) Registration.confidence / ok of an exported model on simulated data.
 
 Fit (default) on the validation split:
-    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --data data/sim/hdl64
+    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx \
+        --data data/sim/hdl64
 Evaluate the stored parameters on the test split (issue 5 acceptance: >= 95 % of the correct
 registrations ok, >= 90 % of the wrong or impossible ones not ok, on 50 pairs + 20 non-overlapping):
-    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --split test --evaluate
+    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx \
+        --split test --evaluate
 
 Fit on the product's mix instead (every training sensor and hdl32, 5-40 m, simulated on demand
 in worlds of their own; --split test draws other worlds):
-    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx --data synthetic
+    .venv/bin/python -m bench.calibrate_confidence --model ugp_core/assets/ugp_compact.onnx \
+        --data synthetic
 
 Pairs: --num-pairs registration pairs at --distance m (GeoTransformer protocol, evenly spaced over
 the split), labelled correct when RRE < 5 deg and RTE < 2 m; plus --num-negative non-overlapping
@@ -303,7 +306,8 @@ def main(argv: list[str] | None = None) -> int:
         stored = registrar.confidence_model(args.estimator)
         confidences = np.array(samples.confidences)
         print(
-            f"stored parameters ({'calibrated' if stored.calibrated else 'UNCALIBRATED prior'}): {stored.provenance}"
+            f"stored parameters ({'calibrated' if stored.calibrated else 'UNCALIBRATED prior'}): "
+            f"{stored.provenance}"
         )
         print(f"AUC {auc(confidences, labels):.3f}")
         shares = rates(confidences, samples.kinds, stored.threshold)
@@ -316,9 +320,9 @@ def main(argv: list[str] | None = None) -> int:
         accepted = shares.get("correct", float("nan"))
         passed = accepted >= TARGET_RECALL and rejected >= TARGET_REJECTION
         print(
-            f"acceptance (>= {100 * TARGET_RECALL:.0f} % correct ok, "
-            f">= {100 * TARGET_REJECTION:.0f} % wrong/impossible not ok): correct ok {100 * accepted:.0f} %, "
-            f"wrong/impossible not ok {100 * rejected:.0f} % -> "
+            f"acceptance (>= {100 * TARGET_RECALL:.0f} % correct ok, >= "
+            f"{100 * TARGET_REJECTION:.0f} % wrong/impossible not ok): correct ok "
+            f"{100 * accepted:.0f} %, wrong/impossible not ok {100 * rejected:.0f} % -> "
             f"{'PASS' if passed else 'FAIL'}"
         )
         return 0 if passed else 1
@@ -343,9 +347,10 @@ def main(argv: list[str] | None = None) -> int:
         cv = {k: float(cv_ok[kinds == k].mean()) for k in counts if counts[k]}
         _print_rates(f"{NUM_FOLDS}-fold cross-validated", cv, counts)
     provenance = (
-        f"bench/calibrate_confidence.py on {Path(args.data).name}/{args.split}: {counts['correct']} correct, "
-        f"{counts['wrong']} wrong ({distances} pairs), {counts['impossible']} non-overlapping; "
-        f"AUC {separation:.3f}; in-sample ok rates {json.dumps({k: round(v, 3) for k, v in in_sample.items()})}"
+        f"bench/calibrate_confidence.py on {Path(args.data).name}/{args.split}: "
+        f"{counts['correct']} correct, {counts['wrong']} wrong ({distances} pairs), "
+        f"{counts['impossible']} non-overlapping; AUC {separation:.3f}; in-sample ok rates "
+        f"{json.dumps({k: round(v, 3) for k, v in in_sample.items()})}"
     )
     model = ConfidenceModel(intercept, weights, threshold, calibrated=True, provenance=provenance)
     json_path = write_parameters(model_path, args.estimator, model, not args.no_write_model)

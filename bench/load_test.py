@@ -1,4 +1,6 @@
-"""Load test of the HTTP service on loopback: N concurrent clients for a fixed time (not a unit test).
+"""Load test of the HTTP service on loopback: N concurrent clients for a fixed time.
+
+Not a unit test.
 
 Run: .venv/bin/python -m bench.load_test [--clients 16] [--duration 30] [--pairs 6]
                                         [--max-concurrent 1] [--max-queued 2] [--cache-mb 0]

@@ -160,7 +160,8 @@ class KissMatcherPeer:
         inliers = int(matcher.get_num_final_inliers())
         correspondences = None
         if return_correspondences:
-            # The initial matches as two aligned keypoint lists (row i of one matches row i of the other).
+            # The initial matches as two aligned keypoint lists (row i of one matches row i of the
+            # other).
             src_keypoints, tgt_keypoints = matcher.get_keypoints_from_initial_matching()
             src = np.asarray(src_keypoints, np.float32).reshape(-1, 3)
             tgt = np.asarray(tgt_keypoints, np.float32).reshape(-1, 3)

@@ -63,8 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     agreeing = int(np.sum(differences <= TRANSFORM_TOLERANCE))
     print(
         f"{len(differences)} pairs ({args.split}, {args.distance:g} m): {agreeing} agree within "
-        f"{TRANSFORM_TOLERANCE:g} (max |dT| {differences.max():.2e}, median {np.median(differences):.2e}); "
-        f"registered: onnx {registered['onnx']}, torch {registered['torch']}"
+        f"{TRANSFORM_TOLERANCE:g} (max |dT| {differences.max():.2e}, median "
+        f"{np.median(differences):.2e}); registered: onnx {registered['onnx']}, torch "
+        f"{registered['torch']}"
     )
     return 0 if agreeing == len(differences) else 1
 

@@ -116,7 +116,8 @@ def export_model(
         report = check_parity(model, staging, clouds)
         if not report.passed:
             raise ParityError(
-                f"ONNX export does not reproduce torch (relative tolerance {report.tolerance:g}):\n{report.summary()}"
+                "ONNX export does not reproduce torch (relative tolerance "
+                f"{report.tolerance:g}):\n{report.summary()}"
             )
         set_metadata(proto, {KEY_PARITY: report.to_dict()})
         onnx.save(proto, staging)

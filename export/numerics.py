@@ -20,7 +20,8 @@ Two gaps between torch and the TorchScript ONNX exporter + onnxruntime, measured
    transposes.
 
 `onnx_compatible_copy(model)` applies (2) to a deep copy; `exact_atan2_symbolic()` applies (1)
-while exporting. Neither changes what the torch model computes (checked by tests/test_export_numerics.py).
+while exporting. Neither changes what the torch model computes (checked by
+tests/test_export_numerics.py).
 """
 
 from __future__ import annotations

@@ -59,8 +59,9 @@ def check_example_sizes(named: dict[str, np.ndarray]) -> None:
     problems = [name for name, n in dynamic.items() if n <= 1 or n in static or sizes.count(n) > 1]
     if problems:
         raise ValueError(
-            f"example cloud unsuitable for tracing: point counts {dynamic} (problem axes {problems}); "
-            f"need distinct counts > 1 that differ from the static sizes {sorted(static)}"
+            f"example cloud unsuitable for tracing: point counts {dynamic} (problem axes "
+            f"{problems}); need distinct counts > 1 that differ from the static sizes "
+            f"{sorted(static)}"
         )
 
 

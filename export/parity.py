@@ -96,9 +96,9 @@ class ParityReport:
 
     def summary(self) -> str:
         lines = [
-            f"  {c.name}: points/stage {c.num_points}, max|d| superpoint {c.superpoint_max_abs:.2e} "
-            f"(scale {c.superpoint_scale:.2e}), fine {c.fine_max_abs:.2e} (scale {c.fine_scale:.2e}), "
-            f"relative {c.max_relative:.2e}"
+            f"  {c.name}: points/stage {c.num_points}, max|d| superpoint "
+            f"{c.superpoint_max_abs:.2e} (scale {c.superpoint_scale:.2e}), fine "
+            f"{c.fine_max_abs:.2e} (scale {c.fine_scale:.2e}), relative {c.max_relative:.2e}"
             for c in self.clouds
         ]
         lines += [

@@ -20,7 +20,8 @@ PARITY_SCENE_SEED = 7
 TRACE_SCENE_SEED = 3
 PARITY_AZIMUTHS = (450, 700)
 TRACE_AZIMUTHS = 360
-# A 40 m scene: the dense core of a 64-beam scan, ~3-4k superpoint-level points fewer than a full one.
+# A 40 m scene: the dense core of a 64-beam scan, ~3-4k superpoint-level points fewer than a full
+# one.
 SCENE = dict(
     max_range=40.0, scene_half_extent=40.0, num_cars=25, num_buildings=4, num_poles=30, num_trees=60
 )

@@ -28,14 +28,16 @@ from ugp_core.pipeline.cache import EncodingCache
 from ugp_core.pipeline.protocols import RegistrarLike
 
 DESCRIPTION = (
-    "Registers two outdoor LiDAR scans and returns the rigid transform between them (UGP, CVPR 2025: "
-    "KPConv-FPN + BEV + progressive self-attention, onnxruntime on the CPU). Every error answers "
+    "Registers two outdoor LiDAR scans and returns the rigid transform between them (UGP, CVPR "
+    "2025: KPConv-FPN + BEV + progressive self-attention, onnxruntime on the CPU). Every error "
+    "answers "
     '`{"error": {"field", "problem", "allowed"}}`.'
 )
 
 
 def create_app(settings: Settings | None = None, registrar: RegistrarLike | None = None) -> FastAPI:
-    """settings: None reads UGP_* from the environment. registrar: None loads Registrar(settings.model_path)."""
+    """settings: None reads UGP_* from the environment. registrar: None loads
+    Registrar(settings.model_path)."""
     settings = settings or Settings()
     cache_ = EncodingCache(settings.cache_max_bytes)
     metrics = ServiceMetrics(cache_.stats)

@@ -15,7 +15,9 @@ API_KEY_HEADER = "X-API-Key"
 api_key_header = APIKeyHeader(
     name=API_KEY_HEADER,
     auto_error=False,
-    description="Required on every route but /healthz and /readyz when the service sets UGP_API_KEY.",
+    description=(
+        "Required on every route but /healthz and /readyz when the service sets UGP_API_KEY."
+    ),
 )
 
 

@@ -69,7 +69,8 @@ class BodySizeLimitMiddleware:
             {
                 "type": "http.response.start",
                 "status": 413,
-                # The rest of the upload is not read: tell the client the connection will not be reused.
+                # The rest of the upload is not read: tell the client the connection will not be
+                # reused.
                 "headers": [
                     (b"content-type", b"application/json"),
                     (b"content-length", str(len(body)).encode()),

@@ -60,7 +60,8 @@ def _allowed_for(error: Mapping[str, Any], allowed_by_field: Mapping[str, str]) 
     ctx = error.get("ctx") or {}
     if "expected" in ctx:
         return str(ctx["expected"])
-    # The longest documented prefix of the path, ignoring list indices: 'source.points.3.0' -> 'source.points'.
+    # The longest documented prefix of the path, ignoring list indices: 'source.points.3.0' ->
+    # 'source.points'.
     names = [str(part) for part in error["loc"] if not isinstance(part, int) and part != "body"]
     while names:
         described = allowed_by_field.get(".".join(names))

@@ -69,7 +69,8 @@ class InferenceLimiter:
 
     @asynccontextmanager
     async def admit(self) -> AsyncIterator[None]:
-        """Hold an admission for the request's lifetime; raises Overloaded when the queue is full."""
+        """Hold an admission for the request's lifetime; raises Overloaded when the queue is
+        full."""
         if self._admitted >= self._max_admitted:
             self._metrics.overload_refusals.labels(reason="queue_full").inc()
             raise Overloaded("queue_full", self.retry_after_s)
@@ -82,7 +83,9 @@ class InferenceLimiter:
             self._metrics.requests_admitted.dec()
 
     async def run(self, work: Callable[[], T]) -> tuple[T, float]:
-        """Run `work()` in the pool once a slot frees. Returns (result, seconds waited for the slot).
+        """Run `work()` in the pool once a slot frees.
+
+        Returns (result, seconds waited for the slot).
 
         Raises Overloaded if no slot frees within the queue wait limit.
         """

@@ -1,4 +1,4 @@
-"""Prometheus metrics of one app instance (its own registry, so several apps can live in one process).
+"""Prometheus metrics of one app instance (its own registry: several apps can live in one process).
 
 Request counts by route and status, request latency by route, latency by pipeline stage, requests
 in flight, inference pool occupancy, overload refusals, unhandled errors, and the encoding
@@ -17,7 +17,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from ugp_core.pipeline.cache import CacheStats
 
-# Seconds; spans a cached match (tens of ms) to a cold 64-beam pair on 2 cores (about a second) and queueing.
+# Seconds; spans a cached match (tens of ms) to a cold 64-beam pair on 2 cores (about a second) and
+# queueing.
 LATENCY_BUCKETS_S = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
 UNMATCHED_ROUTE = (
     "unmatched"  # one label for every unknown path, so scanners cannot blow up cardinality
@@ -110,7 +111,8 @@ class ServiceMetrics:
 
 
 class MetricsMiddleware:
-    """ASGI middleware: counts every HTTP request by route template and status, times it, tracks in-flight."""
+    """ASGI middleware: counts every HTTP request by route template and status, times it, tracks
+    in-flight."""
 
     def __init__(self, app: ASGIApp, metrics: ServiceMetrics, known_paths: frozenset[str]) -> None:
         self.app = app

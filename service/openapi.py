@@ -18,7 +18,9 @@ ERROR_DESCRIPTIONS = {
     401: "Missing or wrong X-API-Key (only when the service sets UGP_API_KEY).",
     413: "Body larger than UGP_MAX_REQUEST_BYTES.",
     415: "Content-Type other than application/json or multipart/form-data.",
-    422: "A field is invalid: shape, NaN/inf, point count, file format, identical clouds, estimator.",
+    422: (
+        "A field is invalid: shape, NaN/inf, point count, file format, identical clouds, estimator."
+    ),
     503: "Not ready yet, or busy (see Retry-After).",
 }
 

@@ -72,7 +72,8 @@ async def read_register_request(request: Request) -> RegisterJob:
 
 
 def _as_cloud(rows: list[Any]) -> np.ndarray:
-    """(N, 3) float32 from validated [x, y, z] rows; values beyond float32's range become inf (refused later)."""
+    """(N, 3) float32 from validated [x, y, z] rows; values beyond float32's range become inf
+    (refused later)."""
     with np.errstate(over="ignore"):
         return np.asarray(rows, dtype=np.float32).reshape(-1, 3)
 
@@ -130,7 +131,8 @@ def _format_of(part: str, upload: UploadFile, format_field: str | None) -> str:
 
 
 def _format_error(part: str, exc: PointCloudFormatError) -> ApiError:
-    # ugp_core.io keeps the parts of its message; fall back to the whole message if a reader did not.
+    # ugp_core.io keeps the parts of its message; fall back to the whole message if a reader did
+    # not.
     problem = getattr(exc, "problem", None) or str(exc)
     expected = getattr(exc, "expected", None) or f"a valid {_FORMATS_TEXT} file"
     return ApiError(422, part, problem, expected)

@@ -1,4 +1,4 @@
-"""One POST /register, end to end: admit, parse, validate, encode both scans through the cache, match.
+"""One POST /register, end to end: admit, parse, validate, encode both scans via the cache, match.
 
 The two encodings and the match run in one pool job, so a request holds one inference slot for
 its whole computation. Stage latencies go to the metrics and to the response's timings_ms.
@@ -28,7 +28,8 @@ MS_PER_S = 1000.0
 
 
 def model_info(metadata: dict[str, Any]) -> ModelInfo:
-    """Name and version from the model metadata (keys name/version, or the ONNX export's model_name/model_version)."""
+    """Name and version from the model metadata (keys name/version, or the ONNX export's
+    model_name/model_version)."""
     name = metadata.get("name", metadata.get("model_name", "unknown"))
     version = metadata.get("version", metadata.get("model_version", "unknown"))
     return ModelInfo(name=str(name), version=str(version))

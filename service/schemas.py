@@ -54,8 +54,9 @@ class PointCloudIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     points: list[Point] = Field(
-        description="The scan as [x, y, z] rows in metres, finite, |value| <= 1e5 (a local frame); between the model's "
-        "minimum (see /v1/model min_points) and the service's UGP_MAX_POINTS points.",
+        description="The scan as [x, y, z] rows in metres, finite, |value| <= 1e5 (a local frame); "
+        "between the model's minimum (see /v1/model min_points) and the service's UGP_MAX_POINTS "
+        "points.",
         examples=[_EXAMPLE_POINTS],
     )
 
@@ -77,7 +78,8 @@ class RegisterJSONRequest(BaseModel):
 
 
 class RegisterMultipartRequest(BaseModel):
-    """multipart/form-data body of POST /register (documentation of the form; parsed by service.parsing)."""
+    """multipart/form-data body of POST /register (documentation of the form; parsed by
+    service.parsing)."""
 
     source: bytes = Field(
         description="Source scan file: .bin (KITTI float32 x,y,z,i), .npy, .pcd, .ply, .las/.laz.",
@@ -86,10 +88,14 @@ class RegisterMultipartRequest(BaseModel):
     target: bytes = Field(
         description="Target scan file, same formats as source.", examples=["000001.bin"]
     )
-    # A form field cannot be null: absent means "from the filename", so null is kept out of the schema.
+    # A form field cannot be null: absent means "from the filename", so null is kept out of the
+    # schema.
     format: FormatName | SkipJsonSchema[None] = Field(
         default=None,
-        description="File format of both parts (bin, npy, pcd, ply, las, laz); unset: each part's filename extension.",
+        description=(
+            "File format of both parts (bin, npy, pcd, ply, las, laz); unset: each part's "
+            "filename extension."
+        ),
         examples=["bin"],
     )
     estimator: Estimator = ESTIMATOR_FIELD
@@ -115,10 +121,14 @@ Row4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
 
 class RegisterResponse(BaseModel):
-    """The registration; the same object as `ugp register --json` plus rotation, translation, model, cache."""
+    """The registration; the same object as `ugp register --json` plus rotation, translation, model,
+    cache."""
 
     transform: Annotated[list[Row4], Field(min_length=4, max_length=4)] = Field(
-        description="4x4 homogeneous rigid transform mapping source points into the target frame (target ~= T @ source).",
+        description=(
+            "4x4 homogeneous rigid transform mapping source points into the target frame (target "
+            "~= T @ source)."
+        ),
         examples=[_EXAMPLE_TRANSFORM],
     )
     rotation: Annotated[list[Row3], Field(min_length=3, max_length=3)] = Field(
@@ -166,8 +176,8 @@ class RegisterResponse(BaseModel):
 
 class ErrorDetail(BaseModel):
     field: str = Field(
-        description="What was wrong: a body path ('source.points.12.2'), a part ('target'), a header ('X-API-Key'), "
-        "'body', or 'service' for refusals that are not the client's fault.",
+        description="What was wrong: a body path ('source.points.12.2'), a part ('target'), a "
+        "header ('X-API-Key'), 'body', or 'service' for refusals that are not the client's fault.",
         examples=["source.points"],
     )
     problem: str = Field(description="What is wrong with it.", examples=["too few points: 2"])

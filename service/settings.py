@@ -32,14 +32,16 @@ class Settings(BaseSettings):
     num_threads: int | None = Field(
         default=None,
         ge=1,
-        description="onnxruntime intra-op threads per inference; unset: onnxruntime's default (all cores).",
+        description=(
+            "onnxruntime intra-op threads per inference; unset: onnxruntime's default (all cores)."
+        ),
     )
     max_points: int = Field(default=500_000, ge=1, description="Most points accepted per cloud.")
     max_superpoints: int = Field(
         default=1024,
         ge=1,
-        description="Most superpoints (occupied 4.8 m voxels) a cloud may form; the encoder's memory "
-        "grows with their square (422 beyond).",
+        description="Most superpoints (occupied 4.8 m voxels) a cloud may form; the encoder's "
+        "memory grows with their square (422 beyond).",
     )
     max_request_bytes: int = Field(
         default=64 * MIB,

@@ -1,4 +1,5 @@
-"""Checks on the decoded clouds that the schema cannot express: sizes, finiteness, identical pair."""
+"""Checks on the decoded clouds that the schema cannot express: sizes, finiteness, identical
+pair."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ from service.schemas import MAX_ABS_COORDINATE_M
 def check_cloud(points: np.ndarray, field: str, min_points: int, max_points: int) -> None:
     """Raise ApiError(422) naming `field` unless points is a usable (N, 3) cloud.
 
-    points: (N, 3) float32, min_points <= N <= max_points, every |coordinate| <= MAX_ABS_COORDINATE_M.
+    points: (N, 3) float32, min_points <= N <= max_points,
+    every |coordinate| <= MAX_ABS_COORDINATE_M.
     """
     if points.ndim != 2 or points.shape[1] != 3:
         raise ApiError(422, field, f"wrong shape {tuple(points.shape)}", "(N, 3) rows of x, y, z")
@@ -45,6 +47,7 @@ def check_cloud(points: np.ndarray, field: str, min_points: int, max_points: int
 
 
 def check_distinct(source_key: str, target_key: str, target_field: str) -> None:
-    """Identical clouds carry no information about a motion: refuse them instead of answering identity."""
+    """Identical clouds carry no information about a motion: refuse them instead of answering
+    identity."""
     if source_key == target_key:
         raise ApiError(422, target_field, "identical to source", "two different scans")

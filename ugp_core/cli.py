@@ -33,7 +33,10 @@ COMMAND_MODULES: tuple[str, ...] = (
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ugp",
-        description="LiDAR point-cloud registration with UGP (KPConv-FPN + BEV + progressive self-attention).",
+        description=(
+            "LiDAR point-cloud registration with UGP (KPConv-FPN + BEV + progressive "
+            "self-attention)."
+        ),
     )
     parser.add_argument("--version", action="version", version=f"ugp {__version__}")
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")

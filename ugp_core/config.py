@@ -175,7 +175,8 @@ class MatchingConfig:
             key, sep, text = item.partition("=")
             if not sep or key not in fields:
                 raise ValueError(
-                    f"matching override {item!r}: expected FIELD=VALUE, FIELD one of {sorted(fields)}"
+                    f"matching override {item!r}: expected FIELD=VALUE, FIELD one of "
+                    f"{sorted(fields)}"
                 )
             default, optional = fields[key].default, "None" in str(fields[key].type)
             try:

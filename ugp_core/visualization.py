@@ -113,7 +113,8 @@ def render_registration_bev(
         colours = np.where(inlier[:, None], [[0.1, 0.7, 0.2, 0.8]], [[0.85, 0.1, 0.1, 0.6]])
         after.add_collection(LineCollection(segments, colors=colours, linewidths=0.6))
         after.set_title(
-            f"after registration ({int(inlier.sum())}/{len(chosen)} drawn matches < {config.inlier_radius} m)"
+            f"after registration ({int(inlier.sum())}/{len(chosen)} drawn matches < "
+            f"{config.inlier_radius} m)"
         )
     before.legend(loc="upper right", markerscale=12)
     if title:

@@ -19,8 +19,8 @@ router = APIRouter(dependencies=[Depends(require_api_key)])
     "/register",
     response_model=RegisterResponse,
     summary="Register two scans",
-    description="Send two scans (JSON points or files) and get the rigid transform that maps the source "
-    "scan into the target's frame, with a calibrated confidence.",
+    description="Send two scans (JSON points or files) and get the rigid transform that maps the "
+    "source scan into the target's frame, with a calibrated confidence.",
     responses=error_responses(400, 401, 413, 415, 422, 503),
     openapi_extra=REGISTER_REQUEST_BODY,
 )

@@ -109,7 +109,8 @@ def _csv_rows(path: Path) -> list[tuple[int, dict[str, Any]]]:
             unknown = set(header) - set(MANIFEST_COLUMNS)
             if unknown:
                 raise ManifestError(
-                    f"{path}:{line_number}: unknown columns {sorted(unknown)}; known {MANIFEST_COLUMNS}"
+                    f"{path}:{line_number}: unknown columns {sorted(unknown)}; known "
+                    f"{MANIFEST_COLUMNS}"
                 )
             continue
         if header is not None:
@@ -117,7 +118,7 @@ def _csv_rows(path: Path) -> list[tuple[int, dict[str, Any]]]:
                 raise ManifestError(
                     f"{path}:{line_number}: {len(cells)} cells for {len(header)} columns"
                 )
-            rows.append((line_number, dict(zip(header, cells))))
+            rows.append((line_number, dict(zip(header, cells, strict=True))))
         else:
             rows.append((line_number, _positional_row(path, line_number, cells)))
     return rows
@@ -131,7 +132,8 @@ def _positional_row(path: Path, line_number: int, cells: list[str]) -> dict[str,
     if len(cells) == 2 + TRANSFORM_NUMBERS:
         return {"source": cells[0], "target": cells[1], "transform": cells[2:]}
     raise ManifestError(
-        f"{path}:{line_number}: {len(cells)} cells; expected source,target[,transform] or source,target + 16 numbers"
+        f"{path}:{line_number}: {len(cells)} cells; expected source,target[,transform] or "
+        "source,target + 16 numbers"
     )
 
 

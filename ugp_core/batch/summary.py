@@ -51,7 +51,8 @@ def render_summary(
     errors = [record for record in records if record["status"] != "done"]
     lines = [
         f"pairs: {len(records)} ({skipped} already done before this run, {written} registered now)",
-        f"registered by the pipeline: {len(done)}, ok: {sum(record['ok'] for record in done)}, errors: {len(errors)}",
+        f"registered by the pipeline: {len(done)}, ok: {sum(record['ok'] for record in done)}, "
+        f"errors: {len(errors)}",
     ]
     for record in errors[:5]:
         lines.append(f"  error {record['pair_id']}: {record['error']}")

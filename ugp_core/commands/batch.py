@@ -32,7 +32,10 @@ def add_registrar_options(parser: argparse.ArgumentParser, with_estimator: bool 
         "--registrar-factory",
         default=None,
         metavar="MODULE:CALLABLE",
-        help="build the registrar by calling this instead of loading --model (another model, or a test double)",
+        help=(
+            "build the registrar by calling this instead of loading --model (another model, or a "
+            "test double)"
+        ),
     )
     if with_estimator:
         parser.add_argument(
@@ -176,7 +179,8 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         print(
-            f"ugp batch: interrupted; finished pairs are in {args.out}, rerun the same command to resume",
+            f"ugp batch: interrupted; finished pairs are in {args.out}, rerun the same command to "
+            "resume",
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED

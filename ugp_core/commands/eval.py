@@ -86,8 +86,8 @@ def run(args: argparse.Namespace) -> int:
     if finished:
         # Records do not name their model: say so before keeping them under the current one.
         print(
-            f"ugp eval: resuming onto {finished} finished records in {results_path}; they are kept as they "
-            "are (use a fresh --out for another model or export)",
+            f"ugp eval: resuming onto {finished} finished records in {results_path}; they are "
+            "kept as they are (use a fresh --out for another model or export)",
             file=sys.stderr,
         )
     records = evaluation.run(results_path, progress=not args.no_progress)

@@ -15,9 +15,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "export",
         help="export a checkpoint to ONNX (with metadata and an ONNX-vs-torch parity check)",
-        description="Trace the per-cloud encoder to ONNX (opset 17, dynamic point counts), store the "
-        "config, dustbin, matching and confidence parameters, training summary and checkpoint sha256 "
-        "as metadata, run onnx.checker and the parity check, then write --out.",
+        description="Trace the per-cloud encoder to ONNX (opset 17, dynamic point counts), store "
+        "the config, dustbin, matching and confidence parameters, training summary and checkpoint "
+        "sha256 as metadata, run onnx.checker and the parity check, then write --out.",
     )
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument(
@@ -43,13 +43,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         nargs="+",
         default=[],
         metavar="FIELD=VALUE",
-        help="inference-time MatchingConfig fields replacing the checkpoint's, e.g. num_superpoint_correspondences=512",
+        help=(
+            "inference-time MatchingConfig fields replacing the checkpoint's, e.g. "
+            "num_superpoint_correspondences=512"
+        ),
     )
     parser.add_argument(
         "--parity-clouds",
         nargs="+",
         metavar="FILE",
-        help="scans (any ugp_core.io format, >= 2 sizes) for the parity check instead of the built-in synthetic scans",
+        help=(
+            "scans (any ugp_core.io format, >= 2 sizes) for the parity check instead of the "
+            "built-in synthetic scans"
+        ),
     )
     parser.set_defaults(func=run)
 
@@ -90,15 +96,18 @@ def run(args: argparse.Namespace) -> int:
     metadata = result.metadata
     calibrated = sorted(e for e, c in metadata["confidence"].items() if c["calibrated"])
     print(
-        f"wrote {result.path} ({result.path.stat().st_size / 2**20:.1f} MiB) in {result.seconds:.1f} s"
+        f"wrote {result.path} ({result.path.stat().st_size / 2**20:.1f} MiB) in "
+        f"{result.seconds:.1f} s"
     )
     print(
         f"model {metadata['model_name']} {metadata['model_version']}, opset {metadata['opset']}, "
-        f"dustbin {metadata['dustbin_score']:.4f}, confidence calibrated for: {calibrated or 'none'}"
+        f"dustbin {metadata['dustbin_score']:.4f}, confidence calibrated for: "
+        f"{calibrated or 'none'}"
     )
     print(
-        f"parity (relative tolerance {result.parity.tolerance:g}): max |onnx - torch| / max |torch| "
-        f"= {result.parity.max_relative:.2e} (max |onnx - torch| = {result.parity.max_abs:.2e})"
+        f"parity (relative tolerance {result.parity.tolerance:g}): max |onnx - torch| / max "
+        f"|torch| = {result.parity.max_relative:.2e} (max |onnx - torch| = "
+        f"{result.parity.max_abs:.2e})"
     )
     print(result.parity.summary())
     return 0

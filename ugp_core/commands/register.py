@@ -21,7 +21,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("source", help="scan to move")
     parser.add_argument("target", help="reference scan")
     parser.add_argument(
-        "--model", default=None, help="ONNX model (default: the bundled ugp_core/assets/ugp_compact.onnx)"
+        "--model",
+        default=None,
+        help="ONNX model (default: the bundled ugp_core/assets/ugp_compact.onnx)",
     )
     parser.add_argument(
         "--estimator",

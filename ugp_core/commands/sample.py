@@ -2,6 +2,8 @@
 
     ugp register $(ugp sample) --json      # registers the two scans
     ugp sample --transform                 # the true 4 x 4 source -> target transform (JSON)
+
+The pair is two simulated OS1-64 scans 10 m apart (KITTI .bin), installed with the package.
 """
 
 from __future__ import annotations

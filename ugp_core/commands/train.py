@@ -1,7 +1,8 @@
-"""`ugp train`: train a UGP model, or export a trained checkpoint's weights for shipping.
+r"""`ugp train`: train a UGP model, or export a trained checkpoint's weights for shipping.
 
     ugp train --config compact --data data/sim/hdl64 --out runs/compact --max-minutes 90
-    ugp train --config compact --recipe product --init-weights models/ugp_compact.pt --out runs/product
+    ugp train --config compact --recipe product --init-weights models/ugp_compact.pt \
+        --out runs/product
     ugp train --out runs/compact --resume                 # continue runs/compact/last.pt exactly
     ugp train --export-weights runs/compact/best.pt models/ugp_compact.pt
 
@@ -148,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
     best_text = f", best val RR {100 * best['RR']:.1f} % at it {best['iteration']}" if best else ""
     print(
         f"stopped ({result.stopped_by}) at iteration {result.iteration} after "
-        f"{result.progress.wall_time_s / 60:.1f} min{best_text}; checkpoint {result.run_dir}/last.pt"
+        f"{result.progress.wall_time_s / 60:.1f} min{best_text}; checkpoint "
+        f"{result.run_dir}/last.pt"
     )
     return 0

@@ -8,8 +8,15 @@ Reading datasets needs numpy/scipy only; simulating (ugp_core.data.sequence, .ra
     pair = pairs[0]    # RegistrationPair: source, target, transform (target ~= T @ source)
 """
 
-from ugp_core.data.augment import (PAPER_VARIANTS, AugmentConfig, RobustnessVariant, add_clipped_noise,
-                                   apply_variant, augment_pair, farthest_point_sampling)
+from ugp_core.data.augment import (
+    PAPER_VARIANTS,
+    AugmentConfig,
+    RobustnessVariant,
+    add_clipped_noise,
+    apply_variant,
+    augment_pair,
+    farthest_point_sampling,
+)
 from ugp_core.data.kitti import KittiSequence
 from ugp_core.data.nuscenes import NuScenesSequence, nuscenes_sequences
 from ugp_core.data.pairs import LidarSequence, PairDataset, make_pair_indices, relative_transform
@@ -18,9 +25,26 @@ from ugp_core.data.sensors import SENSORS, SensorModel, get_sensor
 from ugp_core.data.splits import KITTI_SPLITS, PRESETS, read_splits, split_sequences
 
 __all__ = [
-    "PAPER_VARIANTS", "AugmentConfig", "RobustnessVariant", "add_clipped_noise", "apply_variant",
-    "augment_pair", "farthest_point_sampling", "KittiSequence", "NuScenesSequence",
-    "nuscenes_sequences", "LidarSequence", "PairDataset", "make_pair_indices", "relative_transform",
-    "RegistrationPair", "SENSORS", "SensorModel", "get_sensor", "KITTI_SPLITS", "PRESETS",
-    "read_splits", "split_sequences",
+    "PAPER_VARIANTS",
+    "AugmentConfig",
+    "RobustnessVariant",
+    "add_clipped_noise",
+    "apply_variant",
+    "augment_pair",
+    "farthest_point_sampling",
+    "KittiSequence",
+    "NuScenesSequence",
+    "nuscenes_sequences",
+    "LidarSequence",
+    "PairDataset",
+    "make_pair_indices",
+    "relative_transform",
+    "RegistrationPair",
+    "SENSORS",
+    "SensorModel",
+    "get_sensor",
+    "KITTI_SPLITS",
+    "PRESETS",
+    "read_splits",
+    "split_sequences",
 ]

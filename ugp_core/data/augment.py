@@ -13,20 +13,25 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ugp_core.data.registration_pair import RegistrationPair
-from ugp_core.geometry.se3 import apply_transform, inverse_transform, make_transform, transform_from_euler
+from ugp_core.geometry.se3 import (
+    apply_transform,
+    inverse_transform,
+    make_transform,
+    transform_from_euler,
+)
 
 
 @dataclass(frozen=True)
 class AugmentConfig:
     """Defaults follow the GeoTransformer KITTI recipe with UGP's full-circle yaw."""
 
-    full_yaw: bool = True              # yaw uniform over [0, 2 pi)
-    max_tilt_deg: float = 3.0          # roll and pitch uniform in [-max, max]
-    scale_range: tuple[float, float] = (0.8, 1.2)   # common to both clouds
-    max_shift: float = 2.0             # per-axis uniform shift of the rotated cloud (m)
-    noise_sigma: float = 0.01          # m; 0 disables
+    full_yaw: bool = True  # yaw uniform over [0, 2 pi)
+    max_tilt_deg: float = 3.0  # roll and pitch uniform in [-max, max]
+    scale_range: tuple[float, float] = (0.8, 1.2)  # common to both clouds
+    max_shift: float = 2.0  # per-axis uniform shift of the rotated cloud (m)
+    noise_sigma: float = 0.01  # m; 0 disables
     noise_clip_sigmas: float = 3.0
-    rotated_cloud: str = "either"      # "source", "target" or "either" (coin flip)
+    rotated_cloud: str = "either"  # "source", "target" or "either" (coin flip)
 
 
 @dataclass(frozen=True)
@@ -40,7 +45,8 @@ class RobustnessVariant:
 
 
 PAPER_VARIANTS: dict[str, RobustnessVariant] = {
-    v.name: v for v in (
+    v.name: v
+    for v in (
         RobustnessVariant("clean"),
         RobustnessVariant("noise-0.01", noise_sigma=0.01),
         RobustnessVariant("noise-0.03", noise_sigma=0.03),
@@ -50,22 +56,27 @@ PAPER_VARIANTS: dict[str, RobustnessVariant] = {
 }
 
 
-def random_yaw_tilt_rotation(rng: np.random.Generator, max_tilt_deg: float,
-                             full_yaw: bool = True) -> np.ndarray:
+def random_yaw_tilt_rotation(
+    rng: np.random.Generator, max_tilt_deg: float, full_yaw: bool = True
+) -> np.ndarray:
     """(3, 3) float64: Rz(yaw) @ Ry(pitch) @ Rx(roll), yaw uniform on the circle (or 0)."""
     roll, pitch = np.deg2rad(rng.uniform(-max_tilt_deg, max_tilt_deg, 2))
     yaw = rng.uniform(0.0, 2.0 * np.pi) if full_yaw else 0.0
     return transform_from_euler(roll, pitch, yaw)[:3, :3]
 
 
-def add_clipped_noise(points: np.ndarray, sigma: float, rng: np.random.Generator,
-                      clip_sigmas: float = 3.0) -> np.ndarray:
-    """points (N, 3) + N(0, sigma^2) per coordinate clipped to +-clip_sigmas * sigma; keeps dtype."""
+def add_clipped_noise(
+    points: np.ndarray, sigma: float, rng: np.random.Generator, clip_sigmas: float = 3.0
+) -> np.ndarray:
+    """points (N, 3) + N(0, sigma^2) per coordinate clipped to +-clip_sigmas * sigma; keeps
+    dtype."""
     noise = np.clip(rng.normal(0.0, sigma, points.shape), -clip_sigmas * sigma, clip_sigmas * sigma)
     return (points + noise).astype(points.dtype, copy=False)
 
 
-def farthest_point_sampling(points: np.ndarray, num_samples: int, start_index: int = 0) -> np.ndarray:
+def farthest_point_sampling(
+    points: np.ndarray, num_samples: int, start_index: int = 0
+) -> np.ndarray:
     """Indices (min(num_samples, N),) int64 of a farthest point sampling of (N, 3) points.
 
     Greedy: each pick is the point farthest from all picks so far (exact, O(N * num_samples),
@@ -98,11 +109,14 @@ def farthest_point_sampling(points: np.ndarray, num_samples: int, start_index: i
     return selected
 
 
-def augment_pair(pair: RegistrationPair, rng: np.random.Generator,
-                 config: AugmentConfig = AugmentConfig()) -> RegistrationPair:
+def augment_pair(
+    pair: RegistrationPair, rng: np.random.Generator, config: AugmentConfig = AugmentConfig()
+) -> RegistrationPair:
     """Random rotation + shift of one cloud, common scale, noise on both; GT kept exact."""
-    motion = make_transform(random_yaw_tilt_rotation(rng, config.max_tilt_deg, config.full_yaw),
-                            rng.uniform(-config.max_shift, config.max_shift, 3))
+    motion = make_transform(
+        random_yaw_tilt_rotation(rng, config.max_tilt_deg, config.full_yaw),
+        rng.uniform(-config.max_shift, config.max_shift, 3),
+    )
     which = config.rotated_cloud
     if which == "either":
         which = "source" if rng.random() < 0.5 else "target"
@@ -123,13 +137,18 @@ def augment_pair(pair: RegistrationPair, rng: np.random.Generator,
     return replace(pair, source=source, target=target, transform=transform)
 
 
-def apply_variant(pair: RegistrationPair, variant: RobustnessVariant,
-                  rng: np.random.Generator) -> RegistrationPair:
+def apply_variant(
+    pair: RegistrationPair, variant: RobustnessVariant, rng: np.random.Generator
+) -> RegistrationPair:
     """The pair as seen under a robustness protocol (noise and/or sparse); GT unchanged."""
     source, target = pair.source, pair.target
     if variant.num_points is not None:
-        source = source[farthest_point_sampling(source, variant.num_points, int(rng.integers(len(source))))]
-        target = target[farthest_point_sampling(target, variant.num_points, int(rng.integers(len(target))))]
+        source = source[
+            farthest_point_sampling(source, variant.num_points, int(rng.integers(len(source))))
+        ]
+        target = target[
+            farthest_point_sampling(target, variant.num_points, int(rng.integers(len(target))))
+        ]
     if variant.noise_sigma > 0:
         source = add_clipped_noise(source, variant.noise_sigma, rng)
         target = add_clipped_noise(target, variant.noise_sigma, rng)

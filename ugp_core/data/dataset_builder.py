@@ -22,8 +22,13 @@ def _complete(directory: Path, spec: SimulationSpec) -> bool:
     return len(list((directory / "velodyne").glob("*.bin"))) == spec.num_frames
 
 
-def generate_dataset(out: str | os.PathLike, preset: DatasetPreset, sensors: tuple[str, ...],
-                     progress: bool = True, splits: tuple[str, ...] = SPLIT_NAMES) -> dict[str, Path]:
+def generate_dataset(
+    out: str | os.PathLike,
+    preset: DatasetPreset,
+    sensors: tuple[str, ...],
+    progress: bool = True,
+    splits: tuple[str, ...] = SPLIT_NAMES,
+) -> dict[str, Path]:
     """Simulate every sequence of a preset's `splits` for each sensor into OUT/<sensor>/ (KITTI
     layout + splits.json + dataset.json). Sequences already complete with the same spec are
     skipped; splits.json lists the splits whose sequences are all complete."""
@@ -42,10 +47,23 @@ def generate_dataset(out: str | os.PathLike, preset: DatasetPreset, sensors: tup
                 write_kitti_sequence(root, plan.sequence, spec, progress=progress)
                 done = True
             complete[plan.split] = complete.get(plan.split, True) and done
-        (root / SPLITS_FILE).write_text(json.dumps(
-            {split: preset.split(split) for split in SPLIT_NAMES if complete.get(split)}, indent=2) + "\n")
-        (root / "dataset.json").write_text(json.dumps(
-            {"preset": preset.name, "sensor": sensor, "sequences": [asdict(p) for p in preset.plans]},
-            indent=2) + "\n")
+        (root / SPLITS_FILE).write_text(
+            json.dumps(
+                {split: preset.split(split) for split in SPLIT_NAMES if complete.get(split)},
+                indent=2,
+            )
+            + "\n"
+        )
+        (root / "dataset.json").write_text(
+            json.dumps(
+                {
+                    "preset": preset.name,
+                    "sensor": sensor,
+                    "sequences": [asdict(p) for p in preset.plans],
+                },
+                indent=2,
+            )
+            + "\n"
+        )
         roots[sensor] = root
     return roots

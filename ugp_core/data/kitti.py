@@ -21,13 +21,17 @@ from ugp_core.io import read_points, write_points
 
 # Calibration of KITTI odometry sequence 00 (rotation re-orthonormalised): used for simulated
 # sequences so that they exercise the same cam0 <-> velodyne conversion as real ones.
-KITTI_TR_VELO_TO_CAM = np.array([
-    [4.276802385584e-04, -9.999672484946e-01, -8.084491683471e-03, -1.198459927713e-02],
-    [-7.210626507497e-03, 8.081198471645e-03, -9.999413164504e-01, -5.403984729748e-02],
-    [9.999738645903e-01, 4.859485810390e-04, -7.206933692422e-03, -2.921968648686e-01],
-])
-KITTI_P0 = np.array([[718.856, 0.0, 607.1928, 0.0], [0.0, 718.856, 185.2157, 0.0], [0.0, 0.0, 1.0, 0.0]])
-KITTI_STEREO_BASELINE_PX = -386.1448   # P1[0, 3] = -fx * baseline
+KITTI_TR_VELO_TO_CAM = np.array(
+    [
+        [4.276802385584e-04, -9.999672484946e-01, -8.084491683471e-03, -1.198459927713e-02],
+        [-7.210626507497e-03, 8.081198471645e-03, -9.999413164504e-01, -5.403984729748e-02],
+        [9.999738645903e-01, 4.859485810390e-04, -7.206933692422e-03, -2.921968648686e-01],
+    ]
+)
+KITTI_P0 = np.array(
+    [[718.856, 0.0, 607.1928, 0.0], [0.0, 718.856, 185.2157, 0.0], [0.0, 0.0, 1.0, 0.0]]
+)
+KITTI_STEREO_BASELINE_PX = -386.1448  # P1[0, 3] = -fx * baseline
 
 
 def _homogeneous(matrix_3x4: np.ndarray) -> np.ndarray:
@@ -106,7 +110,8 @@ class KittiSequence:
         poses_path = self.root / "poses" / f"{self.sequence}.txt"
         if not poses_path.exists():
             raise FileNotFoundError(
-                f"{poses_path}: no ground-truth poses (KITTI provides them for sequences 00-10 only)"
+                f"{poses_path}: no ground-truth poses (KITTI provides them for sequences 00-10 "
+                "only)"
             )
         self._cam_poses = read_poses(poses_path)
         self._scans = sorted((self.directory / "velodyne").glob("*.bin"))

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,8 +27,16 @@ NUSCENES_VALUES_PER_POINT = 5
 LIDAR_CHANNEL = "LIDAR_TOP"
 TABLES = ("scene", "sample", "sample_data", "ego_pose", "calibrated_sensor", "sensor")
 NUSCENES_MINI_SPLITS = {
-    "mini_train": ("scene-0061", "scene-0553", "scene-0655", "scene-0757", "scene-0796",
-                   "scene-1077", "scene-1094", "scene-1100"),
+    "mini_train": (
+        "scene-0061",
+        "scene-0553",
+        "scene-0655",
+        "scene-0757",
+        "scene-0796",
+        "scene-1077",
+        "scene-1094",
+        "scene-1100",
+    ),
     "mini_val": ("scene-0103", "scene-0916"),
 }
 
@@ -35,11 +44,13 @@ NUSCENES_MINI_SPLITS = {
 def quaternion_to_rotation(quaternion: list[float] | np.ndarray) -> np.ndarray:
     """(w, x, y, z) -> (3, 3) float64 (normalised first)."""
     w, x, y, z = np.asarray(quaternion, np.float64) / np.linalg.norm(quaternion)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _pose(record: dict) -> np.ndarray:
@@ -54,7 +65,8 @@ def read_nuscenes_scan(path: str | os.PathLike) -> np.ndarray:
     data = np.fromfile(path, dtype="<f4")
     if data.size == 0 or data.size % NUSCENES_VALUES_PER_POINT:
         raise PointCloudFormatError.build(
-            os.fspath(path), f"{data.size} float32 values, not a positive multiple of 5",
+            os.fspath(path),
+            f"{data.size} float32 values, not a positive multiple of 5",
             "nuScenes .pcd.bin records of float32 x, y, z, intensity, ring",
         )
     points = np.ascontiguousarray(data.reshape(-1, NUSCENES_VALUES_PER_POINT)[:, :3])
@@ -73,7 +85,9 @@ class NuScenesTables:
         for table in TABLES:
             path = self.root / version / f"{table}.json"
             if not path.exists():
-                raise FileNotFoundError(f"{path}: nuScenes table missing (is ROOT/{version}/ right?)")
+                raise FileNotFoundError(
+                    f"{path}: nuScenes table missing (is ROOT/{version}/ right?)"
+                )
             tables[table] = {record["token"]: record for record in json.loads(path.read_text())}
         self.scenes = {record["name"]: record for record in tables["scene"].values()}
         self.samples = tables["sample"]
@@ -101,7 +115,9 @@ class NuScenesTables:
 class NuScenesSequence:
     """One scene's LIDAR_TOP scans (key frames by default, 2 Hz; all sweeps 20 Hz)."""
 
-    def __init__(self, tables: NuScenesTables, scene_name: str, keyframes_only: bool = True) -> None:
+    def __init__(
+        self, tables: NuScenesTables, scene_name: str, keyframes_only: bool = True
+    ) -> None:
         self.tables = tables
         self.scene_name = scene_name
         self.records = tables.lidar_records(scene_name, keyframes_only)
@@ -116,20 +132,29 @@ class NuScenesSequence:
 
     def lidar_poses(self) -> np.ndarray:
         """(F, 4, 4) float64 sensor -> global."""
-        return np.stack([
-            _pose(self.tables.ego_poses[r["ego_pose_token"]])
-            @ _pose(self.tables.calibrated_sensors[r["calibrated_sensor_token"]])
-            for r in self.records
-        ]) if self.records else np.zeros((0, 4, 4))
+        return (
+            np.stack(
+                [
+                    _pose(self.tables.ego_poses[r["ego_pose_token"]])
+                    @ _pose(self.tables.calibrated_sensors[r["calibrated_sensor_token"]])
+                    for r in self.records
+                ]
+            )
+            if self.records
+            else np.zeros((0, 4, 4))
+        )
 
     def read_scan(self, index: int) -> np.ndarray:
         """(N, 3) float32 points of frame `index` in the lidar frame."""
         return read_nuscenes_scan(self.tables.root / self.records[index]["filename"])
 
 
-def nuscenes_sequences(root: str | os.PathLike, version: str = "v1.0-trainval",
-                       scenes: list[str] | tuple[str, ...] | None = None,
-                       keyframes_only: bool = True) -> list[NuScenesSequence]:
+def nuscenes_sequences(
+    root: str | os.PathLike,
+    version: str = "v1.0-trainval",
+    scenes: Sequence[str] | None = None,
+    keyframes_only: bool = True,
+) -> list[NuScenesSequence]:
     """Sequences for the given scene names (default: every scene of the version, by name)."""
     tables = NuScenesTables(root, version)
     names = sorted(tables.scenes) if scenes is None else list(scenes)

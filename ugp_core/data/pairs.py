@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ugp_core.data.augment import AugmentConfig, RobustnessVariant, augment_pair, apply_variant
+from ugp_core.data.augment import AugmentConfig, RobustnessVariant, apply_variant, augment_pair
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.geometry.se3 import inverse_transform
 
@@ -38,7 +38,7 @@ def make_pair_indices(lidar_poses: np.ndarray, distance: float) -> list[tuple[in
     pairs: list[tuple[int, int]] = []
     current = 0
     while current < len(positions) - 1:
-        gaps = np.linalg.norm(positions[current + 1:] - positions[current], axis=1)
+        gaps = np.linalg.norm(positions[current + 1 :] - positions[current], axis=1)
         far = np.flatnonzero(gaps >= distance)
         if not len(far):
             break
@@ -61,9 +61,14 @@ class PairDataset:
     Items are deterministic given (seed, epoch, index).
     """
 
-    def __init__(self, sequences: Sequence[LidarSequence], distance: float,
-                 augment: AugmentConfig | None = None, variant: RobustnessVariant | None = None,
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        sequences: Sequence[LidarSequence],
+        distance: float,
+        augment: AugmentConfig | None = None,
+        variant: RobustnessVariant | None = None,
+        seed: int = 0,
+    ) -> None:
         self.sequences = list(sequences)
         self.distance = float(distance)
         self.augment = augment
@@ -72,7 +77,9 @@ class PairDataset:
         self.epoch = 0
         self._poses = [sequence.lidar_poses() for sequence in self.sequences]
         self.index: list[tuple[int, int, int]] = [
-            (s, i, j) for s, poses in enumerate(self._poses) for i, j in make_pair_indices(poses, distance)
+            (s, i, j)
+            for s, poses in enumerate(self._poses)
+            for i, j in make_pair_indices(poses, distance)
         ]
 
     def __len__(self) -> int:
@@ -88,9 +95,12 @@ class PairDataset:
         poses = self._poses[s]
         sequence = self.sequences[s]
         return RegistrationPair(
-            source=sequence.read_scan(i), target=sequence.read_scan(j),
-            transform=relative_transform(poses[i], poses[j]), sequence=sequence.name,
-            source_index=i, target_index=j,
+            source=sequence.read_scan(i),
+            target=sequence.read_scan(j),
+            transform=relative_transform(poses[i], poses[j]),
+            sequence=sequence.name,
+            source_index=i,
+            target_index=j,
             distance=float(np.linalg.norm(poses[i][:3, 3] - poses[j][:3, 3])),
         )
 
@@ -99,7 +109,11 @@ class PairDataset:
             raise IndexError(f"pair {item} out of range (dataset has {len(self.index)} pairs)")
         pair = self.ground_truth(item)
         if self.augment is not None:
-            pair = augment_pair(pair, np.random.default_rng([self.seed, self.epoch, item]), self.augment)
+            pair = augment_pair(
+                pair, np.random.default_rng([self.seed, self.epoch, item]), self.augment
+            )
         if self.variant is not None:
-            pair = apply_variant(pair, self.variant, np.random.default_rng([self.seed, item, 0xBAD]))
+            pair = apply_variant(
+                pair, self.variant, np.random.default_rng([self.seed, item, 0xBAD])
+            )
         return pair

@@ -16,13 +16,12 @@ import open3d as o3d
 
 from ugp_core.data.sensors import SensorModel
 from ugp_core.data.world import World
-from ugp_core.data.world.materials import (MATERIAL_DROPOUT, MATERIAL_POROSITY,
-                                           MATERIAL_REFLECTIVITY)
+from ugp_core.data.world.materials import MATERIAL_DROPOUT, MATERIAL_POROSITY, MATERIAL_REFLECTIVITY
 from ugp_core.data.world.mesh import TriangleMesh
 
-VEHICLE_REACH = 15.0        # moving vehicles farther than max_range + this are not cast against
-PORE_STEP = 0.05            # a beam through foliage continues this far past the hit (m)
-GRAZING_DROPOUT = 0.5       # loss probability at grazing incidence, scaled by (1 - cos)^20
+VEHICLE_REACH = 15.0  # moving vehicles farther than max_range + this are not cast against
+PORE_STEP = 0.05  # a beam through foliage continues this far past the hit (m)
+GRAZING_DROPOUT = 0.5  # loss probability at grazing incidence, scaled by (1 - cos)^20
 INTENSITY_NOISE = 0.02
 
 
@@ -42,8 +41,10 @@ class Scan:
 
 def _scene(mesh: TriangleMesh) -> o3d.t.geometry.RaycastingScene:
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, np.float32)),
-                        o3d.core.Tensor(np.ascontiguousarray(mesh.triangles, np.uint32)))
+    scene.add_triangles(
+        o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, np.float32)),
+        o3d.core.Tensor(np.ascontiguousarray(mesh.triangles, np.uint32)),
+    )
     return scene
 
 
@@ -79,8 +80,9 @@ class LidarSimulator:
                 meshes.append(vehicle.mesh.transformed(pose))
         return TriangleMesh.concatenate(meshes)
 
-    def _cast(self, origins: np.ndarray, directions: np.ndarray, dynamic: tuple | None
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _cast(
+        self, origins: np.ndarray, directions: np.ndarray, dynamic: tuple | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(R,) range (inf = no hit), (R,) uint8 material, (R, 3) surface normal."""
         rays = o3d.core.Tensor(np.c_[origins, directions].astype(np.float32))
         hit = self._static.cast_rays(rays)
@@ -118,24 +120,42 @@ class LidarSimulator:
             start = ranges[through] + PORE_STEP
             beyond, beyond_materials, beyond_normals = self._cast(
                 origins[through] + world_directions[through] * start[:, None],
-                world_directions[through], dynamic)
+                world_directions[through],
+                dynamic,
+            )
             ranges[through] = start + beyond
             materials[through] = beyond_materials
             normals[through] = beyond_normals
 
         cosine = np.abs(np.einsum("ij,ij->i", normals, world_directions))
         relative_range = ranges / sensor.max_range
-        loss = (sensor.dropout + MATERIAL_DROPOUT[materials] + sensor.far_dropout * relative_range**2
-                + GRAZING_DROPOUT * (1.0 - cosine) ** 20 + self._beam_loss[beams])
-        keep = (np.isfinite(ranges) & (ranges >= sensor.min_range) & (ranges <= sensor.max_range)
-                & (rng.random(len(ranges)) >= loss) & ~ego_body_hits(directions, sensor))
-        noise = np.clip(rng.normal(0.0, sensor.range_noise_std, int(keep.sum())),
-                        -3 * sensor.range_noise_std, 3 * sensor.range_noise_std)
+        loss = (
+            sensor.dropout
+            + MATERIAL_DROPOUT[materials]
+            + sensor.far_dropout * relative_range**2
+            + GRAZING_DROPOUT * (1.0 - cosine) ** 20
+            + self._beam_loss[beams]
+        )
+        keep = (
+            np.isfinite(ranges)
+            & (ranges >= sensor.min_range)
+            & (ranges <= sensor.max_range)
+            & (rng.random(len(ranges)) >= loss)
+            & ~ego_body_hits(directions, sensor)
+        )
+        noise = np.clip(
+            rng.normal(0.0, sensor.range_noise_std, int(keep.sum())),
+            -3 * sensor.range_noise_std,
+            3 * sensor.range_noise_std,
+        )
         measured = ranges[keep] + noise
         if sensor.range_resolution > 0:
             measured = np.round(measured / sensor.range_resolution) * sensor.range_resolution
         points = directions[keep] * measured[:, None]
-        intensity = (MATERIAL_REFLECTIVITY[materials[keep]] * (0.3 + 0.7 * cosine[keep])
-                     * (1.0 - 0.3 * relative_range[keep]))
+        intensity = (
+            MATERIAL_REFLECTIVITY[materials[keep]]
+            * (0.3 + 0.7 * cosine[keep])
+            * (1.0 - 0.3 * relative_range[keep])
+        )
         intensity = np.clip(intensity + rng.normal(0.0, INTENSITY_NOISE, len(intensity)), 0.0, 1.0)
         return Scan(points.astype(np.float32), intensity.astype(np.float32), beams[keep])

@@ -59,10 +59,14 @@ class ScanFolderSequence:
         self._poses = read_pose_rows(self.root / POSES_FILE)
         scan_dir = self.root / SCANS_DIR if (self.root / SCANS_DIR).is_dir() else self.root
         suffixes = {f".{name}" for name in SUPPORTED_FORMATS}
-        self.scan_paths = sorted(p for p in scan_dir.iterdir() if p.suffix.lower() in suffixes and p.is_file())
+        self.scan_paths = sorted(
+            p for p in scan_dir.iterdir() if p.suffix.lower() in suffixes and p.is_file()
+        )
         if len(self.scan_paths) != len(self._poses):
-            raise ValueError(f"{self.root}: {len(self.scan_paths)} scans in {scan_dir} but "
-                             f"{len(self._poses)} poses in {POSES_FILE}")
+            raise ValueError(
+                f"{self.root}: {len(self.scan_paths)} scans in {scan_dir} but "
+                f"{len(self._poses)} poses in {POSES_FILE}"
+            )
         sensor_file = self.root / SENSOR_FILE
         self.sensor = sensor_file.read_text().strip() if sensor_file.is_file() else self.root.name
 

@@ -21,28 +21,31 @@ EGO_CLEARANCE = 0.2  # m between the ego body's top and the sensor origin
 class SensorVariation:
     """Ranges the variants are drawn from (uniform unless said otherwise)."""
 
-    keep_every_other_beam: float = 0.25    # probability of halving the beam count
-    fov_scale: tuple[float, float] = (0.85, 1.15)     # elevations scaled about their centre
+    keep_every_other_beam: float = 0.25  # probability of halving the beam count
+    fov_scale: tuple[float, float] = (0.85, 1.15)  # elevations scaled about their centre
     fov_shift_deg: tuple[float, float] = (-2.0, 2.0)  # then shifted
-    azimuth_scale: tuple[float, float] = (0.7, 1.6)   # azimuth step multiplied by
-    mount_height: tuple[float, float] = (1.4, 2.2)    # m above the road
-    max_tilt_deg: float = 3.0                          # roll and pitch, each
+    azimuth_scale: tuple[float, float] = (0.7, 1.6)  # azimuth step multiplied by
+    mount_height: tuple[float, float] = (1.4, 2.2)  # m above the road
+    max_tilt_deg: float = 3.0  # roll and pitch, each
     range_noise_std: tuple[float, float] = (0.01, 0.05)
     range_resolutions: tuple[float, ...] = (0.0, 0.001, 0.002, 0.004, 0.01)
     dropout: tuple[float, float] = (0.0, 0.06)
     weak_beam_share: tuple[float, float] = (0.0, 0.15)  # share of beams that lose many returns
-    weak_beam_loss: tuple[float, float] = (0.3, 1.0)   # their extra loss (1 = dead)
+    weak_beam_loss: tuple[float, float] = (0.3, 1.0)  # their extra loss (1 = dead)
 
 
-def randomized_sensor(base: SensorModel, rng: np.random.Generator,
-                      variation: SensorVariation = SensorVariation()) -> SensorModel:
+def randomized_sensor(
+    base: SensorModel, rng: np.random.Generator, variation: SensorVariation = SensorVariation()
+) -> SensorModel:
     """A random variant of `base`, named "<base>~"; deterministic given rng."""
     v = variation
     elevations = np.asarray(base.elevations_deg, np.float64)
     if len(elevations) >= 32 and rng.random() < v.keep_every_other_beam:
-        elevations = elevations[int(rng.integers(2))::2]
+        elevations = elevations[int(rng.integers(2)) :: 2]
     centre = 0.5 * (elevations.max() + elevations.min())
-    elevations = centre + (elevations - centre) * rng.uniform(*v.fov_scale) + rng.uniform(*v.fov_shift_deg)
+    elevations = (
+        centre + (elevations - centre) * rng.uniform(*v.fov_scale) + rng.uniform(*v.fov_shift_deg)
+    )
     elevations = np.clip(elevations, -60.0, 60.0)
     beam_loss = np.zeros(len(elevations))
     weak = rng.random(len(elevations)) < rng.uniform(*v.weak_beam_share)

@@ -33,15 +33,15 @@ import numpy as np
 @dataclass(frozen=True)
 class SensorModel:
     name: str
-    elevations_deg: tuple[float, ...]   # one per beam, top beam first
+    elevations_deg: tuple[float, ...]  # one per beam, top beam first
     azimuth_resolution_deg: float
-    max_range: float                    # m; farther hits give no return
-    min_range: float                    # m; closer hits (sensor housing) are discarded
-    range_noise_std: float              # m, Gaussian along the beam
-    dropout: float                      # probability that any return is lost
-    far_dropout: float                  # extra loss probability at max range, grows as (r/max)^2
-    mount_height: float                 # sensor origin above the road (m)
-    range_resolution: float = 0.0       # m; ranges are rounded to multiples of it (0 = exact)
+    max_range: float  # m; farther hits give no return
+    min_range: float  # m; closer hits (sensor housing) are discarded
+    range_noise_std: float  # m, Gaussian along the beam
+    dropout: float  # probability that any return is lost
+    far_dropout: float  # extra loss probability at max range, grows as (r/max)^2
+    mount_height: float  # sensor origin above the road (m)
+    range_resolution: float = 0.0  # m; ranges are rounded to multiples of it (0 = exact)
     # (B,) extra loss probability per beam (weak lasers); () = none.
     beam_dropout: tuple[float, ...] = ()
     mount_tilt_deg: tuple[float, float] = (0.0, 0.0)  # roll, pitch of the sensor on the car
@@ -65,7 +65,9 @@ class SensorModel:
         """Unit directions in the sensor frame, (A * B, 3) float64, in firing order (column by
         column, all beams of a column together), and the (A * B,) int16 beam index of each ray."""
         elevation = np.deg2rad(np.asarray(self.elevations_deg))
-        azimuth = np.deg2rad(azimuth_phase_deg + self.azimuth_resolution_deg * np.arange(self.num_azimuths))
+        azimuth = np.deg2rad(
+            azimuth_phase_deg + self.azimuth_resolution_deg * np.arange(self.num_azimuths)
+        )
         az, el = np.meshgrid(azimuth, elevation, indexing="ij")
         directions = np.stack(
             [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1
@@ -78,8 +80,10 @@ class SensorModel:
         if not self.beam_dropout:
             return np.zeros(self.num_beams)
         if len(self.beam_dropout) != self.num_beams:
-            raise ValueError(f"{self.name}: beam_dropout has {len(self.beam_dropout)} entries for "
-                             f"{self.num_beams} beams")
+            raise ValueError(
+                f"{self.name}: beam_dropout has {len(self.beam_dropout)} entries for "
+                f"{self.num_beams} beams"
+            )
         return np.asarray(self.beam_dropout, np.float64)
 
 
@@ -94,10 +98,45 @@ def _hdl64_elevations() -> tuple[float, ...]:
 
 
 # Velodyne VLP-32C datasheet table (deg), sorted top beam first.
-_VLP32C_ELEVATIONS = _rounded(sorted([
-    -25.0, -15.639, -11.31, -8.843, -7.254, -6.148, -5.333, -4.667, -4.0, -3.667, -3.333, -3.0,
-    -2.667, -2.333, -2.0, -1.667, -1.333, -1.0, -0.667, -0.333, 0.0, 0.333, 0.667, 1.0, 1.333,
-    1.667, 2.333, 3.333, 4.667, 7.0, 10.333, 15.0], reverse=True))
+_VLP32C_ELEVATIONS = _rounded(
+    sorted(
+        [
+            -25.0,
+            -15.639,
+            -11.31,
+            -8.843,
+            -7.254,
+            -6.148,
+            -5.333,
+            -4.667,
+            -4.0,
+            -3.667,
+            -3.333,
+            -3.0,
+            -2.667,
+            -2.333,
+            -2.0,
+            -1.667,
+            -1.333,
+            -1.0,
+            -0.667,
+            -0.333,
+            0.0,
+            0.333,
+            0.667,
+            1.0,
+            1.333,
+            1.667,
+            2.333,
+            3.333,
+            4.667,
+            7.0,
+            10.333,
+            15.0,
+        ],
+        reverse=True,
+    )
+)
 
 
 def _pandar64_elevations() -> tuple[float, ...]:
@@ -109,39 +148,84 @@ def _pandar64_elevations() -> tuple[float, ...]:
 
 SENSORS: dict[str, SensorModel] = {
     "hdl64": SensorModel(
-        name="hdl64", elevations_deg=_hdl64_elevations(), azimuth_resolution_deg=0.17,
-        max_range=120.0, min_range=1.0, range_noise_std=0.02, dropout=0.01, far_dropout=0.25,
+        name="hdl64",
+        elevations_deg=_hdl64_elevations(),
+        azimuth_resolution_deg=0.17,
+        max_range=120.0,
+        min_range=1.0,
+        range_noise_std=0.02,
+        dropout=0.01,
+        far_dropout=0.25,
         mount_height=1.73,
     ),
     "hdl32": SensorModel(
-        name="hdl32", elevations_deg=tuple(float(round(e, 4)) for e in np.linspace(10.67, -30.67, 32)),
-        azimuth_resolution_deg=0.25, max_range=80.0, min_range=1.0, range_noise_std=0.02,
-        dropout=0.03, far_dropout=0.3, mount_height=1.84,
+        name="hdl32",
+        elevations_deg=tuple(float(round(e, 4)) for e in np.linspace(10.67, -30.67, 32)),
+        azimuth_resolution_deg=0.25,
+        max_range=80.0,
+        min_range=1.0,
+        range_noise_std=0.02,
+        dropout=0.03,
+        far_dropout=0.3,
+        mount_height=1.84,
     ),
     "vlp16": SensorModel(
-        name="vlp16", elevations_deg=tuple(float(e) for e in np.linspace(15.0, -15.0, 16)),
-        azimuth_resolution_deg=0.15, max_range=100.0, min_range=1.0, range_noise_std=0.03,
-        dropout=0.02, far_dropout=0.3, mount_height=1.6,
+        name="vlp16",
+        elevations_deg=tuple(float(e) for e in np.linspace(15.0, -15.0, 16)),
+        azimuth_resolution_deg=0.15,
+        max_range=100.0,
+        min_range=1.0,
+        range_noise_std=0.03,
+        dropout=0.02,
+        far_dropout=0.3,
+        mount_height=1.6,
     ),
     "vlp32c": SensorModel(
-        name="vlp32c", elevations_deg=_VLP32C_ELEVATIONS, azimuth_resolution_deg=0.2,
-        max_range=200.0, min_range=1.0, range_noise_std=0.03, dropout=0.02, far_dropout=0.3,
+        name="vlp32c",
+        elevations_deg=_VLP32C_ELEVATIONS,
+        azimuth_resolution_deg=0.2,
+        max_range=200.0,
+        min_range=1.0,
+        range_noise_std=0.03,
+        dropout=0.02,
+        far_dropout=0.3,
         mount_height=1.8,
     ),
     "os1-64": SensorModel(
-        name="os1-64", elevations_deg=_rounded(np.linspace(16.6, -16.6, 64)),
-        azimuth_resolution_deg=360.0 / 1024, max_range=120.0, min_range=1.0, range_noise_std=0.03,
-        dropout=0.02, far_dropout=0.35, mount_height=1.9, range_resolution=0.001,
+        name="os1-64",
+        elevations_deg=_rounded(np.linspace(16.6, -16.6, 64)),
+        azimuth_resolution_deg=360.0 / 1024,
+        max_range=120.0,
+        min_range=1.0,
+        range_noise_std=0.03,
+        dropout=0.02,
+        far_dropout=0.35,
+        mount_height=1.9,
+        range_resolution=0.001,
     ),
     "os1-128": SensorModel(
-        name="os1-128", elevations_deg=_rounded(np.linspace(22.5, -22.5, 128)),
-        azimuth_resolution_deg=360.0 / 1024, max_range=120.0, min_range=1.0, range_noise_std=0.03,
-        dropout=0.02, far_dropout=0.35, mount_height=1.9, range_resolution=0.001,
+        name="os1-128",
+        elevations_deg=_rounded(np.linspace(22.5, -22.5, 128)),
+        azimuth_resolution_deg=360.0 / 1024,
+        max_range=120.0,
+        min_range=1.0,
+        range_noise_std=0.03,
+        dropout=0.02,
+        far_dropout=0.35,
+        mount_height=1.9,
+        range_resolution=0.001,
     ),
     "pandar64": SensorModel(
-        name="pandar64", elevations_deg=_pandar64_elevations(), azimuth_resolution_deg=0.2,
-        max_range=200.0, min_range=0.5, range_noise_std=0.02, dropout=0.01, far_dropout=0.25,
-        mount_height=1.8, range_resolution=0.004,
+        name="pandar64",
+        elevations_deg=_pandar64_elevations(),
+        azimuth_resolution_deg=0.2,
+        max_range=200.0,
+        min_range=0.5,
+        range_noise_std=0.02,
+        dropout=0.01,
+        far_dropout=0.25,
+        mount_height=1.8,
+        range_resolution=0.004,
     ),
 }
 

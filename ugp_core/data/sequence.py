@@ -14,8 +14,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ugp_core.data.kitti import (KITTI_TR_VELO_TO_CAM, lidar_to_cam_poses, orthonormalized,
-                                 write_calib, write_poses, write_scan)
+from ugp_core.data.kitti import (
+    KITTI_TR_VELO_TO_CAM,
+    lidar_to_cam_poses,
+    orthonormalized,
+    write_calib,
+    write_poses,
+    write_scan,
+)
 from ugp_core.data.raycast import LidarSimulator, Scan
 from ugp_core.data.sensors import SensorModel, get_sensor
 from ugp_core.data.trajectory import DriveConfig, drive_poses, drive_stations, speed_profile
@@ -48,7 +54,9 @@ class SimulatedDrive:
         stations = drive_stations(speeds, spec.drive)
         self.world: World = generate_world(style, spec.seed, float(stations[-1]))
         mount = transform_from_euler(*np.deg2rad(self.sensor.mount_tilt_deg), 0.0)
-        self.poses = drive_poses(self.world, stations, self.sensor.mount_height, rng, spec.drive) @ mount
+        self.poses = (
+            drive_poses(self.world, stations, self.sensor.mount_height, rng, spec.drive) @ mount
+        )
         self.times = np.arange(spec.num_frames) / spec.drive.frame_rate_hz
         self._simulator: LidarSimulator | None = None
 
@@ -64,8 +72,9 @@ class SimulatedDrive:
         return self._simulator.scan(self.poses[index], float(self.times[index]), rng)
 
 
-def write_kitti_sequence(root: str | os.PathLike, sequence: str, spec: SimulationSpec,
-                         progress: bool = True) -> Path:
+def write_kitti_sequence(
+    root: str | os.PathLike, sequence: str, spec: SimulationSpec, progress: bool = True
+) -> Path:
     """Simulate a drive into ROOT/sequences/XX (velodyne/, calib.txt, times.txt,
     simulation.json) and ROOT/poses/XX.txt, replacing an earlier one. Returns the directory."""
     root = Path(root)
@@ -79,8 +88,12 @@ def write_kitti_sequence(root: str | os.PathLike, sequence: str, spec: Simulatio
     write_calib(directory / "calib.txt", tr)
     write_poses(root / "poses" / f"{sequence}.txt", lidar_to_cam_poses(drive.poses, tr))
     np.savetxt(directory / "times.txt", drive.times, fmt="%.6e")
-    frames = tqdm(range(spec.num_frames), desc=f"simulate {sequence} ({spec.style}, {spec.sensor})",
-                  unit="scan", disable=not progress)
+    frames = tqdm(
+        range(spec.num_frames),
+        desc=f"simulate {sequence} ({spec.style}, {spec.sensor})",
+        unit="scan",
+        disable=not progress,
+    )
     for index in frames:
         write_scan(directory / "velodyne" / f"{index:06d}.bin", drive.scan(index).xyzi())
     # Written last: its presence with all scans marks the sequence complete.

@@ -50,23 +50,34 @@ def _preset(name: str, splits: dict[str, tuple[tuple[str, ...], int]]) -> Datase
     for split in SPLIT_NAMES:
         styles, frames = splits[split]
         for k, style in enumerate(styles):
-            plans.append(SequencePlan(f"{len(plans):02d}", split, style, SPLIT_SEED_BASE[split] + k, frames))
+            plans.append(
+                SequencePlan(f"{len(plans):02d}", split, style, SPLIT_SEED_BASE[split] + k, frames)
+            )
     return DatasetPreset(name, tuple(plans))
 
 
 PRESETS: dict[str, DatasetPreset] = {
     # ~2.9k scans a sensor (see docs/data.md for pair counts, time and disk).
-    "standard": _preset("standard", {
-        "train": (("urban", "suburban", "rural", "highway", "urban", "suburban", "rural", "urban"), 200),
-        "val": (("urban", "rural"), 150),
-        "test": (("urban", "suburban", "rural"), 250),
-    }),
+    "standard": _preset(
+        "standard",
+        {
+            "train": (
+                ("urban", "suburban", "rural", "highway", "urban", "suburban", "rural", "urban"),
+                200,
+            ),
+            "val": (("urban", "rural"), 150),
+            "test": (("urban", "suburban", "rural"), 250),
+        },
+    ),
     # A few minutes' worth for smoke runs and CI.
-    "small": _preset("small", {
-        "train": (("urban", "rural"), 60),
-        "val": (("suburban",), 40),
-        "test": (("urban",), 60),
-    }),
+    "small": _preset(
+        "small",
+        {
+            "train": (("urban", "rural"), 60),
+            "val": (("suburban",), 40),
+            "test": (("urban",), 60),
+        },
+    ),
 }
 
 

@@ -67,24 +67,34 @@ def frames_apart(poses: np.ndarray, distance: float, rng: np.random.Generator) -
     to_last = np.linalg.norm(positions - positions[-1], axis=1)
     starts = np.flatnonzero(to_last[:-1] >= distance)
     i = int(rng.choice(starts)) if len(starts) else 0
-    gaps = np.linalg.norm(positions[i + 1:] - positions[i], axis=1)
+    gaps = np.linalg.norm(positions[i + 1 :] - positions[i], axis=1)
     far = np.flatnonzero(gaps >= distance)
     j = i + 1 + (int(far[0]) if len(far) else int(gaps.argmax()))
     return i, j
 
 
-def simulate_pair(style: str, sensor: SensorModel, world_seed: int, distance: float,
-                  rng: np.random.Generator, name: str) -> RegistrationPair:
+def simulate_pair(
+    style: str,
+    sensor: SensorModel,
+    world_seed: int,
+    distance: float,
+    rng: np.random.Generator,
+    name: str,
+) -> RegistrationPair:
     """Two scans of one simulated drive about `distance` m apart, with their ground truth."""
     from ugp_core.data.sequence import SimulatedDrive, SimulationSpec
 
-    drive = SimulatedDrive(SimulationSpec(style, sensor.name.rstrip("~"), DRIVE_FRAMES, world_seed),
-                           sensor=sensor)
+    drive = SimulatedDrive(
+        SimulationSpec(style, sensor.name.rstrip("~"), DRIVE_FRAMES, world_seed), sensor=sensor
+    )
     i, j = frames_apart(drive.poses, distance, rng)
     return RegistrationPair(
-        source=drive.scan(i).points, target=drive.scan(j).points,
-        transform=relative_transform(drive.poses[i], drive.poses[j]), sequence=name,
-        source_index=i, target_index=j,
+        source=drive.scan(i).points,
+        target=drive.scan(j).points,
+        transform=relative_transform(drive.poses[i], drive.poses[j]),
+        sequence=name,
+        source_index=i,
+        target_index=j,
         distance=float(np.linalg.norm(drive.poses[i][:3, 3] - drive.poses[j][:3, 3])),
     )
 
@@ -115,9 +125,11 @@ class SyntheticPairs:
         return simulate_pair(style, sensor, world_seed, distance, rng, f"synthetic-{index}")
 
 
-def validation_pairs(sensors: tuple[str, ...] = TRAIN_SENSORS + HELD_OUT_SENSORS,
-                     distances: tuple[float, ...] = (10.0, 20.0, 30.0, 40.0),
-                     worlds_per_sensor: int = 1) -> list[RegistrationPair]:
+def validation_pairs(
+    sensors: tuple[str, ...] = TRAIN_SENSORS + HELD_OUT_SENSORS,
+    distances: tuple[float, ...] = (10.0, 20.0, 30.0, 40.0),
+    worlds_per_sensor: int = 1,
+) -> list[RegistrationPair]:
     """The fixed mixed validation set: every sensor's real table (no variants) at every
     distance, `worlds_per_sensor` worlds each, styles in turn; worlds disjoint from training."""
     pairs = []
@@ -127,7 +139,14 @@ def validation_pairs(sensors: tuple[str, ...] = TRAIN_SENSORS + HELD_OUT_SENSORS
             world = s * worlds_per_sensor + w
             for distance in distances:
                 rng = np.random.default_rng([VAL_WORLD_SEEDS, world, int(distance * 10)])
-                pairs.append(simulate_pair(
-                    styles[world % len(styles)], get_sensor(sensor), VAL_WORLD_SEEDS + world,
-                    distance, rng, f"val-{sensor}-{world}-{distance:g}m"))
+                pairs.append(
+                    simulate_pair(
+                        styles[world % len(styles)],
+                        get_sensor(sensor),
+                        VAL_WORLD_SEEDS + world,
+                        distance,
+                        rng,
+                        f"val-{sensor}-{world}-{distance:g}m",
+                    )
+                )
     return pairs

@@ -18,14 +18,15 @@ from ugp_core.data.world.roads import ROAD_SAMPLE_SPACING
 @dataclass(frozen=True)
 class DriveConfig:
     frame_rate_hz: float = 10.0
-    speed_period_s: tuple[float, float] = (8.0, 25.0)   # periods of the speed fluctuations
-    lane_wander: float = 0.25           # amplitude of lateral drift in the lane (m)
+    speed_period_s: tuple[float, float] = (8.0, 25.0)  # periods of the speed fluctuations
+    lane_wander: float = 0.25  # amplitude of lateral drift in the lane (m)
     lane_wander_wavelength: tuple[float, float] = (40.0, 140.0)
-    vibration_deg: float = 0.2          # roll / pitch jitter of the body
+    vibration_deg: float = 0.2  # roll / pitch jitter of the body
 
 
-def speed_profile(rng: np.random.Generator, speed_range: tuple[float, float], num_frames: int,
-                  config: DriveConfig) -> np.ndarray:
+def speed_profile(
+    rng: np.random.Generator, speed_range: tuple[float, float], num_frames: int, config: DriveConfig
+) -> np.ndarray:
     """(F,) float64 speeds (m/s) that wander smoothly within speed_range."""
     t = np.arange(num_frames) / config.frame_rate_hz
     periods = rng.uniform(*config.speed_period_s, 2)
@@ -59,14 +60,21 @@ def _small_rotation(roll: float, pitch: float) -> np.ndarray:
     return ry @ rx
 
 
-def drive_poses(world: World, stations: np.ndarray, mount_height: float,
-                rng: np.random.Generator, config: DriveConfig) -> np.ndarray:
+def drive_poses(
+    world: World,
+    stations: np.ndarray,
+    mount_height: float,
+    rng: np.random.Generator,
+    config: DriveConfig,
+) -> np.ndarray:
     """(F, 4, 4) float64 lidar poses (sensor -> world) at route stations drive_start + stations."""
     route = world.network.route
     route_stations = world.drive_start + stations
     tangents, normals = route.frames
     wavelength = rng.uniform(*config.lane_wander_wavelength)
-    wander = config.lane_wander * np.sin(2 * np.pi * route_stations / wavelength + rng.uniform(0, 2 * np.pi))
+    wander = config.lane_wander * np.sin(
+        2 * np.pi * route_stations / wavelength + rng.uniform(0, 2 * np.pi)
+    )
     lane = route.lane_offset(world.ego_lane)
     centre = _interpolate(route.centerline, route_stations)
     left = _interpolate(normals, route_stations)

@@ -37,7 +37,10 @@ from ugp_core.metrics import inlier_ratio, is_registered, patch_inlier_ratio, re
 from ugp_core.pipeline.cache import EncodingCache
 from ugp_core.pipeline.protocols import Registerer
 
-PIR_NOTE = "PIR: n/a, this registrar's results carry no superpoint matches; IR from its point correspondences."
+PIR_NOTE = (
+    "PIR: n/a, this registrar's results carry no superpoint matches; IR from its point "
+    "correspondences."
+)
 
 
 @dataclass(frozen=True)

@@ -136,7 +136,8 @@ def build_table(
         missing = [label for label in labels if label not in splits]
         if missing:
             extra_notes.append(
-                f"{condition}: no pairs at {', '.join(map(split_heading, missing))}; mRR over the others"
+                f"{condition}: no pairs at {', '.join(map(split_heading, missing))}; mRR over the "
+                "others"
             )
         row_records = [
             r for label in splits for r in grouped[(condition, label)] if r.get("rre") is not None

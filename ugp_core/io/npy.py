@@ -14,7 +14,8 @@ _NUMERIC_KINDS = "iuf"
 
 
 def decode_npy(data: bytes, source: str) -> np.ndarray:
-    """Decode an .npy file. Columns 0..2 are x, y, z; extra columns are ignored. -> (N, 3) float32."""
+    """Decode an .npy file. Columns 0..2 are x, y, z; extra columns are ignored. -> (N, 3)
+    float32."""
     # np.load would silently accept .npz archives and try pickles; read_array does neither.
     if not data.startswith(_MAGIC):
         raise PointCloudFormatError.build(

@@ -57,7 +57,9 @@ class PcdHeader:
     @property
     def record_size(self) -> int:
         """Bytes per point in binary layouts."""
-        return sum(dtype.itemsize * count for dtype, count in zip(self.dtypes, self.counts))
+        return sum(
+            dtype.itemsize * count for dtype, count in zip(self.dtypes, self.counts, strict=True)
+        )
 
     @property
     def values_per_point(self) -> int:
@@ -137,7 +139,7 @@ def parse_pcd_header(data: bytes, source: str) -> PcdHeader:
                 source, f"FIELDS lists {len(fields)} fields but {keyword} has {len(values)} values"
             )
     dtypes = []
-    for name, kind, size in zip(fields, types, sizes):
+    for name, kind, size in zip(fields, types, sizes, strict=True):
         if (kind, size) not in _FIELD_DTYPES:
             raise _bad_header(
                 source, f"field {name!r} has unsupported TYPE {kind} with SIZE {size}"

@@ -186,7 +186,8 @@ def _decode_ascii(data: bytes, header: PlyHeader, vertex_index: int, source: str
 
 
 def decode_ply(data: bytes, source: str) -> np.ndarray:
-    """Decode the vertex positions of a PLY file (x, y, z of any numeric type). -> (N, 3) float32."""
+    """Decode the vertex positions of a PLY file (x, y, z of any numeric type). -> (N, 3)
+    float32."""
     header = parse_ply_header(data, source)
     names = [element.name for element in header.elements]
     if "vertex" not in names:

@@ -286,7 +286,8 @@ def log_optimal_transport(
             + norm[:, None]
         )
 
-    # The output is the plan times mass = m_b + n_b, so its tolerance is tolerance / mass in mu units.
+    # The output is the plan times mass = m_b + n_b, so its tolerance is tolerance / mass in mu
+    # units.
     row_tolerance = None if tolerance is None else (np.float32(tolerance) * np.exp(norm))[:, None]
     row_potential, col_potential = _sinkhorn_potentials(
         log_scores, log_mu, log_nu, row_active, col_active, num_iterations, row_tolerance

@@ -5,7 +5,8 @@ Layout of GeoTransformer's KITTI backbone, widths from ModelConfig (c = init_dim
     stage s:  strided ResidualBlock(D_{s-1} -> D_{s-1}) from stage s-1 onto stage s (its radius is
               stage s-1's, matching Pyramid.subsampling[s-1]), ResidualBlock(D_{s-1} -> D_s),
               ResidualBlock(D_s -> D_s)
-KPConv radius of stage s = pyramid radius(s) (radius_scale x voxel(s)), sigma = sigma_scale x voxel(s).
+KPConv radius of stage s = pyramid radius(s) (radius_scale x voxel(s)),
+       sigma = sigma_scale x voxel(s).
 
 Decoder (the paper's change to GeoTransformer): it starts from the ATTENTION output at the coarse
 level instead of the raw stage-4 features, then three nearest-upsampling steps

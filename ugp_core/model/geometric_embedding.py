@@ -35,7 +35,8 @@ ANGLE_BINS = 2048  # over [0, pi]
 
 
 class SinusoidalEmbedding(nn.Module):
-    """(...) float -> (..., dim) with [sin(x w_0), cos(x w_0), sin(x w_1), ...], w_f = 10000^(-2f/dim)."""
+    """(...) float -> (..., dim) with [sin(x w_0), cos(x w_0), sin(x w_1), ...], w_f =
+    10000^(-2f/dim)."""
 
     def __init__(self, dim: int):
         super().__init__()

@@ -3,7 +3,8 @@
 Coarse (superpoints), feature distance d_ij = ||h_i - h_j|| of unit features:
     positives: overlap_ij > positive_overlap, weight  w+ = max(0, d_ij - pos_optimal) sqrt(overlap)
     negatives: overlap_ij == 0,               weight  w- = max(0, neg_optimal - d_ij)
-    row i: softplus(logsumexp_j g (d_ij - pos_margin) w+  +  logsumexp_j g (neg_margin - d_ij) w-) / g
+    row i: softplus(logsumexp_j g (d_ij - pos_margin) w+
+                    + logsumexp_j g (neg_margin - d_ij) w-) / g
     (g = log_scale; weights are detached), same per column; loss = (mean over rows with both
     positives and negatives + same over columns) / 2.
 Fine: -mean of the log assignment over the GT labels: GT point pairs (< matching_radius) inside

@@ -65,7 +65,8 @@ def register_pair_torch_detailed(
     estimator: str = DEFAULT_ESTIMATOR,
 ) -> TorchRegistration:
     """src_points (N, 3), tgt_points (M, 3) float32 raw clouds; config defaults to model.config
-    (its preprocess must be the one the model was trained with); estimator "lgr", "ransac" or "sc2"."""
+    (its preprocess must be the one the model was trained with); estimator "lgr", "ransac" or
+    "sc2"."""
     from ugp_core.pipeline.coarse_to_fine import estimate_transform, match_encodings
 
     config = model.config if config is None else config

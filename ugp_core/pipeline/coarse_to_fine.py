@@ -79,7 +79,8 @@ def match_encodings(
 def estimate_transform(
     correspondences: Correspondences, estimator: str, matching: MatchingConfig
 ) -> tuple[np.ndarray, int]:
-    """(transform (4, 4) float64 with tgt ~= T @ src, inlier count at matching.acceptance_radius)."""
+    """(transform (4, 4) float64 with tgt ~= T @ src, inlier count at
+    matching.acceptance_radius)."""
     if estimator == "lgr":
         result = local_to_global_registration(
             correspondences,

@@ -54,7 +54,8 @@ class Encoding:
             array = getattr(self, name)
             if array.shape != shape or array.dtype != dtype:
                 raise ValueError(
-                    f"Encoding.{name}: got {array.shape} {array.dtype}, expected {shape} {np.dtype(dtype)}"
+                    f"Encoding.{name}: got {array.shape} {array.dtype}, expected {shape} "
+                    f"{np.dtype(dtype)}"
                 )
 
     @classmethod
@@ -101,7 +102,8 @@ class Encoding:
 
     @classmethod
     def from_bytes(cls, data: bytes) -> Encoding:
-        """Inverse of to_bytes. Raises ValueError for bytes that are not an encoding of this format."""
+        """Inverse of to_bytes. Raises ValueError for bytes that are not an encoding of this
+        format."""
         try:
             with np.load(io.BytesIO(data), allow_pickle=False) as archive:
                 arrays = {name: archive[name] for name in archive.files}

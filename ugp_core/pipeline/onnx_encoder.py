@@ -97,7 +97,8 @@ class OnnxEncoder:
         graph_inputs = tuple(node.name for node in self.session.get_inputs())
         if graph_inputs != self.metadata.input_names:
             raise ValueError(
-                f"{path}: graph inputs {graph_inputs} differ from metadata {self.metadata.input_names}"
+                f"{path}: graph inputs {graph_inputs} differ from metadata "
+                f"{self.metadata.input_names}"
             )
         self._output_names = list(self.metadata.output_names)
 

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ugp_core.assets import bundled_model_path
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.io import read_points
 from ugp_core.pipeline.coarse_to_fine import estimate_transform, match_encodings
@@ -28,7 +29,6 @@ from ugp_core.pipeline.confidence import (
     confidence_features,
     superpoint_consistency,
 )
-from ugp_core.assets import bundled_model_path
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.onnx_encoder import OnnxEncoder

@@ -33,8 +33,8 @@ class Registration:
 
     def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
-        num_correspondences, estimator, timings_ms; plus "correspondences" ((C, 6) nested lists) when asked
-        and available."""
+        num_correspondences, estimator, timings_ms; plus "correspondences" ((C, 6) nested lists)
+        when asked and available."""
         result: dict[str, Any] = {
             "transform": np.asarray(self.transform, dtype=np.float64).tolist(),
             "ok": bool(self.ok),

@@ -39,7 +39,8 @@ def validate_points(points: object, field: str, min_points: int) -> np.ndarray:
     if bad_rows.size:
         raise InvalidPointCloud.build(
             field,
-            f"{bad_rows.size} of {array.shape[0]} rows have NaN/inf coordinates (first bad row {bad_rows[0]})",
+            f"{bad_rows.size} of {array.shape[0]} rows have NaN/inf coordinates (first bad row "
+            f"{bad_rows[0]})",
             "finite x, y, z within float32 range in every row",
         )
     return array

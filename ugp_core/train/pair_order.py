@@ -38,7 +38,8 @@ def augmentation_rng(iteration: int, seed: int) -> np.random.Generator:
 
 
 class IterationSampler(Sampler[int]):
-    """Yields the iteration numbers start, start+1, ..., stop-1 (the dataset maps each to a pair)."""
+    """Yields the iteration numbers start, start+1, ..., stop-1 (the dataset maps each to a
+    pair)."""
 
     def __init__(self, start: int, stop: int) -> None:
         self.start = int(start)

@@ -17,7 +17,8 @@ from ugp_core.data.synthetic_pairs import SyntheticPairConfig
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """One training run's settings (the CLI overrides a few of them, see ugp_core.commands.train)."""
+    """One training run's settings (the CLI overrides a few of them, see
+    ugp_core.commands.train)."""
 
     learning_rate: float = 1e-4  # Adam, paper
     weight_decay: float = 1e-6  # Adam L2 term, paper

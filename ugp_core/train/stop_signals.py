@@ -1,5 +1,6 @@
 """Graceful stop on Ctrl-C / SIGTERM: the first signal asks the loop to stop after the current
-step (so the checkpoint holds a consistent model/optimiser pair); a second one interrupts at once."""
+step (so the checkpoint holds a consistent model/optimiser pair); a second one interrupts at
+once."""
 
 from __future__ import annotations
 

@@ -5,8 +5,8 @@ Run directory (RUN_DIR):
     best.pt          checkpoint of the best validation RR so far (ties: higher IR)
     log.jsonl        ugp_core.train.run_log records
     curves.png       loss + validation RR, rewritten at each validation
-A run never overwrites another: a RUN_DIR with a last.pt must be resumed (its checkpoint restores model,
-optimiser, schedule, RNG and progress, and the data stream is replayed from its iteration).
+A run never overwrites another: a RUN_DIR with a last.pt must be resumed (its checkpoint restores
+model, optimiser, schedule, RNG and progress, and the data stream is replayed from its iteration).
 """
 
 from __future__ import annotations

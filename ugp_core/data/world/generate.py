@@ -23,10 +23,10 @@ from ugp_core.data.world.terrain import Ground, generate_ground, terrain_mesh
 from ugp_core.data.world.vegetation import place_vegetation
 from ugp_core.data.world.vehicles import MovingVehicle, place_parked_vehicles, spawn_moving_vehicles
 
-ROUTE_MARGIN = 90.0        # road (and scenery) before the drive starts and after it ends
-CORRIDOR_MARGIN = 0.0      # around road corridors (cell quantisation adds up to ~0.7 m)
-LANE_MARGIN = -0.5         # kerb grid: lanes only, minus the quantisation allowance
-PLACEMENT_REACH = 140.0    # occupancy grid extent beyond the network's bounding box
+ROUTE_MARGIN = 90.0  # road (and scenery) before the drive starts and after it ends
+CORRIDOR_MARGIN = 0.0  # around road corridors (cell quantisation adds up to ~0.7 m)
+LANE_MARGIN = -0.5  # kerb grid: lanes only, minus the quantisation allowance
+PLACEMENT_REACH = 140.0  # occupancy grid extent beyond the network's bounding box
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,12 @@ def generate_world(style: str | WorldStyle, seed: int, drive_length: float) -> W
     builder.extend(road_meshes(network, ground))
 
     xmin, ymin, xmax, ymax = network.bounds()
-    bounds = (xmin - PLACEMENT_REACH, ymin - PLACEMENT_REACH, xmax + PLACEMENT_REACH, ymax + PLACEMENT_REACH)
+    bounds = (
+        xmin - PLACEMENT_REACH,
+        ymin - PLACEMENT_REACH,
+        xmax + PLACEMENT_REACH,
+        ymax + PLACEMENT_REACH,
+    )
     grid, kerb_grid = OccupancyGrid(bounds), OccupancyGrid(bounds)
     grid.mark_road_corridors(network, CORRIDOR_MARGIN)
     kerb_grid.mark_road_corridors(network, LANE_MARGIN, lanes_only=True)
@@ -75,4 +80,6 @@ def generate_world(style: str | WorldStyle, seed: int, drive_length: float) -> W
 
     ego_lane = int(rng.integers(network.route.lanes_per_direction))
     moving = spawn_moving_vehicles(rng, network, ground, style.street, style.name, ego_lane)
-    return World(style, seed, builder.build(), network, ground, tuple(moving), ego_lane, ROUTE_MARGIN)
+    return World(
+        style, seed, builder.build(), network, ground, tuple(moving), ego_lane, ROUTE_MARGIN
+    )

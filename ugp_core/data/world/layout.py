@@ -15,19 +15,24 @@ GRID_RESOLUTION = 0.5
 
 
 class OccupancyGrid:
-    def __init__(self, bounds: tuple[float, float, float, float],
-                 resolution: float = GRID_RESOLUTION) -> None:
+    def __init__(
+        self, bounds: tuple[float, float, float, float], resolution: float = GRID_RESOLUTION
+    ) -> None:
         xmin, ymin, xmax, ymax = bounds
         self.origin = np.array([xmin, ymin])
         self.resolution = resolution
-        self.shape = (int(np.ceil((xmax - xmin) / resolution)) + 1,
-                      int(np.ceil((ymax - ymin) / resolution)) + 1)
+        self.shape = (
+            int(np.ceil((xmax - xmin) / resolution)) + 1,
+            int(np.ceil((ymax - ymin) / resolution)) + 1,
+        )
         self.occupied = np.zeros(self.shape, bool)
 
     def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cells = np.floor((np.asarray(points).reshape(-1, 2) - self.origin) / self.resolution)
         cells = cells.astype(np.int64)
-        inside = (cells >= 0).all(axis=1) & (cells[:, 0] < self.shape[0]) & (cells[:, 1] < self.shape[1])
+        inside = (
+            (cells >= 0).all(axis=1) & (cells[:, 0] < self.shape[0]) & (cells[:, 1] < self.shape[1])
+        )
         return cells[:, 0], cells[:, 1], inside
 
     def is_free(self, points: np.ndarray) -> bool:
@@ -46,12 +51,15 @@ class OccupancyGrid:
         self.mark(points)
         return True
 
-    def mark_road_corridors(self, network: RoadNetwork, margin: float,
-                            lanes_only: bool = False) -> None:
+    def mark_road_corridors(
+        self, network: RoadNetwork, margin: float, lanes_only: bool = False
+    ) -> None:
         """Occupy every cell within corridor half width + margin of each road centreline
         (lanes_only: only the driving lanes, leaving parking lanes and sidewalks free)."""
         for road in network.roads:
-            extent = road.half_width - road.parking_width if lanes_only else road.corridor_half_width
+            extent = (
+                road.half_width - road.parking_width if lanes_only else road.corridor_half_width
+            )
             radius = extent + margin
             steps = np.arange(-radius, radius + self.resolution, self.resolution)
             offsets = np.stack(np.meshgrid(steps, steps), axis=-1).reshape(-1, 2)
@@ -59,8 +67,9 @@ class OccupancyGrid:
             self.mark((road.centerline[:, None, :] + offsets[None]).reshape(-1, 2))
 
 
-def rectangle_samples(cx: float, cy: float, length: float, width: float, yaw: float,
-                      spacing: float = GRID_RESOLUTION) -> np.ndarray:
+def rectangle_samples(
+    cx: float, cy: float, length: float, width: float, yaw: float, spacing: float = GRID_RESOLUTION
+) -> np.ndarray:
     """(N, 2) float64 points covering a yawed rectangle centred on (cx, cy), edges included."""
     us = np.linspace(-length / 2, length / 2, max(int(np.ceil(length / spacing)) + 1, 2))
     vs = np.linspace(-width / 2, width / 2, max(int(np.ceil(width / spacing)) + 1, 2))
@@ -68,7 +77,9 @@ def rectangle_samples(cx: float, cy: float, length: float, width: float, yaw: fl
     return local @ yaw_matrix(yaw).T + (cx, cy)
 
 
-def disk_samples(cx: float, cy: float, radius: float, spacing: float = GRID_RESOLUTION) -> np.ndarray:
+def disk_samples(
+    cx: float, cy: float, radius: float, spacing: float = GRID_RESOLUTION
+) -> np.ndarray:
     """(N, 2) float64 points covering a disk (at least its centre)."""
     steps = np.arange(-radius, radius + 1e-9, spacing)
     local = np.stack(np.meshgrid(steps, steps), axis=-1).reshape(-1, 2)

@@ -40,4 +40,6 @@ MATERIAL_POROSITY = np.array(
     [0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.00, 0.35, 0.00, 0.00], np.float32
 )
 
-assert len(MATERIAL_REFLECTIVITY) == len(MATERIAL_DROPOUT) == len(MATERIAL_POROSITY) == len(Material)
+assert (
+    len(MATERIAL_REFLECTIVITY) == len(MATERIAL_DROPOUT) == len(MATERIAL_POROSITY) == len(Material)
+)

@@ -23,27 +23,29 @@ class TriangleMesh:
     def num_triangles(self) -> int:
         return int(self.triangles.shape[0])
 
-    def transformed(self, transform: np.ndarray) -> "TriangleMesh":
+    def transformed(self, transform: np.ndarray) -> TriangleMesh:
         """Apply a (4, 4) rigid transform to the vertices."""
         rotation = transform[:3, :3]
         vertices = self.vertices.astype(np.float64) @ rotation.T + transform[:3, 3]
         return TriangleMesh(vertices.astype(np.float32), self.triangles, self.materials)
 
     @staticmethod
-    def empty() -> "TriangleMesh":
+    def empty() -> TriangleMesh:
         return TriangleMesh(
             np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32), np.zeros((0,), np.uint8)
         )
 
     @staticmethod
-    def concatenate(meshes: list["TriangleMesh"]) -> "TriangleMesh":
+    def concatenate(meshes: list[TriangleMesh]) -> TriangleMesh:
         meshes = [m for m in meshes if m.num_triangles]
         if not meshes:
             return TriangleMesh.empty()
         offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
         return TriangleMesh(
             np.concatenate([m.vertices for m in meshes]).astype(np.float32),
-            np.concatenate([m.triangles + o for m, o in zip(meshes, offsets)]).astype(np.int32),
+            np.concatenate([m.triangles + o for m, o in zip(meshes, offsets, strict=True)]).astype(
+                np.int32
+            ),
             np.concatenate([m.materials for m in meshes]).astype(np.uint8),
         )
 
@@ -64,7 +66,7 @@ class MeshBuilder:
     def add_mesh(self, mesh: TriangleMesh) -> None:
         self._parts.append(mesh)
 
-    def extend(self, other: "MeshBuilder") -> None:
+    def extend(self, other: MeshBuilder) -> None:
         self._parts.extend(other._parts)
 
     def build(self) -> TriangleMesh:

@@ -14,7 +14,7 @@ from ugp_core.data.world.primitives import extrude_profile
 from ugp_core.data.world.roads import ROAD_SAMPLE_SPACING, Road, RoadNetwork
 from ugp_core.data.world.terrain import Ground
 
-JUNCTION_CLEARANCE = 0.5   # sidewalk ends this far outside another road's kerb line
+JUNCTION_CLEARANCE = 0.5  # sidewalk ends this far outside another road's kerb line
 JERSEY_BARRIER = np.array(
     [[-0.30, 0.0], [-0.12, 0.32], [-0.08, 0.85], [0.08, 0.85], [0.12, 0.32], [0.30, 0.0]]
 )
@@ -24,10 +24,14 @@ def true_runs(mask: np.ndarray, min_length: int = 2) -> list[slice]:
     """Slices of consecutive True values in a (K,) bool mask, at least min_length long."""
     padded = np.concatenate([[False], mask, [False]])
     edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
-    return [slice(a, b) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_length]
+    return [
+        slice(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= min_length
+    ]
 
 
-def _add_sidewalks(builder: MeshBuilder, network: RoadNetwork, road_id: int, ground: Ground) -> None:
+def _add_sidewalks(
+    builder: MeshBuilder, network: RoadNetwork, road_id: int, ground: Ground
+) -> None:
     road = network.roads[road_id]
     if road.sidewalk_width <= 0:
         return
@@ -35,8 +39,10 @@ def _add_sidewalks(builder: MeshBuilder, network: RoadNetwork, road_id: int, gro
     hw, sw, kerb = road.half_width, road.sidewalk_width, road.kerb_height
     for side in (1.0, -1.0):
         middle = road.centerline + normals * side * (hw + sw / 2)
-        free = network.clearance(middle, exclude=road_id, sidewalks=False,
-                                 max_distance=50.0) > JUNCTION_CLEARANCE
+        free = (
+            network.clearance(middle, exclude=road_id, sidewalks=False, max_distance=50.0)
+            > JUNCTION_CLEARANCE
+        )
         profile = np.array([[hw, 0.0], [hw, kerb], [hw + sw, kerb], [hw + sw, -0.3]])
         profile[:, 0] *= side
         for run in true_runs(free):
@@ -55,13 +61,15 @@ def road_meshes(network: RoadNetwork, ground: Ground) -> MeshBuilder:
         builder.add(*extrude_profile(points, heights, surface), Material.ASPHALT)
         _add_sidewalks(builder, network, road_id, ground)
         if road.median_width > 0:
-            builder.add(*extrude_profile(points, heights, JERSEY_BARRIER, closed=True),
-                        Material.CONCRETE)
+            builder.add(
+                *extrude_profile(points, heights, JERSEY_BARRIER, closed=True), Material.CONCRETE
+            )
     return builder
 
 
-def road_side_points(road: Road, side: float, offset: float, spacing: tuple[float, float],
-                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def road_side_points(
+    road: Road, side: float, offset: float, spacing: tuple[float, float], rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Irregularly spaced points along one side of a road at `offset` beyond its kerb line.
 
     Returns (P, 2) float64 positions and (P,) float64 headings of the road there; spacing is the

@@ -20,9 +20,9 @@ from ugp_core.data.world.styles import RoadStyle
 ROAD_SAMPLE_SPACING = 1.0
 # Bounded KD queries are far faster; placement checks only care about nearby roads.
 POINT_CHECK_REACH = 40.0
-TURN_ANGLE_STD_DEG = 12.0       # junction turns are about, not exactly, 90 degrees
+TURN_ANGLE_STD_DEG = 12.0  # junction turns are about, not exactly, 90 degrees
 BRANCH_ANGLE_STD_DEG = 18.0
-RAMP_LENGTH = (5.0, 15.0)       # curvature transition length for turns and for bends (m)
+RAMP_LENGTH = (5.0, 15.0)  # curvature transition length for turns and for bends (m)
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,9 @@ class Road:
     @property
     def half_width(self) -> float:
         """Centre to kerb (carriageway incl. parking lane or shoulder)."""
-        return self.median_width / 2 + self.lanes_per_direction * self.lane_width + self.parking_width
+        return (
+            self.median_width / 2 + self.lanes_per_direction * self.lane_width + self.parking_width
+        )
 
     @property
     def corridor_half_width(self) -> float:
@@ -97,8 +99,13 @@ class RoadNetwork:
             [tree.query(xy, distance_upper_bound=max_distance)[0] for tree in self._trees], axis=1
         )
 
-    def clearance(self, xy: np.ndarray, exclude: int | None = None, sidewalks: bool = True,
-                  max_distance: float = np.inf) -> np.ndarray:
+    def clearance(
+        self,
+        xy: np.ndarray,
+        exclude: int | None = None,
+        sidewalks: bool = True,
+        max_distance: float = np.inf,
+    ) -> np.ndarray:
         """(N,) float64: signed distance outside the nearest road corridor (negative = inside).
 
         sidewalks=False measures to the kerb line instead of the outer sidewalk edge; `exclude`
@@ -114,8 +121,9 @@ class RoadNetwork:
             clearance[:, exclude] = np.inf
         return clearance.min(axis=1)
 
-    def nearest_road(self, xy: np.ndarray,
-                     max_distance: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    def nearest_road(
+        self, xy: np.ndarray, max_distance: float = np.inf
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(N,) int64 road index whose corridor edge is nearest, and (N,) float64 signed clearance
         (inf beyond max_distance from every centreline)."""
         distances = self.centerline_distances(xy, max_distance)
@@ -152,8 +160,9 @@ def _drift(rng: np.random.Generator, length: float, std: float) -> np.ndarray:
     return np.concatenate([half, half[::-1]])
 
 
-def route_curvature(rng: np.random.Generator, style: RoadStyle,
-                    length: float) -> tuple[np.ndarray, list[tuple[int, float, float]]]:
+def route_curvature(
+    rng: np.random.Generator, style: RoadStyle, length: float
+) -> tuple[np.ndarray, list[tuple[int, float, float]]]:
     """Curvature samples of the main route and its junctions as (sample index, turn, radius)."""
     pieces: list[np.ndarray] = []
     junctions: list[tuple[int, float, float]] = []
@@ -172,8 +181,9 @@ def route_curvature(rng: np.random.Generator, style: RoadStyle,
             else:
                 piece = np.zeros(int(2 * radius / ROAD_SAMPLE_SPACING))
             junctions.append((total, turn, radius))
-            next_junction = position + len(piece) * ROAD_SAMPLE_SPACING + rng.uniform(
-                *style.junction_spacing)
+            next_junction = (
+                position + len(piece) * ROAD_SAMPLE_SPACING + rng.uniform(*style.junction_spacing)
+            )
         elif rng.random() < style.curve_probability:
             radius = rng.uniform(*style.curve_radius)
             angle = np.deg2rad(rng.uniform(15.0, 60.0))
@@ -185,14 +195,23 @@ def route_curvature(rng: np.random.Generator, style: RoadStyle,
     return np.concatenate(pieces), junctions
 
 
-def _road(centerline: np.ndarray, style: RoadStyle, sidewalk: float,
-          lanes: int | None = None) -> Road:
-    return Road(centerline, lanes or style.lanes_per_direction, style.lane_width,
-                style.parking_width, style.median_width, sidewalk, style.kerb_height)
+def _road(
+    centerline: np.ndarray, style: RoadStyle, sidewalk: float, lanes: int | None = None
+) -> Road:
+    return Road(
+        centerline,
+        lanes or style.lanes_per_direction,
+        style.lane_width,
+        style.parking_width,
+        style.median_width,
+        sidewalk,
+        style.kerb_height,
+    )
 
 
-def _branch(rng: np.random.Generator, style: RoadStyle, start: np.ndarray, heading: float,
-            sidewalk: float) -> Road:
+def _branch(
+    rng: np.random.Generator, style: RoadStyle, start: np.ndarray, heading: float, sidewalk: float
+) -> Road:
     length = rng.uniform(*style.branch_length)
     curvature = np.concatenate(
         [_drift(rng, length / 2, style.drift_curvature_std * 2) for _ in range(2)]
@@ -200,8 +219,9 @@ def _branch(rng: np.random.Generator, style: RoadStyle, start: np.ndarray, headi
     return _road(_integrate(start, heading, curvature), style, sidewalk, lanes=1)
 
 
-def generate_road_network(rng: np.random.Generator, style: RoadStyle,
-                          route_length: float) -> RoadNetwork:
+def generate_road_network(
+    rng: np.random.Generator, style: RoadStyle, route_length: float
+) -> RoadNetwork:
     """Main route of at least `route_length` metres plus branch roads at its junctions."""
     sidewalk = rng.uniform(*style.sidewalk_width)
     heading = rng.uniform(0.0, 2.0 * np.pi)
@@ -222,10 +242,16 @@ def generate_road_network(rng: np.random.Generator, style: RoadStyle,
             if rng.random() < style.crossroad_probability:
                 arms.append((corner, arrive - np.sign(turn) * np.pi / 2))
         else:
-            sides = [1.0, -1.0] if rng.random() < style.crossroad_probability else [rng.choice([1.0, -1.0])]
+            sides = (
+                [1.0, -1.0]
+                if rng.random() < style.crossroad_probability
+                else [rng.choice([1.0, -1.0])]
+            )
             for side in sides:
                 arms.append((corner, arrive + side * np.pi / 2))
         for arm_start, arm_heading in arms:
-            jitter = np.deg2rad(rng.normal(0.0, BRANCH_ANGLE_STD_DEG)) if arm_start is corner else 0.0
+            jitter = (
+                np.deg2rad(rng.normal(0.0, BRANCH_ANGLE_STD_DEG)) if arm_start is corner else 0.0
+            )
             roads.append(_branch(rng, style, arm_start, arm_heading + jitter, sidewalk))
     return RoadNetwork(roads, junction_points)

@@ -16,9 +16,9 @@ from ugp_core.data.world.roads import RoadNetwork
 from ugp_core.data.world.styles import TerrainStyle
 
 NUM_WAVES = 8
-UNDER_ROAD_DEPTH = 0.25     # ground under road/sidewalk ribbons is hidden below them
-EDGE_DROP = 0.03            # ground at the corridor edge sits just below the sidewalk / road
-DITCH_OFFSET = 1.6          # ditch centre beyond the road edge (m)
+UNDER_ROAD_DEPTH = 0.25  # ground under road/sidewalk ribbons is hidden below them
+EDGE_DROP = 0.03  # ground at the corridor edge sits just below the sidewalk / road
+DITCH_OFFSET = 1.6  # ditch centre beyond the road edge (m)
 DITCH_HALF_WIDTH = 1.0
 
 
@@ -26,19 +26,25 @@ DITCH_HALF_WIDTH = 1.0
 class WaveField:
     """Sum of K plane waves: amplitude * cos(wavenumber * direction . xy + phase)."""
 
-    directions: np.ndarray   # (K, 2) float64 unit vectors
+    directions: np.ndarray  # (K, 2) float64 unit vectors
     wavenumbers: np.ndarray  # (K,) float64 rad/m
-    phases: np.ndarray       # (K,) float64
-    amplitudes: np.ndarray   # (K,) float64 m
+    phases: np.ndarray  # (K,) float64
+    amplitudes: np.ndarray  # (K,) float64 m
 
     def __call__(self, xy: np.ndarray) -> np.ndarray:
         """(N, 2) -> (N,) float64 height."""
-        arguments = (np.asarray(xy, np.float64) @ self.directions.T) * self.wavenumbers + self.phases
+        arguments = (
+            np.asarray(xy, np.float64) @ self.directions.T
+        ) * self.wavenumbers + self.phases
         return np.cos(arguments) @ self.amplitudes
 
 
-def random_wave_field(rng: np.random.Generator, wavelength: tuple[float, float],
-                      amplitude: float, num_waves: int = NUM_WAVES) -> WaveField:
+def random_wave_field(
+    rng: np.random.Generator,
+    wavelength: tuple[float, float],
+    amplitude: float,
+    num_waves: int = NUM_WAVES,
+) -> WaveField:
     """Waves with wavelengths in the given range; RMS height ~= amplitude."""
     angles = rng.uniform(0.0, 2.0 * np.pi, num_waves)
     lengths = np.exp(rng.uniform(np.log(wavelength[0]), np.log(wavelength[1]), num_waves))
@@ -46,8 +52,10 @@ def random_wave_field(rng: np.random.Generator, wavelength: tuple[float, float],
     # RMS of a sum of independent cosines is sqrt(sum a^2 / 2).
     amplitudes = weights * amplitude * np.sqrt(2.0) / np.sqrt((weights**2).sum())
     return WaveField(
-        np.c_[np.cos(angles), np.sin(angles)], 2.0 * np.pi / lengths,
-        rng.uniform(0.0, 2.0 * np.pi, num_waves), amplitudes,
+        np.c_[np.cos(angles), np.sin(angles)],
+        2.0 * np.pi / lengths,
+        rng.uniform(0.0, 2.0 * np.pi, num_waves),
+        amplitudes,
     )
 
 
@@ -75,7 +83,9 @@ class Ground:
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
         reach = max(r.corridor_half_width for r in self.network.roads) + self._blend_reach()
         road, clearance = self.network.nearest_road(xy, max_distance=reach)
-        kerbs = np.array([r.kerb_height if r.sidewalk_width > 0 else 0.0 for r in self.network.roads])
+        kerbs = np.array(
+            [r.kerb_height if r.sidewalk_width > 0 else 0.0 for r in self.network.roads]
+        )
         base = self.base(xy)
         edge_level = base + kerbs[road.clip(0, len(kerbs) - 1)] - EDGE_DROP
         blend = _smoothstep((clearance - self.style.grid_spacing) / self.style.blend_distance)
@@ -86,11 +96,17 @@ class Ground:
         return np.where(clearance < 0.0, base - UNDER_ROAD_DEPTH, height)
 
     def _blend_reach(self) -> float:
-        return self.style.grid_spacing + self.style.blend_distance + DITCH_OFFSET + 3 * DITCH_HALF_WIDTH
+        return (
+            self.style.grid_spacing
+            + self.style.blend_distance
+            + DITCH_OFFSET
+            + 3 * DITCH_HALF_WIDTH
+        )
 
 
-def generate_ground(rng: np.random.Generator, network: RoadNetwork, style: TerrainStyle,
-                    ditch_depth: float) -> Ground:
+def generate_ground(
+    rng: np.random.Generator, network: RoadNetwork, style: TerrainStyle, ditch_depth: float
+) -> Ground:
     base = random_wave_field(rng, style.base_wavelength, style.base_amplitude)
     detail = random_wave_field(rng, style.detail_wavelength, style.detail_amplitude)
     return Ground(base, detail, network, style, ditch_depth)
