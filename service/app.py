@@ -13,6 +13,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from starlette.routing import Route
 
 from service.body_limit import BodySizeLimitMiddleware
 from service.errors import install_error_handlers
@@ -25,7 +26,7 @@ from service.routes import operations, register
 from service.settings import Settings
 from ugp_core import __version__
 from ugp_core.pipeline.cache import EncodingCache
-from ugp_core.pipeline.protocols import RegistrarLike
+from ugp_core.pipeline.protocols import EncodingLike, RegistrarLike
 
 DESCRIPTION = (
     "Registers two outdoor LiDAR scans and returns the rigid transform between them (UGP, CVPR "
@@ -39,7 +40,7 @@ def create_app(settings: Settings | None = None, registrar: RegistrarLike | None
     """settings: None reads UGP_* from the environment. registrar: None loads
     Registrar(settings.model_path)."""
     settings = settings or Settings()
-    cache_ = EncodingCache(settings.cache_max_bytes)
+    cache_: EncodingCache[EncodingLike] = EncodingCache(settings.cache_max_bytes)
     metrics = ServiceMetrics(cache_.stats)
     state = ServiceState(settings=settings, metrics=metrics, cache=cache_)
 
@@ -74,7 +75,7 @@ def create_app(settings: Settings | None = None, registrar: RegistrarLike | None
 
     # Route templates for the metrics' route label (all our paths are literal, no parameters).
     known_paths = frozenset(
-        [route.path for router in routers for route in router.routes]
+        [route.path for router in routers for route in router.routes if isinstance(route, Route)]
         + [url for url in (app.openapi_url, app.docs_url, app.redoc_url) if url]
     )
     app.add_middleware(BodySizeLimitMiddleware, max_body_bytes=settings.max_request_bytes)

@@ -87,12 +87,15 @@ def validation_error(
 def install_error_handlers(app: FastAPI, allowed_by_field: Mapping[str, str]) -> None:
     """Register the handlers; `allowed_by_field` describes what each body field accepts."""
 
+    @app.exception_handler(ApiError)
     async def on_api_error(request: Request, exc: ApiError) -> JSONResponse:
         return error_response(exc)
 
+    @app.exception_handler(RequestValidationError)
     async def on_validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
         return error_response(validation_error(exc.errors(), allowed_by_field))
 
+    @app.exception_handler(StarletteHTTPException)
     async def on_http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         allowed = {404: "see /docs for the routes", 405: "see /docs for each route's methods"}
         error = ApiError(
@@ -104,6 +107,7 @@ def install_error_handlers(app: FastAPI, allowed_by_field: Mapping[str, str]) ->
         )
         return error_response(error)
 
+    @app.exception_handler(Exception)
     async def on_unexpected(request: Request, exc: Exception) -> JSONResponse:
         logger.exception("unhandled error on %s %s", request.method, request.url.path)
         request.app.state.metrics.unhandled_errors.inc()
@@ -111,8 +115,3 @@ def install_error_handlers(app: FastAPI, allowed_by_field: Mapping[str, str]) ->
             error_body("service", "internal error", "retry later; the error is logged"),
             status_code=500,
         )
-
-    app.add_exception_handler(ApiError, on_api_error)
-    app.add_exception_handler(RequestValidationError, on_validation_error)
-    app.add_exception_handler(StarletteHTTPException, on_http_error)
-    app.add_exception_handler(Exception, on_unexpected)

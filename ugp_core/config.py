@@ -179,6 +179,8 @@ class MatchingConfig:
                     f"{sorted(fields)}"
                 )
             default, optional = fields[key].default, "None" in str(fields[key].type)
+            if default is dataclasses.MISSING:  # a value's type is read off the field's default
+                raise TypeError(f"MatchingConfig.{key} needs a default to parse overrides")
             try:
                 if optional and text.lower() == "none":
                     value: Any = None

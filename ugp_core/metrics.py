@@ -14,8 +14,10 @@ Shares (RR, mRR, PIR, IR) are fractions in [0, 1]; multiply by 100 for the paper
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 MAX_RRE_DEG = 5.0
 MAX_RTE_M = 2.0
@@ -64,7 +66,7 @@ def is_registered(rre, rte, max_rre: float = MAX_RRE_DEG, max_rte: float = MAX_R
 
 
 def summarize_registrations(
-    rre: np.ndarray, rte: np.ndarray, max_rre: float = MAX_RRE_DEG, max_rte: float = MAX_RTE_M
+    rre: ArrayLike, rte: ArrayLike, max_rre: float = MAX_RRE_DEG, max_rte: float = MAX_RTE_M
 ) -> dict[str, float | int]:
     """Aggregate per-pair errors of one test split.
 
@@ -72,27 +74,28 @@ def summarize_registrations(
     over registered pairs (NaN when none, the paper's "--"), "RRE*", "RTE*": means over all pairs,
     "num_pairs", "num_registered"}.
     """
-    rre = np.asarray(rre, dtype=np.float64).reshape(-1)
-    rte = np.asarray(rte, dtype=np.float64).reshape(-1)
-    if rre.shape != rte.shape or rre.size == 0:
+    rre_deg = np.asarray(rre, dtype=np.float64).reshape(-1)
+    rte_m = np.asarray(rte, dtype=np.float64).reshape(-1)
+    if rre_deg.shape != rte_m.shape or rre_deg.size == 0:
         raise ValueError(
-            f"need equally many (> 0) RRE and RTE values, got {rre.size} and {rte.size}"
+            f"need equally many (> 0) RRE and RTE values, got {rre_deg.size} and {rte_m.size}"
         )
-    registered = is_registered(rre, rte, max_rre, max_rte)
+    registered = is_registered(rre_deg, rte_m, max_rre, max_rte)
     num_registered = int(np.count_nonzero(registered))
     return {
-        "RR": num_registered / rre.size,
-        "RRE": float(rre[registered].mean()) if num_registered else float("nan"),
-        "RTE": float(rte[registered].mean()) if num_registered else float("nan"),
-        "RRE*": float(rre.mean()),
-        "RTE*": float(rte.mean()),
-        "num_pairs": int(rre.size),
+        "RR": num_registered / rre_deg.size,
+        "RRE": float(rre_deg[registered].mean()) if num_registered else float("nan"),
+        "RTE": float(rte_m[registered].mean()) if num_registered else float("nan"),
+        "RRE*": float(rre_deg.mean()),
+        "RTE*": float(rte_m.mean()),
+        "num_pairs": int(rre_deg.size),
         "num_registered": num_registered,
     }
 
 
-def mean_registration_recall(recall_by_distance: Mapping[float, float]) -> float:
-    """mRR: unweighted mean of the per-distance-split RR values ({10: RR, 20: RR, ...})."""
+def mean_registration_recall(recall_by_distance: Mapping[Any, float]) -> float:
+    """mRR: unweighted mean of the per-distance-split RR values ({10: RR, 20: RR, ...}; the keys,
+    distances or their labels, are not read)."""
     if not recall_by_distance:
         raise ValueError("mean_registration_recall needs at least one distance split")
     return float(np.mean(list(recall_by_distance.values())))

@@ -111,7 +111,7 @@ def render_registration_bev(
         inlier = np.linalg.norm(starts - ends, axis=1) < config.inlier_radius
         segments = np.stack([starts[:, :2], ends[:, :2]], axis=1)
         colours = np.where(inlier[:, None], [[0.1, 0.7, 0.2, 0.8]], [[0.85, 0.1, 0.1, 0.6]])
-        after.add_collection(LineCollection(segments, colors=colours, linewidths=0.6))
+        after.add_collection(LineCollection(list(segments), colors=colours, linewidths=0.6))
         after.set_title(
             f"after registration ({int(inlier.sum())}/{len(chosen)} drawn matches < "
             f"{config.inlier_radius} m)"

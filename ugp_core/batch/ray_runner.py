@@ -73,7 +73,8 @@ class RayBackend:
             # Workers inherit this process's environment (PYTHONPATH included) on a local instance.
             ray.init(address=self.config.address, include_dashboard=False)
         remote_actor = ray.remote(num_cpus=self.config.cpus_per_actor)(RegistrarActor)
-        actors = [
+        # Ray types ray.remote(...)(cls) as a union that hides the methods' `.remote`.
+        actors: list[Any] = [
             remote_actor.remote(
                 self.spec, self.estimator, self.config.cache_mb, f"ray-actor-{index}"
             )

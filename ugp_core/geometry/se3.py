@@ -7,9 +7,10 @@ frame, target ~= apply_transform(source, T) = source @ R.T + t. Rotations are (3
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+def make_transform(rotation: ArrayLike, translation: ArrayLike) -> np.ndarray:
     """rotation (3, 3), translation (3,) -> (4, 4) float64."""
     transform = np.eye(4)
     transform[:3, :3] = np.asarray(rotation, dtype=np.float64).reshape(3, 3)
@@ -47,7 +48,7 @@ def rotation_from_axis_angle(axis: np.ndarray, angle_rad: float) -> np.ndarray:
 
 
 def transform_from_euler(
-    roll_rad: float, pitch_rad: float, yaw_rad: float, translation: np.ndarray = (0.0, 0.0, 0.0)
+    roll_rad: float, pitch_rad: float, yaw_rad: float, translation: ArrayLike = (0.0, 0.0, 0.0)
 ) -> np.ndarray:
     """(4, 4) float64 with R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (extrinsic x-y-z, vehicle
     convention: roll applied first) and the given translation (3,)."""

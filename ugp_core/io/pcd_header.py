@@ -76,7 +76,8 @@ class PcdHeader:
 
     def xyz_indices(self) -> tuple[int, int, int]:
         """Index of the first field named x, y and z (duplicate names such as '_' are legal)."""
-        return tuple(self.fields.index(name) for name in XYZ)
+        x, y, z = (self.fields.index(name) for name in XYZ)
+        return x, y, z
 
 
 def _bad_header(source: str, problem: str) -> PointCloudFormatError:
@@ -159,9 +160,9 @@ def parse_pcd_header(data: bytes, source: str) -> PcdHeader:
     height = _single_int(source, entries, "HEIGHT")
     points = _single_int(source, entries, "POINTS")
     height = 1 if height is None else height
-    if width is None and points is None:
-        raise _bad_header(source, "neither WIDTH nor POINTS is given")
     if points is None:
+        if width is None:
+            raise _bad_header(source, "neither WIDTH nor POINTS is given")
         points = width * height
     if width is None:
         width = points // max(height, 1)

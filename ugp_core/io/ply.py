@@ -12,7 +12,14 @@ import struct
 import numpy as np
 
 from ugp_core.io.errors import PointCloudFormatError
-from ugp_core.io.ply_header import BYTE_ORDERS, ENCODINGS, PlyElement, PlyHeader, parse_ply_header
+from ugp_core.io.ply_header import (
+    BYTE_ORDERS,
+    ENCODINGS,
+    ByteOrder,
+    PlyElement,
+    PlyHeader,
+    parse_ply_header,
+)
 from ugp_core.io.validation import finalize_xyz, writable_points
 
 XYZ = ("x", "y", "z")
@@ -34,7 +41,7 @@ def _walk_list_records(
     data: bytes,
     position: int,
     element: PlyElement,
-    byte_order: str,
+    byte_order: ByteOrder,
     source: str,
     wanted: tuple[str, ...] = (),
 ) -> tuple[int, dict[str, np.ndarray]]:
@@ -74,9 +81,12 @@ def _walk_list_records(
     return position, offsets
 
 
-def _fixed_record_dtype(element: PlyElement, byte_order: str, names: tuple[str, ...]) -> np.dtype:
+def _fixed_record_dtype(
+    element: PlyElement, byte_order: ByteOrder, names: tuple[str, ...]
+) -> np.dtype:
     """Structured dtype reading ``names`` out of fixed-size records of ``element``."""
-    offsets, position = {}, 0
+    offsets: dict[str, tuple[np.dtype, int]] = {}
+    position = 0
     for prop in element.properties:
         offsets.setdefault(prop.name, (prop.dtype.newbyteorder(byte_order), position))
         position += prop.dtype.itemsize
@@ -125,7 +135,8 @@ def _decode_binary(data: bytes, header: PlyHeader, vertex_index: int, source: st
 
 def _row_xyz_tokens(row: list[str], vertex: PlyElement, row_index: int, source: str) -> list[str]:
     """x, y, z tokens of one ascii vertex row whose properties include lists."""
-    picked, position = {}, 0
+    picked: dict[str, str] = {}
+    position = 0
     try:
         for prop in vertex.properties:
             if prop.count_dtype is None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -10,7 +11,8 @@ from ugp_core.io.errors import PointCloudFormatError
 from ugp_core.io.header_lines import ascii_header_lines
 
 ENCODINGS = ("ascii", "binary_little_endian", "binary_big_endian")
-BYTE_ORDERS = {"binary_little_endian": "<", "binary_big_endian": ">"}
+ByteOrder = Literal["<", ">"]  # numpy / struct byte-order characters
+BYTE_ORDERS: dict[str, ByteOrder] = {"binary_little_endian": "<", "binary_big_endian": ">"}
 # PLY type names, both the original and the sized spellings.
 SCALAR_TYPES = {
     "char": "i1",
@@ -56,11 +58,13 @@ class PlyElement:
     def has_lists(self) -> bool:
         return any(prop.count_dtype is not None for prop in self.properties)
 
-    def property_index(self, name: str) -> int | None:
+    def property_index(self, name: str) -> int:
+        """Index of the first property called `name`; KeyError if there is none (the readers
+        check that x, y and z exist before they ask)."""
         for index, prop in enumerate(self.properties):
             if prop.name == name:
                 return index
-        return None
+        raise KeyError(f"element {self.name!r} has no property {name!r}")
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,7 @@ def _scalar_type(source: str, line_number: int, name: str) -> np.dtype:
 
 def _header_lines(data: bytes, source: str) -> tuple[list[tuple[int, str]], int]:
     """(line number, text) of the lines between the magic line and end_header; data offset."""
-    lines = []
+    lines: list[tuple[int, str]] = []
     for line_number, line, offset in ascii_header_lines(
         data, lambda problem: _bad_header(source, problem)
     ):

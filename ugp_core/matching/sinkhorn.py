@@ -33,7 +33,8 @@ iteration within the tolerance.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -102,7 +103,8 @@ class _LiveItems:
     in the batch, every other array is (L, ...) in the same order."""
 
     items: np.ndarray
-    exact: tuple[np.ndarray, ...]  # log_scores, log_mu, log_nu, row_active, col_active
+    # log_scores, log_mu, log_nu, row_active, col_active: the arguments of _log_domain_iteration
+    exact: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     kernel: np.ndarray
     row_potential: np.ndarray
     col_potential: np.ndarray
@@ -117,14 +119,15 @@ class _LiveItems:
     def select(self, keep: np.ndarray) -> _LiveItems:
         """The items where keep (L,) bool is True (copies)."""
 
-        def pick(value: np.ndarray | tuple[np.ndarray, ...] | None) -> object:
+        # Returns the type it is given (array, tuple of arrays or None), which Any lets through.
+        def pick(value: np.ndarray | tuple[np.ndarray, ...] | None) -> Any:
             if value is None:
                 return None
             if isinstance(value, tuple):
                 return tuple(array[keep] for array in value)
             return value[keep]
 
-        return _LiveItems(**{f.name: pick(getattr(self, f.name)) for f in fields(self)})
+        return replace(self, **{f.name: pick(getattr(self, f.name)) for f in fields(self)})
 
     def store(self, which: np.ndarray | slice, row_out: np.ndarray, col_out: np.ndarray) -> None:
         """Write the log potentials of the chosen live items into the (B, R) / (B, C) outputs."""

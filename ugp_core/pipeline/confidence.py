@@ -87,9 +87,14 @@ class ConfidenceModel:
             raise ValueError(
                 f"confidence features {data.get('features')}, expected {list(FEATURE_NAMES)}"
             )
+        weights = [float(w) for w in data["weights"]]
+        if len(weights) != len(FEATURE_NAMES):
+            raise ValueError(
+                f"confidence weights {weights}, expected one per feature {list(FEATURE_NAMES)}"
+            )
         return cls(
             intercept=float(data["intercept"]),
-            weights=tuple(float(w) for w in data["weights"]),
+            weights=(weights[0], weights[1], weights[2]),
             threshold=float(data["threshold"]),
             calibrated=bool(data["calibrated"]),
             provenance=str(data["provenance"]),

@@ -95,6 +95,7 @@ class Encoding:
         buffer = io.BytesIO()
         np.savez(
             buffer,
+            allow_pickle=False,  # plain arrays only, as from_bytes loads them
             **{_FORMAT_KEY: np.array(ENCODING_FORMAT)},
             **{f.name: getattr(self, f.name) for f in fields(self)},
         )

@@ -229,9 +229,9 @@ class Registrar:
             stage: sum(own.get(stage, 0.0) for _, own in prepared)
             for stage in ("read", "preprocess", "encode")
         }
-        encodings = [encoding for encoding, _ in prepared]
+        (source_encoding, _), (target_encoding, _) = prepared
         registration, _ = self.match_with_features(
-            *encodings, estimator, return_correspondences, timings
+            source_encoding, target_encoding, estimator, return_correspondences, timings
         )
         timings["total"] = 1e3 * (time.perf_counter() - start)
         return registration
