@@ -6,7 +6,7 @@ PIP := $(VENV)/bin/pip
 LOCKED := -c constraints.txt
 EXTRAS := serve,sim,train,las,dev,ray,bench
 
-.PHONY: setup setup-dev serve test bench lock
+.PHONY: setup setup-dev serve test test-fast lint bench lock
 
 $(VENV)/bin/python:
 	$(PY) -m venv $(VENV)
@@ -27,6 +27,18 @@ serve: setup
 
 test: setup-dev
 	$(VENV)/bin/python -m pytest -q
+
+# The tests that need neither torch nor long runs (markers in pyproject.toml), on every extra but
+# train: under a minute. Modules marked torch are skipped (not imported) where torch is absent.
+test-fast: $(VENV)/bin/python
+	$(PIP) install -q $(LOCKED) -e '.[serve,sim,las,dev,ray]'
+	$(VENV)/bin/python -m pytest -q -m "not torch and not slow"
+
+# Style and types, configured in pyproject.toml ([tool.ruff], [tool.mypy]); .ci/run runs it.
+lint: setup-dev
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 # Speed and memory of the pipeline on one 64-beam pair (bench/bench_pipeline.py); the other
 # benchmarks (peers, matching, preprocessing, simulator) run as `python -m bench.NAME`.
