@@ -2,9 +2,9 @@
 
 Markers (registered in pyproject.toml):
     torch   the module needs torch (the train extra). Declare it as `pytestmark = pytest.mark.torch`
-            (alone or in a list): without torch such a module is skipped before it is imported
-            (it fails under CI=true, see helpers/ci_guard.py), so `pytest -m "not torch"` collects
-            and runs on a service-only install.
+            (alone or in a list): without torch such a module is not imported; it becomes one
+            torch-marked item that skips (fails under CI=true, see helpers/ci_guard.py), so
+            `pytest -m "not torch"` collects and runs on an install without torch.
     slow    longer tests (training an overfit, simulation of whole sequences).
 
 Process-wide numeric variations for the parity tests' host-independence check. `.ci/run` passes
@@ -57,11 +57,22 @@ def declares_marker(module_path: Path, marker: str) -> bool:
 
 
 class NeedsTorch(pytest.File):
-    """Stands in for a torch-marked test module when torch is not installed."""
+    """Stands in for a torch-marked test module when torch is not installed: one item, marked
+    torch, so `-m "not torch"` deselects it (no skip, no CI failure) and a run that selects it
+    reports the missing package."""
 
-    def collect(self) -> list[pytest.Item]:
+    def collect(self) -> Iterator[pytest.Item]:
+        item = TorchMissing.from_parent(self, name=self.path.stem)
+        item.add_marker(pytest.mark.torch)
+        yield item
+
+
+class TorchMissing(pytest.Item):
+    def runtest(self) -> None:
         skip_outside_ci(f"{self.path.name} is marked torch: needs the 'torch' package")
-        return []
+
+    def reportinfo(self) -> tuple[Path, int | None, str]:
+        return self.path, None, f"{self.path.name} (needs torch)"
 
 
 def pytest_pycollect_makemodule(module_path: Path, parent: pytest.Collector) -> pytest.File | None:
