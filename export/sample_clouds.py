@@ -1,6 +1,7 @@
 """Default real-geometry clouds for tracing and the parity check: analytic 64-beam scans
-(ugp_core/data/analytic_scan.py: ground rings, cars, buildings, poles, trees, range noise) at reduced
-angular resolution and range, so export + parity stay within CI's time budget on 2 CPU cores.
+(ugp_core/data/analytic_scan.py: ground rings, cars, buildings, poles, trees, range noise) at
+reduced angular resolution and range, so export + parity stay within CI's time budget on 2 CPU
+cores.
 
 The two parity clouds are the same scene at two azimuth resolutions (different sizes at every
 pyramid stage, and a pair whose coarse matches are meaningful); the tracing cloud is another scene
@@ -17,7 +18,8 @@ PARITY_SCENE_SEED = 7
 TRACE_SCENE_SEED = 3
 PARITY_AZIMUTHS = (450, 700)
 TRACE_AZIMUTHS = 360
-# A 40 m scene: the dense core of a 64-beam scan, ~3-4k superpoint-level points fewer than a full one.
+# A 40 m scene: the dense core of a 64-beam scan, ~3-4k superpoint-level points fewer than a full
+# one.
 SCENE = dict(
     max_range=40.0, scene_half_extent=40.0, num_cars=25, num_buildings=4, num_poles=30, num_trees=60
 )

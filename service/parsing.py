@@ -72,7 +72,8 @@ async def read_register_request(request: Request) -> RegisterJob:
 
 
 def _as_cloud(rows: list[Any]) -> np.ndarray:
-    """(N, 3) float32 from validated [x, y, z] rows; values beyond float32's range become inf (refused later)."""
+    """(N, 3) float32 from validated [x, y, z] rows; values beyond float32's range become inf
+    (refused later)."""
     with np.errstate(over="ignore"):
         return np.asarray(rows, dtype=np.float32).reshape(-1, 3)
 

@@ -10,11 +10,11 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from fake_registrar import FakeRegistrar
 from fastapi.testclient import TestClient
 from pydantic import SecretStr
-from test_service_support import kitti_bin, make_pair, metric, metric_values, wait_ready
 
+from helpers.fake_registrar import FakeRegistrar
+from helpers.live_service import kitti_bin, make_pair, metric, metric_values, wait_ready
 from service.app import create_app
 from service.preview import DISPLAY_LIMIT, decimate
 from service.routes.page import STATIC_DIR

@@ -20,14 +20,17 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from ci_guard import require_module
-from fake_registrar import FakeRegistrar
-from test_service_support import bin_files, live_server, make_pair
-from web_browser import chromium, console_errors, ugp_serve, wait_for
 
+from helpers.ci_guard import require_module
+from helpers.fake_registrar import FakeRegistrar
+from helpers.live_service import bin_files, live_server, make_pair
+from helpers.web_browser import chromium, console_errors, ugp_serve, wait_for
 from service.settings import Settings
 from ugp_core.assets import sample_pair
 from ugp_core.io import encode_points, read_points
+
+# A real browser and `ugp serve` with the real model: minutes, not seconds.
+pytestmark = pytest.mark.slow
 
 By = require_module("selenium.webdriver.common.by").By
 Image = require_module("PIL.Image")

@@ -178,9 +178,12 @@ class MatchingConfig:
             key, sep, text = item.partition("=")
             if not sep or key not in fields:
                 raise ValueError(
-                    f"matching override {item!r}: expected FIELD=VALUE, FIELD one of {sorted(fields)}"
+                    f"matching override {item!r}: expected FIELD=VALUE, FIELD one of "
+                    f"{sorted(fields)}"
                 )
             default, optional = fields[key].default, "None" in str(fields[key].type)
+            if default is dataclasses.MISSING:  # a value's type is read off the field's default
+                raise TypeError(f"MatchingConfig.{key} needs a default to parse overrides")
             try:
                 if optional and text.lower() == "none":
                     value: Any = None

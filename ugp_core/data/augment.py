@@ -68,7 +68,8 @@ def random_yaw_tilt_rotation(
 def add_clipped_noise(
     points: np.ndarray, sigma: float, rng: np.random.Generator, clip_sigmas: float = 3.0
 ) -> np.ndarray:
-    """points (N, 3) + N(0, sigma^2) per coordinate clipped to +-clip_sigmas * sigma; keeps dtype."""
+    """points (N, 3) + N(0, sigma^2) per coordinate clipped to +-clip_sigmas * sigma; keeps
+    dtype."""
     noise = np.clip(rng.normal(0.0, sigma, points.shape), -clip_sigmas * sigma, clip_sigmas * sigma)
     return (points + noise).astype(points.dtype, copy=False)
 

@@ -110,7 +110,8 @@ class KittiSequence:
         poses_path = self.root / "poses" / f"{self.sequence}.txt"
         if not poses_path.exists():
             raise FileNotFoundError(
-                f"{poses_path}: no ground-truth poses (KITTI provides them for sequences 00-10 only)"
+                f"{poses_path}: no ground-truth poses (KITTI provides them for sequences 00-10 "
+                "only)"
             )
         self._cam_poses = read_poses(poses_path)
         self._scans = sorted((self.directory / "velodyne").glob("*.bin"))

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -151,7 +152,7 @@ class NuScenesSequence:
 def nuscenes_sequences(
     root: str | os.PathLike,
     version: str = "v1.0-trainval",
-    scenes: list[str] | tuple[str, ...] | None = None,
+    scenes: Sequence[str] | None = None,
     keyframes_only: bool = True,
 ) -> list[NuScenesSequence]:
     """Sequences for the given scene names (default: every scene of the version, by name)."""

@@ -49,8 +49,9 @@ def make_pair_indices(lidar_poses: np.ndarray, distance: float) -> list[tuple[in
 
 
 def evenly_spaced(count: int, limit: int | None) -> list[int]:
-    """Up to `limit` sorted indices spread over range(count) (all of them when limit is None or >=
-    count): a deterministic subset that covers every sequence of a split, which a prefix does not."""
+    """Up to `limit` sorted indices spread over range(count) (all of them when limit is None or
+    >= count): a deterministic subset that covers every sequence of a split, which a prefix does
+    not."""
     if limit is None or limit >= count:
         return list(range(count))
     return sorted({int(index) for index in np.linspace(0, count - 1, max(limit, 0)).round()})

@@ -32,11 +32,15 @@ from ugp_core.evaluation.datasets import TestData, select_test_data
 from ugp_core.evaluation.pose_check import check_ground_truth
 from ugp_core.evaluation.protocols import Condition, Protocol
 from ugp_core.evaluation.tables import distance_label
+from ugp_core.io import PointCloudError
 from ugp_core.metrics import inlier_ratio, is_registered, patch_inlier_ratio, registration_errors
 from ugp_core.pipeline.cache import MIB, EncodingCache
 from ugp_core.pipeline.interfaces import ScanMatcher
 
-PIR_NOTE = "PIR: n/a, this registrar's results carry no superpoint matches; IR from its point correspondences."
+PIR_NOTE = (
+    "PIR: n/a, this registrar's results carry no superpoint matches; IR from its point "
+    "correspondences."
+)
 
 
 @dataclass(frozen=True)

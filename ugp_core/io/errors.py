@@ -1,4 +1,5 @@
-"""The point-cloud error hierarchy: every refusal of input names a field, a problem, what is allowed.
+"""The point-cloud error hierarchy: every refusal of input names a field, a problem and what is
+allowed.
 
     PointCloudError              base (a ValueError); caught by the CLI, batch and the service
       PointCloudFormatError      malformed file content (ugp_core.io readers)

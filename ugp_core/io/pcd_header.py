@@ -57,7 +57,9 @@ class PcdHeader:
     @property
     def record_size(self) -> int:
         """Bytes per point in binary layouts."""
-        return sum(dtype.itemsize * count for dtype, count in zip(self.dtypes, self.counts))
+        return sum(
+            dtype.itemsize * count for dtype, count in zip(self.dtypes, self.counts, strict=True)
+        )
 
     @property
     def values_per_point(self) -> int:
@@ -74,7 +76,8 @@ class PcdHeader:
 
     def xyz_indices(self) -> tuple[int, int, int]:
         """Index of the first field named x, y and z (duplicate names such as '_' are legal)."""
-        return tuple(self.fields.index(name) for name in XYZ)
+        x, y, z = (self.fields.index(name) for name in XYZ)
+        return x, y, z
 
 
 def _bad_header(source: str, problem: str) -> PointCloudFormatError:
@@ -137,7 +140,7 @@ def parse_pcd_header(data: bytes, source: str) -> PcdHeader:
                 source, f"FIELDS lists {len(fields)} fields but {keyword} has {len(values)} values"
             )
     dtypes = []
-    for name, kind, size in zip(fields, types, sizes):
+    for name, kind, size in zip(fields, types, sizes, strict=True):
         if (kind, size) not in _FIELD_DTYPES:
             raise _bad_header(
                 source, f"field {name!r} has unsupported TYPE {kind} with SIZE {size}"
@@ -157,9 +160,9 @@ def parse_pcd_header(data: bytes, source: str) -> PcdHeader:
     height = _single_int(source, entries, "HEIGHT")
     points = _single_int(source, entries, "POINTS")
     height = 1 if height is None else height
-    if width is None and points is None:
-        raise _bad_header(source, "neither WIDTH nor POINTS is given")
     if points is None:
+        if width is None:
+            raise _bad_header(source, "neither WIDTH nor POINTS is given")
         points = width * height
     if width is None:
         width = points // max(height, 1)

@@ -25,7 +25,6 @@ from ugp_core.assets import bundled_model_path
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.io import read_points
 from ugp_core.pipeline.coarse_to_fine import estimate_transform, match_encodings
-from ugp_core.pipeline.refine import refine_transform
 from ugp_core.pipeline.confidence import (
     ConfidenceModel,
     confidence_features,
@@ -34,6 +33,7 @@ from ugp_core.pipeline.confidence import (
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.onnx_encoder import OnnxEncoder
+from ugp_core.pipeline.refine import refine_transform
 from ugp_core.pipeline.registration import Registration
 from ugp_core.pipeline.validation import validate_points
 from ugp_core.preprocess import preprocess_cloud
@@ -249,9 +249,14 @@ class Registrar:
             stage: sum(own.get(stage, 0.0) for _, own in prepared)
             for stage in ("read", "preprocess", "encode")
         }
-        encodings = [encoding for encoding, _ in prepared]
+        (source_encoding, _), (target_encoding, _) = prepared
         registration, _ = self.match_with_features(
-            *encodings, estimator, return_correspondences, timings, refine=refine
+            source_encoding,
+            target_encoding,
+            estimator,
+            return_correspondences,
+            timings,
+            refine=refine,
         )
         timings["total"] = 1e3 * (time.perf_counter() - start)
         return registration

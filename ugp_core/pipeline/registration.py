@@ -13,7 +13,8 @@ class Registration:
     """transform: (4, 4) float64, maps source points into the target frame (target ~= T @ source).
     ok: confidence >= the model's calibrated threshold (see ugp_core.pipeline.confidence).
     confidence: float in [0, 1]. inliers: correspondences within the acceptance radius under
-    the global estimate (before refinement). num_correspondences: point correspondences fed to the estimator.
+    the global estimate (before refinement). num_correspondences: point correspondences fed to
+    the estimator.
     timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr", "ransac" or "sc2".
     refined: ICP refinement was applied (it verified: the overlap fitness did not drop).
     fitness: share of the source's fine points within 0.6 m of a target point under `transform`.
@@ -41,8 +42,8 @@ class Registration:
 
     def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
-        num_correspondences, estimator, refined, fitness, translation_conditioning, timings_ms; plus "correspondences" ((C, 6) nested lists) when asked
-        and available."""
+        num_correspondences, estimator, refined, fitness, translation_conditioning, timings_ms;
+        plus "correspondences" ((C, 6) nested lists) when asked and available."""
         result: dict[str, Any] = {
             "transform": np.asarray(self.transform, dtype=np.float64).tolist(),
             "ok": bool(self.ok),

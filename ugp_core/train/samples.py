@@ -1,10 +1,10 @@
 """The torch Dataset of training steps: iteration -> augmented, preprocessed, supervised pair.
 
 All the numpy work of a step (augmentation, `ugp_core.preprocess.preprocess_cloud` on both clouds,
-`ugp_core.model.supervision.build_pair_supervision`) runs in `__getitem__`, i.e. in the DataLoader worker
-processes, so it overlaps the forward/backward of the previous step. The item is indexed by the
-ITERATION, not the pair: `pair_order` maps it to the pair and to the augmentation seed, which makes
-the data stream of a resumed run identical to an uninterrupted one.
+`ugp_core.model.supervision.build_pair_supervision`) runs in `__getitem__`, i.e. in the DataLoader
+worker processes, so it overlaps the forward/backward of the previous step. The item is indexed by
+the ITERATION, not the pair: `pair_order` maps it to the pair and to the augmentation seed, which
+makes the data stream of a resumed run identical to an uninterrupted one.
 """
 
 from __future__ import annotations

@@ -1,5 +1,8 @@
 """Procedural outdoor worlds (roads, terrain, buildings, vegetation, vehicles, clutter) as
-triangle meshes for the LiDAR simulator. Entry point: `generate_world(style, seed, drive_length)`."""
+triangle meshes for the LiDAR simulator.
+
+Entry point: `generate_world(style, seed, drive_length)`.
+"""
 
 from ugp_core.data.world.generate import World, generate_world, resolve_style
 from ugp_core.data.world.materials import Material

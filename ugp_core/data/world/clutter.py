@@ -240,7 +240,9 @@ def _side_objects(
                     > 1.0
                 )
                 heights = ground.height(positions)
-                for (x, y), z, heading, free in zip(positions, heights, headings, clear):
+                for (x, y), z, heading, free in zip(
+                    positions, heights, headings, clear, strict=True
+                ):
                     if free and kerb_grid.try_place(disk_samples(x, y, radius)):
                         place(builder, rng, x, y, z, heading - side * np.pi / 2)
 

@@ -46,7 +46,8 @@ _BOX_FACES = np.array(
 def box_local(
     length: float, width: float, height: float, cx: float = 0.0, cy: float = 0.0, z0: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Axis-aligned box, `length` along x and `width` along y, centred on (cx, cy), z0..z0+height."""
+    """Axis-aligned box, `length` along x and `width` along y, centred on (cx, cy),
+    z0..z0+height."""
     vertices = _UNIT_BOX * (length, width, height) + (cx, cy, z0)
     return vertices, _BOX_FACES.copy()
 
@@ -132,19 +133,20 @@ def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
         [8, 6, 7],
         [9, 8, 1],
     ]
+
+    def middle(a: int, b: int, midpoint: dict[tuple[int, int], int]) -> int:
+        """Index of the vertex halfway along edge (a, b), appended once per subdivision."""
+        key = (min(a, b), max(a, b))
+        if key not in midpoint:
+            midpoint[key] = len(vertices)
+            vertices.append([(vertices[a][k] + vertices[b][k]) / 2.0 for k in range(3)])
+        return midpoint[key]
+
     for _ in range(subdivisions):
         midpoint: dict[tuple[int, int], int] = {}
-
-        def middle(a: int, b: int) -> int:
-            key = (min(a, b), max(a, b))
-            if key not in midpoint:
-                midpoint[key] = len(vertices)
-                vertices.append([(vertices[a][k] + vertices[b][k]) / 2.0 for k in range(3)])
-            return midpoint[key]
-
         refined = []
         for a, b, c in faces:
-            ab, bc, ca = middle(a, b), middle(b, c), middle(c, a)
+            ab, bc, ca = middle(a, b, midpoint), middle(b, c, midpoint), middle(c, a, midpoint)
             refined += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
         faces = refined
     vertex_array = np.asarray(vertices, np.float64)

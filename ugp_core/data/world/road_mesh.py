@@ -24,7 +24,9 @@ def true_runs(mask: np.ndarray, min_length: int = 2) -> list[slice]:
     """Slices of consecutive True values in a (K,) bool mask, at least min_length long."""
     padded = np.concatenate([[False], mask, [False]])
     edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
-    return [slice(a, b) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_length]
+    return [
+        slice(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= min_length
+    ]
 
 
 def _add_sidewalks(

@@ -158,7 +158,7 @@ def place_vegetation(
                 > 1.0
             )
             heights = ground.height(positions)
-            for (x, y), z, free in zip(positions, heights, clear):
+            for (x, y), z, free in zip(positions, heights, clear, strict=True):
                 footprint = disk_samples(x, y, TRUNK_CLEARANCE)
                 if free and kerb_grid.try_place(footprint):
                     grid.mark(footprint)
@@ -171,11 +171,11 @@ def place_vegetation(
             _forest_points(rng, network, style.forest_patches_per_km),
         ]
     )
-    for (x, y), z in zip(trees, ground.height(trees)):
+    for (x, y), z in zip(trees, ground.height(trees), strict=True):
         if grid.try_place(disk_samples(x, y, TRUNK_CLEARANCE)):
             conifer = rng.random() < style.conifer_fraction
             _plant(builder, tree_parts(rng, conifer), x, y, z, rng.uniform(0, 2 * np.pi))
     bushes = _scatter(rng, network, style.bush_density)
-    for (x, y), z in zip(bushes, ground.height(bushes)):
+    for (x, y), z in zip(bushes, ground.height(bushes), strict=True):
         if grid.try_place(disk_samples(x, y, BUSH_CLEARANCE)):
             _plant(builder, bush_parts(rng), x, y, z, rng.uniform(0, 2 * np.pi))

@@ -18,8 +18,9 @@ from pathlib import Path
 from typing import Any
 
 import httpx
-from ci_guard import require_module, skip_outside_ci
-from test_service_support import free_port
+
+from helpers.ci_guard import require_module, skip_outside_ci
+from helpers.live_service import free_port
 
 # Loading the model and its warm-up registration on a busy 2-core machine.
 SERVE_READY_TIMEOUT_S = 180.0
