@@ -86,7 +86,7 @@ def test_npy_pickled_object_array_is_refused():
 
 
 def test_npy_truncated():
-    assert_format_error(_npy(POINTS)[:-5], "points.npy", "unreadable .npy")
+    assert_format_error(_npy(POINTS)[:-5], "points.npy", "truncated file", ".npy array data")
 
 
 @pytest.mark.parametrize("shape", [(4, 2), (12,), (2, 3, 2)])
@@ -335,7 +335,9 @@ def test_ply_ascii_non_numeric():
 
 def test_ply_binary_truncated_vertices():
     data = _ply("format binary_little_endian 1.0", *PLY_XYZ, body=POINTS.tobytes()[:-1])
-    assert_format_error(data, "mesh.ply", "truncated file", "element 'vertex'", "35 bytes left")
+    assert_format_error(
+        data, "mesh.ply", "truncated file", "element 'vertex'", "the data section has 35"
+    )
 
 
 def test_ply_binary_truncated_inside_faces_before_vertices():
@@ -346,7 +348,8 @@ def test_ply_binary_truncated_inside_faces_before_vertices():
         *PLY_XYZ,
         body=b"\x03" + np.arange(3, dtype="<i4").tobytes() + b"\x03\x00",
     )
-    assert_format_error(data, "mesh.ply", "truncated file", "element 'face'")
+    # Two faces and three vertices need at least 2 + 36 bytes: refused before the face walk.
+    assert_format_error(data, "mesh.ply", "truncated file", "need at least 36 bytes")
 
 
 def test_ply_binary_negative_list_length():
@@ -378,11 +381,15 @@ def test_ply_nan_inf_rows(encoding):
 
 @pytest.mark.parametrize(
     ("fmt", "cut", "problem"),
-    [("las", 50, "File is to small"), ("las", -7, "buffer size"), ("laz", -40, "LazrsError")],
+    [
+        ("las", 50, ("unreadable LAS/LAZ data", "File is to small")),
+        ("las", -7, ("truncated file: LAS file has 280 bytes", "3 points x 20-byte records")),
+        ("laz", -40, ("unreadable LAS/LAZ data", "LazrsError")),
+    ],
 )
 def test_las_truncated(fmt, cut, problem):
     data = encode_points(POINTS, fmt)
-    assert_format_error(data[:cut], f"tile.{fmt}", "unreadable LAS/LAZ data", problem)
+    assert_format_error(data[:cut], f"tile.{fmt}", *problem)
 
 
 def test_las_garbage():

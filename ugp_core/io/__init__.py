@@ -5,11 +5,14 @@ Every reader returns ``(N, 3) float32``; every malformed input raises PointCloud
 
 from ugp_core.io.errors import PointCloudFormatError
 from ugp_core.io.formats import SUPPORTED_FORMATS, format_from_name
+from ugp_core.io.limits import DeclaredSizeError, ReadLimits
 from ugp_core.io.readers import read_points
 from ugp_core.io.writers import encode_points, write_points
 
 __all__ = [
     "SUPPORTED_FORMATS",
+    "DeclaredSizeError",
+    "ReadLimits",
     "PointCloudFormatError",
     "encode_points",
     "format_from_name",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ugp_core.io.errors import PointCloudFormatError
+from ugp_core.io.limits import NO_LIMITS, ReadLimits, check_declared_points
 from ugp_core.io.validation import finalize_xyz, writable_points
 
 _RECORD_DTYPE = np.dtype("<f4")
@@ -12,7 +13,7 @@ _VALUES_PER_RECORD = 4
 _RECORD_BYTES = _VALUES_PER_RECORD * _RECORD_DTYPE.itemsize
 
 
-def decode_kitti_bin(data: bytes, source: str) -> np.ndarray:
+def decode_kitti_bin(data: bytes, source: str, limits: ReadLimits = NO_LIMITS) -> np.ndarray:
     """Decode a KITTI scan. data: 16*N bytes. Returns (N, 3) float32 (intensity dropped)."""
     if len(data) % _RECORD_BYTES:
         raise PointCloudFormatError.build(
@@ -21,6 +22,7 @@ def decode_kitti_bin(data: bytes, source: str) -> np.ndarray:
             f"({len(data) % _RECORD_BYTES} trailing bytes: truncated or not a KITTI scan)",
             f"{_RECORD_BYTES}-byte records of float32 x, y, z, intensity",
         )
+    check_declared_points(len(data) // _RECORD_BYTES, limits, source, "KITTI .bin size")
     records = np.frombuffer(data, dtype=_RECORD_DTYPE).reshape(-1, _VALUES_PER_RECORD)
     return finalize_xyz(records[:, :3], source)
 

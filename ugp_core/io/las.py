@@ -8,6 +8,13 @@ from types import ModuleType
 import numpy as np
 
 from ugp_core.io.errors import PointCloudFormatError
+from ugp_core.io.limits import (
+    NO_LIMITS,
+    ReadLimits,
+    check_declared_points,
+    check_decoded_bytes,
+    truncated,
+)
 from ugp_core.io.validation import finalize_xyz, writable_points
 
 _INSTALL_HINT = "install the las extra: pip install 'ugp[las]'"
@@ -30,23 +37,58 @@ def _import_laspy(need_laz: bool) -> ModuleType:
     return laspy
 
 
-def decode_las(data: bytes, source: str) -> np.ndarray:
-    """Decode LAS or LAZ (detected from the header) scaled coordinates. -> (N, 3) float32."""
+def _unreadable(source: str, error: Exception) -> PointCloudFormatError:
+    return PointCloudFormatError.build(
+        source,
+        f"unreadable LAS/LAZ data ({type(error).__name__}: {error})",
+        "a complete LAS 1.0-1.4 or LAZ file",
+    )
+
+
+def _check_declared_size(
+    data: bytes, header: object, compressed: bool, source: str, limits: ReadLimits
+) -> None:
+    """The header's point count against the limits and, for uncompressed LAS, the bytes present
+    (laspy would read a short file silently, or allocate 4294967295 records first)."""
+    count = int(header.point_count)
+    record = int(header.point_format.size)
+    check_declared_points(count, limits, source, "LAS header point count")
+    check_decoded_bytes(count * record, limits, source, "LAS point records")
+    if not compressed:
+        needed = int(header.offset_to_point_data) + count * record
+        if len(data) < needed:
+            raise truncated(
+                source,
+                "LAS file",
+                len(data),
+                needed,
+                f"{count} points x {record}-byte records after {header.offset_to_point_data} "
+                "header bytes",
+            )
+
+
+def decode_las(data: bytes, source: str, limits: ReadLimits = NO_LIMITS) -> np.ndarray:
+    """Decode LAS or LAZ (detected from the header) scaled coordinates. -> (N, 3) float32.
+
+    The header is read first and its point count checked before any point is read.
+    """
     compressed = len(data) > _POINT_FORMAT_BYTE and bool(
         data[_POINT_FORMAT_BYTE] & _COMPRESSED_BITS
     )
     laspy = _import_laspy(need_laz=compressed)
+    try:
+        with laspy.open(io.BytesIO(data)) as reader:
+            header = reader.header
+    except Exception as error:  # laspy raises LaspyException, ValueError, struct.error...
+        raise _unreadable(source, error) from error
+    _check_declared_size(data, header, compressed, source, limits)
     try:
         las = laspy.read(io.BytesIO(data))
         xyz = np.stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)], axis=1)
     except MemoryError:
         raise
     except Exception as error:  # laspy and lazrs raise LaspyException, ValueError, RuntimeError...
-        raise PointCloudFormatError.build(
-            source,
-            f"unreadable LAS/LAZ data ({type(error).__name__}: {error})",
-            "a complete LAS 1.0-1.4 or LAZ file",
-        ) from error
+        raise _unreadable(source, error) from error
     return finalize_xyz(xyz, source)
 
 

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import itertools
 import struct
 
 import numpy as np
 
+from ugp_core.io.ascii_table import parse_numbers, text_rows
 from ugp_core.io.errors import PointCloudFormatError
+from ugp_core.io.limits import NO_LIMITS, ReadLimits, check_declared_points, check_decoded_bytes
 from ugp_core.io.lzf import lzf_compress, lzf_decompress
 from ugp_core.io.pcd_header import DATA_MODES, XYZ, PcdHeader, parse_pcd_header
 from ugp_core.io.validation import finalize_xyz, writable_points
@@ -29,16 +30,14 @@ def _byte_count_error(
 
 
 def _decode_ascii(data: bytes, header: PcdHeader, source: str) -> np.ndarray:
-    try:
-        text = data[header.data_offset :].decode("ascii")
-    except UnicodeDecodeError:
+    block = data[header.data_offset :]
+    if not block.isascii():
         raise PointCloudFormatError.build(
             source,
             "PCD ascii data section contains non-ASCII bytes",
             "whitespace-separated numbers",
-        ) from None
-    rows = [line.split() for line in text.splitlines()]
-    rows = [row for row in rows if row]
+        )
+    rows = text_rows(block)
     if len(rows) != header.points:
         problem = "truncated file: " if len(rows) < header.points else ""
         raise PointCloudFormatError.build(
@@ -47,20 +46,19 @@ def _decode_ascii(data: bytes, header: PcdHeader, source: str) -> np.ndarray:
             f"{header.points} rows (POINTS)",
         )
     per_row = header.values_per_point
-    for index, row in enumerate(rows):
-        if len(row) != per_row:
-            raise PointCloudFormatError.build(
-                source,
-                f"wrong field count: PCD ascii row {index} has {len(row)} values",
-                f"{per_row} values per row (FIELDS {' '.join(header.fields)} with COUNT "
-                f"{' '.join(map(str, header.counts))})",
-            )
-    try:
-        values = np.array(list(itertools.chain.from_iterable(rows)), dtype=np.float64)
-    except ValueError as error:
+    wrong = np.flatnonzero(rows.tokens != per_row)
+    if wrong.size:
         raise PointCloudFormatError.build(
-            source, f"PCD ascii data has a non-numeric value ({error})", "numbers only"
-        ) from None
+            source,
+            f"wrong field count: PCD ascii row {wrong[0]} has {rows.tokens[wrong[0]]} values",
+            f"{per_row} values per row (FIELDS {' '.join(header.fields)} with COUNT "
+            f"{' '.join(map(str, header.counts))})",
+        )
+    values = parse_numbers(block, header.points * per_row)
+    if values is None:
+        raise PointCloudFormatError.build(
+            source, "PCD ascii data has a non-numeric value", "numbers only"
+        )
     columns = [header.value_offset(index) for index in header.xyz_indices()]
     return values.reshape(header.points, per_row)[:, columns]
 
@@ -89,7 +87,9 @@ def _decode_binary(data: bytes, header: PcdHeader, source: str) -> np.ndarray:
     return np.stack([records[name] for name in XYZ], axis=1)
 
 
-def _decode_binary_compressed(data: bytes, header: PcdHeader, source: str) -> np.ndarray:
+def _decode_binary_compressed(
+    data: bytes, header: PcdHeader, source: str, limits: ReadLimits
+) -> np.ndarray:
     start = header.data_offset + _COMPRESSED_PREFIX.size
     if len(data) < start:
         raise PointCloudFormatError.build(
@@ -108,6 +108,7 @@ def _decode_binary_compressed(data: bytes, header: PcdHeader, source: str) -> np
             "the compressed size stored after the DATA line",
         )
     expected_raw = header.points * header.record_size
+    check_decoded_bytes(raw_size, limits, source, "PCD binary_compressed uncompressed size")
     if raw_size != expected_raw:
         raise PointCloudFormatError.build(
             source,
@@ -134,22 +135,25 @@ def _decode_binary_compressed(data: bytes, header: PcdHeader, source: str) -> np
     return np.stack(columns, axis=1)
 
 
-_DECODERS = {
-    "ascii": _decode_ascii,
-    "binary": _decode_binary,
-    "binary_compressed": _decode_binary_compressed,
-}
+_DECODERS = {"ascii": _decode_ascii, "binary": _decode_binary}
 
 
-def decode_pcd(data: bytes, source: str) -> np.ndarray:
+def decode_pcd(data: bytes, source: str, limits: ReadLimits = NO_LIMITS) -> np.ndarray:
     """Decode a PCD file with any field order, extra fields and COUNT > 1. -> (N, 3) float32.
 
-    x, y, z are the first elements of the first fields of those names (any TYPE/SIZE).
+    x, y, z are the first elements of the first fields of those names (any TYPE/SIZE). POINTS
+    (WIDTH x HEIGHT) and the binary_compressed sizes are checked against ``limits`` and the
+    bytes present before anything is decoded.
     """
     header = parse_pcd_header(data, source)
+    check_declared_points(header.points, limits, source, "PCD POINTS")
     if header.points == 0:
         return finalize_xyz(np.empty((0, 3), dtype=np.float32), source)
-    return finalize_xyz(_DECODERS[header.data](data, header, source), source)
+    if header.data == "binary_compressed":
+        xyz = _decode_binary_compressed(data, header, source, limits)
+    else:
+        xyz = _DECODERS[header.data](data, header, source)
+    return finalize_xyz(xyz, source)
 
 
 def encode_pcd(points: np.ndarray, data: str = "binary") -> bytes:

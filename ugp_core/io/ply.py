@@ -6,12 +6,13 @@ vertex properties other than x, y, z (normals, colours, lists) are skipped by th
 
 from __future__ import annotations
 
-import itertools
 import struct
 
 import numpy as np
 
+from ugp_core.io.ascii_table import TextRows, parse_numbers, text_rows
 from ugp_core.io.errors import PointCloudFormatError
+from ugp_core.io.limits import NO_LIMITS, ReadLimits, check_declared_points
 from ugp_core.io.ply_header import BYTE_ORDERS, ENCODINGS, PlyElement, PlyHeader, parse_ply_header
 from ugp_core.io.validation import finalize_xyz, writable_points
 
@@ -30,20 +31,74 @@ def _truncated(source: str, element: PlyElement, detail: str) -> PointCloudForma
     )
 
 
+def _min_record_bytes(element: PlyElement) -> int:
+    """Bytes of the smallest binary record of ``element`` (every list empty)."""
+    return sum(
+        prop.dtype.itemsize if prop.count_dtype is None else prop.count_dtype.itemsize
+        for prop in element.properties
+    )
+
+
+def _uniform_list_layout(
+    data: bytes, position: int, element: PlyElement, byte_order: str
+) -> tuple[int, list[int]] | None:
+    """(record size, byte offset of each property in a record) when every record's lists have
+    the lengths of the first record's (triangle meshes, fixed-size lists), else None.
+
+    Checked for all records at once with strided views of the list-length fields.
+    """
+    offsets, record, lengths = [], 0, []
+    for prop in element.properties:
+        offsets.append(record)
+        if prop.count_dtype is None:
+            record += prop.dtype.itemsize
+            continue
+        count_dtype = prop.count_dtype.newbyteorder(byte_order)
+        if position + record + count_dtype.itemsize > len(data):
+            return None
+        length = int(np.frombuffer(data, count_dtype, count=1, offset=position + record)[0])
+        if length < 0:
+            return None
+        lengths.append((record, count_dtype, length))
+        record += count_dtype.itemsize + length * prop.dtype.itemsize
+    if position + element.count * record > len(data):
+        return None
+    block = np.frombuffer(data, np.uint8, count=element.count * record, offset=position)
+    rows = block.reshape(element.count, record)
+    for at, count_dtype, length in lengths:
+        field = np.ascontiguousarray(rows[:, at : at + count_dtype.itemsize]).view(count_dtype)
+        if not np.all(field == length):
+            return None
+    return record, offsets
+
+
 def _walk_list_records(
     data: bytes,
     position: int,
     element: PlyElement,
     byte_order: str,
     source: str,
+    limits: ReadLimits,
     wanted: tuple[str, ...] = (),
 ) -> tuple[int, dict[str, np.ndarray]]:
     """Step through binary records of an element that has list properties (variable size).
 
     Returns the offset after the element and, for each wanted scalar property, the
-    (count,) int64 byte offsets of its value in every record.
+    (count,) int64 byte offsets of its value in every record. Fixed-length lists take a
+    vectorised path; truly variable lists are walked record by record, for at most
+    ``limits.max_points`` records.
     """
     wanted_at = {element.property_index(name): name for name in wanted}
+    uniform = _uniform_list_layout(data, position, element, byte_order)
+    if uniform is not None:
+        record, property_offsets = uniform
+        starts = position + np.arange(element.count, dtype=np.int64) * record
+        return position + element.count * record, {
+            name: starts + property_offsets[index] for index, name in wanted_at.items()
+        }
+    check_declared_points(
+        element.count, limits, source, f"PLY element {element.name!r} with variable-length lists"
+    )
     offsets = {name: np.empty(element.count, dtype=np.int64) for name in wanted}
     length_structs = {
         index: struct.Struct(byte_order + _STRUCT_CODES[prop.count_dtype.str[1:]])
@@ -90,19 +145,36 @@ def _fixed_record_dtype(element: PlyElement, byte_order: str, names: tuple[str, 
     )
 
 
-def _decode_binary(data: bytes, header: PlyHeader, vertex_index: int, source: str) -> np.ndarray:
+def _check_binary_counts(data: bytes, header: PlyHeader, vertex_index: int, source: str) -> None:
+    """Each element up to the vertex must fit the data section even with empty lists, so a
+    declared count of 10^12 (or 10^26) is refused before any array of that size exists; the
+    walk below then reports ordinary truncation record by record."""
+    available = len(data) - header.data_offset
+    for element in header.elements[: vertex_index + 1]:
+        needed = element.count * _min_record_bytes(element)
+        if needed > available:
+            raise _truncated(
+                source,
+                element,
+                f"{element.count} records need at least {needed} bytes, "
+                f"the data section has {available}",
+            )
+
+
+def _decode_binary(
+    data: bytes, header: PlyHeader, vertex_index: int, source: str, limits: ReadLimits
+) -> np.ndarray:
     byte_order = BYTE_ORDERS[header.encoding]
+    _check_binary_counts(data, header, vertex_index, source)
     position = header.data_offset
     for element in header.elements[:vertex_index]:
         if element.has_lists:
-            position, _ = _walk_list_records(data, position, element, byte_order, source)
+            position, _ = _walk_list_records(data, position, element, byte_order, source, limits)
         else:
             position += element.count * sum(prop.dtype.itemsize for prop in element.properties)
-            if position > len(data):
-                raise _truncated(source, element, f"needs {position} bytes, file has {len(data)}")
     vertex = header.elements[vertex_index]
     if vertex.has_lists:
-        _, offsets = _walk_list_records(data, position, vertex, byte_order, source, XYZ)
+        _, offsets = _walk_list_records(data, position, vertex, byte_order, source, limits, XYZ)
         buffer = np.frombuffer(data, dtype=np.uint8)
         columns = []
         for name in XYZ:
@@ -123,70 +195,97 @@ def _decode_binary(data: bytes, header: PlyHeader, vertex_index: int, source: st
     return np.stack([records[name] for name in XYZ], axis=1)
 
 
-def _row_xyz_tokens(row: list[str], vertex: PlyElement, row_index: int, source: str) -> list[str]:
-    """x, y, z tokens of one ascii vertex row whose properties include lists."""
-    picked, position = {}, 0
-    try:
-        for prop in vertex.properties:
-            if prop.count_dtype is None:
-                picked.setdefault(prop.name, row[position])
-                position += 1
-            else:
-                position += 1 + int(row[position])
-    except (IndexError, ValueError):
-        position = -1
-    if position != len(row):
-        raise PointCloudFormatError.build(
-            source,
-            f"wrong field count: PLY ascii vertex row {row_index} has {len(row)} values "
-            "that do not match its properties",
-            "one value per property (lists: length then items)",
-        )
-    return [picked[name] for name in XYZ]
+def _wrong_row(source: str, row: int, values: int, allowed: str) -> PointCloudFormatError:
+    return PointCloudFormatError.build(
+        source, f"wrong field count: PLY ascii vertex row {row} has {values} values", allowed
+    )
 
 
-def _decode_ascii(data: bytes, header: PlyHeader, vertex_index: int, source: str) -> np.ndarray:
-    try:
-        text = data[header.data_offset :].decode("ascii")
-    except UnicodeDecodeError:
+def _list_row_columns(
+    values: np.ndarray, rows: TextRows, vertex: PlyElement, source: str
+) -> np.ndarray:
+    """Index into ``values`` of x, y, z of every row of a vertex element with list properties:
+    (R, 3) int64. Each property advances all rows at once; a list advances by its length."""
+    ends = np.cumsum(rows.tokens)
+    cursor = ends - rows.tokens
+    picked: dict[str, np.ndarray] = {}
+    allowed = "one value per property (lists: a non-negative integer length, then the items)"
+    for prop in vertex.properties:
+        if prop.count_dtype is None:
+            picked.setdefault(prop.name, cursor.copy())
+            cursor = cursor + 1
+            continue
+        inside = cursor < ends
+        if not inside.all():
+            row = int(np.flatnonzero(~inside)[0])
+            raise _wrong_row(source, row, int(rows.tokens[row]), allowed)
+        lengths = values[cursor]
+        too_long = np.flatnonzero(lengths > ends - cursor - 1)
+        bad = np.flatnonzero((lengths < 0) | (lengths != np.floor(lengths)))
+        if too_long.size and not (bad.size and bad[0] <= too_long[0]):
+            row = int(too_long[0])
+            raise _wrong_row(source, row, int(rows.tokens[row]), allowed)
+        if bad.size:
+            row = int(bad[0])
+            raise PointCloudFormatError.build(
+                source,
+                f"PLY ascii vertex row {row} gives list {prop.name!r} the length {lengths[row]:g}",
+                allowed,
+            )
+        cursor = cursor + 1 + lengths.astype(np.int64)
+    wrong = np.flatnonzero(cursor != ends)
+    if wrong.size:
+        row = int(wrong[0])
+        raise _wrong_row(source, row, int(rows.tokens[row]), allowed)
+    return np.stack([picked[name] for name in XYZ], axis=1)
+
+
+def _decode_ascii(
+    data: bytes, header: PlyHeader, vertex_index: int, source: str, limits: ReadLimits
+) -> np.ndarray:
+    block = data[header.data_offset :]
+    if not block.isascii():
         raise PointCloudFormatError.build(
             source, "PLY ascii data contains non-ASCII bytes", "whitespace-separated numbers"
-        ) from None
+        )
     # One record per line, as every PLY writer emits; blank lines carry nothing.
-    rows = [row for row in (line.split() for line in text.splitlines()) if row]
+    rows = text_rows(block)
     first = sum(element.count for element in header.elements[:vertex_index])
     vertex = header.elements[vertex_index]
-    vertex_rows = rows[first : first + vertex.count]
-    if len(vertex_rows) < vertex.count:
-        raise _truncated(
-            source, vertex, f"{len(vertex_rows)} of {vertex.count} vertex rows present"
+    present = max(0, min(len(rows) - first, vertex.count))
+    if present < vertex.count:
+        raise _truncated(source, vertex, f"{present} of {vertex.count} vertex rows present")
+    span = slice(first, first + vertex.count)
+    vertex_rows = TextRows(rows.tokens[span], rows.starts[span], rows.ends[span])
+    if not vertex.has_lists:
+        per_row = len(vertex.properties)
+        wrong = np.flatnonzero(vertex_rows.tokens != per_row)
+        if wrong.size:
+            row = int(wrong[0])
+            raise _wrong_row(
+                source,
+                row,
+                int(vertex_rows.tokens[row]),
+                f"{per_row} values ({' '.join(prop.name for prop in vertex.properties)})",
+            )
+    section = block[int(vertex_rows.starts[0]) : int(vertex_rows.ends[-1])]
+    values = parse_numbers(section, int(vertex_rows.tokens.sum()))
+    if values is None:
+        raise PointCloudFormatError.build(
+            source, "PLY ascii vertex data has a non-numeric value", "numbers only"
         )
     if vertex.has_lists:
-        tokens = [_row_xyz_tokens(row, vertex, i, source) for i, row in enumerate(vertex_rows)]
-        columns = [0, 1, 2]
-        per_row = 3
-    else:
-        per_row = len(vertex.properties)
-        for index, row in enumerate(vertex_rows):
-            if len(row) != per_row:
-                raise PointCloudFormatError.build(
-                    source,
-                    f"wrong field count: PLY ascii vertex row {index} has {len(row)} values",
-                    f"{per_row} values ({' '.join(prop.name for prop in vertex.properties)})",
-                )
-        tokens = vertex_rows
-        columns = [vertex.property_index(name) for name in XYZ]
-    try:
-        values = np.array(list(itertools.chain.from_iterable(tokens)), dtype=np.float64)
-    except ValueError as error:
-        raise PointCloudFormatError.build(
-            source, f"PLY ascii vertex data has a non-numeric value ({error})", "numbers only"
-        ) from None
-    return values.reshape(vertex.count, per_row)[:, columns]
+        return values[_list_row_columns(values, vertex_rows, vertex, source)]
+    columns = [vertex.property_index(name) for name in XYZ]
+    return values.reshape(vertex.count, len(vertex.properties))[:, columns]
 
 
-def decode_ply(data: bytes, source: str) -> np.ndarray:
-    """Decode the vertex positions of a PLY file (x, y, z of any numeric type). -> (N, 3) float32."""
+def decode_ply(data: bytes, source: str, limits: ReadLimits = NO_LIMITS) -> np.ndarray:
+    """Decode the vertex positions of a PLY file (x, y, z of any numeric type). -> (N, 3) float32.
+
+    The vertex count is checked against ``limits`` and every declared element count against the
+    bytes present before anything is decoded.
+    """
     header = parse_ply_header(data, source)
     names = [element.name for element in header.elements]
     if "vertex" not in names:
@@ -205,10 +304,11 @@ def decode_ply(data: bytes, source: str) -> np.ndarray:
             f"PLY vertex element lacks scalar {', '.join(missing)} properties",
             "vertex properties x, y and z",
         )
+    check_declared_points(vertex.count, limits, source, "PLY element vertex")
     if vertex.count == 0:
         return finalize_xyz(np.empty((0, 3), dtype=np.float32), source)
     decode = _decode_ascii if header.encoding == "ascii" else _decode_binary
-    return finalize_xyz(decode(data, header, vertex_index, source), source)
+    return finalize_xyz(decode(data, header, vertex_index, source, limits), source)
 
 
 def encode_ply(points: np.ndarray, encoding: str = "binary_little_endian") -> bytes:

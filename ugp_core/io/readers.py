@@ -11,13 +11,14 @@ from ugp_core.io.errors import PointCloudFormatError
 from ugp_core.io.formats import SUPPORTED_FORMATS, format_from_name, normalize_format
 from ugp_core.io.kitti_bin import decode_kitti_bin
 from ugp_core.io.las import decode_las
+from ugp_core.io.limits import NO_LIMITS, ReadLimits
 from ugp_core.io.npy import decode_npy
 from ugp_core.io.pcd import decode_pcd
 from ugp_core.io.ply import decode_ply
 
 BYTES_LABEL = "<bytes>"
 
-_DECODERS: dict[str, Callable[[bytes, str], np.ndarray]] = {
+_DECODERS: dict[str, Callable[[bytes, str, ReadLimits], np.ndarray]] = {
     "bin": decode_kitti_bin,
     "npy": decode_npy,
     "pcd": decode_pcd,
@@ -32,6 +33,7 @@ def read_points(
     format: str | None = None,
     *,
     name: str | None = None,
+    limits: ReadLimits = NO_LIMITS,
 ) -> np.ndarray:
     """Read a point cloud's x, y, z as an ``(N, 3) float32`` array (N >= 1, all finite).
 
@@ -40,6 +42,8 @@ def read_points(
         extension of ``name`` or of the path. Bytes need ``format`` or a ``name`` with extension.
     name: the file name shown in error messages and used for format detection (default: the
         path, or "<bytes>").
+    limits: most points (and decoded bytes) the file may declare; checked against its header
+        before any allocation or decompression (DeclaredSizeError beyond).
 
     Raises FileNotFoundError (or another OSError) when the path cannot be opened, and
     PointCloudFormatError for any malformed content or an unknown format.
@@ -61,4 +65,4 @@ def read_points(
     if data is None:
         with open(path, "rb") as file:
             data = file.read()
-    return _DECODERS[fmt](data, label)
+    return _DECODERS[fmt](data, label, limits)
