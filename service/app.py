@@ -12,6 +12,7 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+import anyio
 from fastapi import FastAPI
 
 from service.body_limit import BodySizeLimitMiddleware
@@ -49,6 +50,7 @@ def create_app(settings: Settings | None = None, registrar: RegistrarLike | None
             settings.queue_wait_limit_s,
             metrics,
         )
+        state.parse_limiter = anyio.CapacityLimiter(settings.max_concurrent_parses)
         loading = asyncio.create_task(state.start(registrar))
         try:
             yield

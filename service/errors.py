@@ -15,6 +15,11 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
+from starlette.responses import Response
+
+# nginx's "client closed request": nobody reads this answer, but the metrics count it apart.
+CLIENT_CLOSED_REQUEST = 499
 
 logger = logging.getLogger("ugp.service")
 
@@ -103,6 +108,11 @@ def install_error_handlers(app: FastAPI, allowed_by_field: Mapping[str, str]) ->
         )
         return error_response(error)
 
+    async def on_client_disconnect(request: Request, exc: ClientDisconnect) -> Response:
+        # The client left mid-body: not a server fault, so neither a 500 nor an unhandled error.
+        logger.info("client disconnected during %s %s", request.method, request.url.path)
+        return Response(status_code=CLIENT_CLOSED_REQUEST)
+
     async def on_unexpected(request: Request, exc: Exception) -> JSONResponse:
         logger.exception("unhandled error on %s %s", request.method, request.url.path)
         request.app.state.metrics.unhandled_errors.inc()
@@ -114,4 +124,5 @@ def install_error_handlers(app: FastAPI, allowed_by_field: Mapping[str, str]) ->
     app.add_exception_handler(ApiError, on_api_error)
     app.add_exception_handler(RequestValidationError, on_validation_error)
     app.add_exception_handler(StarletteHTTPException, on_http_error)
+    app.add_exception_handler(ClientDisconnect, on_client_disconnect)
     app.add_exception_handler(Exception, on_unexpected)

@@ -12,6 +12,7 @@ import logging
 from dataclasses import dataclass
 from typing import Any
 
+import anyio
 import numpy as np
 
 from service.limiter import InferenceLimiter
@@ -59,6 +60,7 @@ def load_registrar(settings: Settings) -> RegistrarLike:
         model_path=settings.model_path,
         num_threads=settings.num_threads,
         max_superpoints=settings.max_superpoints,
+        max_encoder_memory_bytes=int(settings.max_encoder_memory_mb * 1024 * 1024),
     )
 
 
@@ -71,6 +73,7 @@ class ServiceState:
     cache: EncodingCache[Any]
     registrar: RegistrarLike | None = None
     limiter: InferenceLimiter | None = None
+    parse_limiter: anyio.CapacityLimiter | None = None  # the bounded parse pool
     ready: bool = False
     failed: bool = False  # loading or warm-up raised: the process cannot serve, /healthz says so
     detail: str = "loading model"

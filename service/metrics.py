@@ -22,6 +22,9 @@ LATENCY_BUCKETS_S = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10
 UNMATCHED_ROUTE = (
     "unmatched"  # one label for every unknown path, so scanners cannot blow up cardinality
 )
+# The method label comes from this closed set too: a client can send any token as the method.
+KNOWN_METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
+OTHER_METHOD = "other"
 
 
 class _CacheCollector(Collector):
@@ -137,10 +140,15 @@ class MetricsMiddleware:
             self.metrics.in_flight.dec()
             route = self._route_label(scope)
             self.metrics.requests.labels(
-                route=route, method=scope["method"], status=str(status)
+                route=route, method=_method_label(scope), status=str(status)
             ).inc()
             self.metrics.request_seconds.labels(route=route).observe(time.perf_counter() - start)
 
     def _route_label(self, scope: Scope) -> str:
         path = scope["path"]
         return path if path in self.known_paths else UNMATCHED_ROUTE
+
+
+def _method_label(scope: Scope) -> str:
+    method = scope["method"]
+    return method if method in KNOWN_METHODS else OTHER_METHOD

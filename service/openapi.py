@@ -16,9 +16,11 @@ REQUEST_MODELS: tuple[type[BaseModel], ...] = (RegisterJSONRequest, RegisterMult
 ERROR_DESCRIPTIONS = {
     400: "Malformed JSON or multipart body.",
     401: "Missing or wrong X-API-Key (only when the service sets UGP_API_KEY).",
+    408: "The body did not arrive within UGP_BODY_READ_TIMEOUT_S.",
     413: "Body larger than UGP_MAX_REQUEST_BYTES.",
     415: "Content-Type other than application/json or multipart/form-data.",
-    422: "A field is invalid: shape, NaN/inf, point count, file format, identical clouds, estimator.",
+    422: "A field is invalid: shape, NaN/inf, point count, file format, identical clouds, estimator, "
+    "declared sizes, superpoint count or encoder memory estimate.",
     503: "Not ready yet, or busy (see Retry-After).",
 }
 

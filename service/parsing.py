@@ -2,17 +2,22 @@
 
 Both paths end in the same `RegisterJob` with (N, 3) float32 clouds, so JSON and files give the
 same answer for the same points. Every problem becomes an `ApiError` naming the field.
-CPU-heavy parsing (a 64-beam scan is megabytes of text) runs in a worker thread, off the event loop.
+CPU-heavy parsing (a 64-beam scan is megabytes of text) runs in a bounded pool of worker
+threads (UGP_MAX_CONCURRENT_PARSES), off the event loop. The body is received first, within
+UGP_BODY_READ_TIMEOUT_S, and before the request is admitted. Every size is bounded before the
+work it bounds: a JSON body's rows are counted before it is decoded, and files declare their
+point counts and decoded sizes in headers that the readers check before decoding.
 """
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import dataclass
 from typing import Any
 
+import anyio.to_thread
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
-from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import Request
@@ -20,7 +25,15 @@ from starlette.requests import Request
 from service.errors import ApiError, validation_error
 from service.schemas import ESTIMATORS, Estimator, RegisterJSONRequest
 from ugp_core.config import DEFAULT_ESTIMATOR
-from ugp_core.io import SUPPORTED_FORMATS, PointCloudFormatError, format_from_name, read_points
+from service.settings import Settings
+from ugp_core.io import (
+    SUPPORTED_FORMATS,
+    DeclaredSizeError,
+    PointCloudFormatError,
+    ReadLimits,
+    format_from_name,
+    read_points,
+)
 
 CLOUD_PARTS = ("source", "target")
 FORM_PARAMETERS = ("format", "estimator", "return_correspondences")
@@ -55,6 +68,41 @@ class RegisterJob:
     field_of: dict[
         str, str
     ]  # part -> the field name to report for that cloud ("source.points" or "source")
+
+
+# The settings behind each reader limit, for the "allowed" part of the 422.
+_LIMIT_SETTINGS = {"max_points": "UGP_MAX_POINTS", "max_decoded_bytes": "UGP_MAX_DECODED_MB"}
+# Rows of a JSON cloud open with "[": two clouds of max_points rows, each list's own bracket, and
+# a few more for strings (estimator) bound the count of a body the schema could accept.
+_JSON_BRACKETS_BESIDE_ROWS = 8
+
+
+async def receive_body(request: Request, timeout_s: float) -> None:
+    """Read the whole body (Starlette keeps it on the request) within ``timeout_s``; 408 beyond.
+
+    Runs before admission, so a client that sends headers and stalls holds no slot, and is cut
+    off after the timeout.
+    """
+    try:
+        await asyncio.wait_for(request.body(), timeout=timeout_s)
+    except TimeoutError:
+        raise ApiError(
+            408,
+            "body",
+            f"the request body did not arrive within {timeout_s:g} s",
+            f"the whole body within {timeout_s:g} s (UGP_BODY_READ_TIMEOUT_S)",
+            headers={"Connection": "close"},
+        ) from None
+
+
+def _settings(request: Request) -> Settings:
+    return request.app.state.ugp.settings
+
+
+async def _in_parse_pool(request: Request, work: Any, *args: Any) -> Any:
+    """Run ``work(*args)`` on a worker thread, at most UGP_MAX_CONCURRENT_PARSES at a time."""
+    limiter = request.app.state.ugp.parse_limiter
+    return await anyio.to_thread.run_sync(work, *args, limiter=limiter)
 
 
 async def read_register_request(request: Request) -> RegisterJob:
@@ -93,11 +141,26 @@ def _parse_json(body: bytes) -> RegisterJob:
     )
 
 
+def _check_json_rows(body: bytes, max_points: int) -> None:
+    """Bound the point count before decoding: every row opens with "[" (a C-speed count), so a
+    64 MB body of [0,0,0] rows is refused without building nine million Python lists."""
+    brackets = body.count(b"[")
+    most = 2 * max_points + _JSON_BRACKETS_BESIDE_ROWS
+    if brackets > most:
+        raise ApiError(
+            422,
+            "body",
+            f"too many points: the body holds {brackets} '[' (one per point row)",
+            f"at most {max_points} points per cloud (UGP_MAX_POINTS), so at most {most} '['",
+        )
+
+
 async def _read_json(request: Request) -> RegisterJob:
     body = await request.body()
     if not body:
         raise ApiError(400, "body", "empty body", ALLOWED_BY_FIELD[""])
-    return await run_in_threadpool(_parse_json, body)
+    _check_json_rows(body, _settings(request).max_points)
+    return await _in_parse_pool(request, _parse_json, body)
 
 
 def _form_value(adapter: TypeAdapter[Any], value: Any, field: str) -> Any:
@@ -133,12 +196,16 @@ def _format_error(part: str, exc: PointCloudFormatError) -> ApiError:
     # ugp_core.io keeps the parts of its message; fall back to the whole message if a reader did not.
     problem = getattr(exc, "problem", None) or str(exc)
     expected = getattr(exc, "expected", None) or f"a valid {_FORMATS_TEXT} file"
+    if isinstance(exc, DeclaredSizeError):
+        expected = f"{expected} ({_LIMIT_SETTINGS[exc.limit_name]})"
     return ApiError(422, part, problem, expected)
 
 
-def _decode_cloud(part: str, data: bytes, format: str, filename: str | None) -> np.ndarray:
+def _decode_cloud(
+    part: str, data: bytes, format: str, filename: str | None, limits: ReadLimits
+) -> np.ndarray:
     try:
-        return read_points(data, format=format, name=filename or part)
+        return read_points(data, format=format, name=filename or part, limits=limits)
     except PointCloudFormatError as exc:
         raise _format_error(part, exc) from None
 
@@ -182,6 +249,8 @@ async def _read_multipart(request: Request) -> RegisterJob:
         return_correspondences = (
             _form_value(_FLAG, flag, "return_correspondences") if flag is not None else False
         )
+        settings = _settings(request)
+        limits = ReadLimits(settings.max_points, settings.max_decoded_bytes)
         clouds = {}
         for part in CLOUD_PARTS:
             upload = form.get(part)
@@ -192,7 +261,9 @@ async def _read_multipart(request: Request) -> RegisterJob:
                 raise ApiError(422, part, problem, f"a {_FORMATS_TEXT} file")
             fmt = _format_of(part, upload, format_field)
             data = await upload.read()
-            clouds[part] = await run_in_threadpool(_decode_cloud, part, data, fmt, upload.filename)
+            clouds[part] = await _in_parse_pool(
+                request, _decode_cloud, part, data, fmt, upload.filename, limits
+            )
     finally:
         await form.close()
     return RegisterJob(

@@ -46,6 +46,30 @@ class Settings(BaseSettings):
         ge=1024,
         description="Largest request body, counted while it streams in (413 beyond).",
     )
+    max_decoded_mb: float = Field(
+        default=64.0,
+        gt=0,
+        description="Most MiB one uploaded file may declare its point data decodes to (binary "
+        "records, decompressed PCD binary_compressed); checked from the header (422 beyond).",
+    )
+    body_read_timeout_s: float = Field(
+        default=30.0,
+        gt=0,
+        description="Longest time a client may take to send its whole body (408 beyond); the "
+        "body is read before the request is admitted, so slow clients hold no inference slot.",
+    )
+    max_concurrent_parses: int = Field(
+        default=2,
+        ge=1,
+        description="Bodies parsed and decoded at the same time (a bounded pool beside the "
+        "inference pool); others wait for a parse slot inside their admission.",
+    )
+    max_encoder_memory_mb: float = Field(
+        default=1024.0,
+        gt=0,
+        description="Most MiB the encoder may be estimated to need for one cloud (grows with the "
+        "square of its superpoints); checked before the encoder runs (422 beyond).",
+    )
     max_concurrent_inferences: int = Field(
         default=1,
         ge=1,
@@ -74,3 +98,7 @@ class Settings(BaseSettings):
     @property
     def cache_max_bytes(self) -> int:
         return int(self.cache_memory_mb * MIB)
+
+    @property
+    def max_decoded_bytes(self) -> int:
+        return int(self.max_decoded_mb * MIB)

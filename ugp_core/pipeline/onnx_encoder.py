@@ -21,6 +21,16 @@ GRAPH_OPTIMIZATION_LEVELS = {
 }
 GRAPH_OPTIMIZATION_ENV = "UGP_ORT_GRAPH_OPTIMIZATION"
 THREADS_ENV = "UGP_ORT_THREADS"  # intra-op threads of sessions whose caller sets none
+# Peak memory of one encoder run grows with the square of the superpoints M (the attention's
+# M x M x 64 geometric embedding and its scores). Measured with the bundled model, 8 points per
+# 5 m lattice cell, arena off: M=339 +147 MB, M=726 +650 MB peak RSS (1290-1340 bytes per M^2);
+# rounded up so the estimate bounds the measurement.
+ENCODER_BYTES_PER_SUPERPOINT_PAIR = 1400
+
+
+def encoder_memory_estimate(num_superpoints: int) -> int:
+    """Bytes one encoder run is estimated to need for a cloud of ``num_superpoints``."""
+    return ENCODER_BYTES_PER_SUPERPOINT_PAIR * num_superpoints * num_superpoints
 
 
 def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLevel:
@@ -90,6 +100,10 @@ class OnnxEncoder:
         # and from concurrent requests on a 2-core host (measured on a shared 2-core machine:
         # 2 threads 784 ms spinning vs 515 ms not spinning for one 13k-point scan).
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        # The arena keeps the peak of the largest request for the life of the process (7-16 GB
+        # after one hostile cloud); without it, tensors go back to the allocator after each run
+        # (measured: M=726 superpoints leaves RSS at 794 MB with the arena, 197 MB without).
+        options.enable_cpu_mem_arena = False
         self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         self.metadata = ModelMetadata.from_props(
             dict(self.session.get_modelmeta().custom_metadata_map), str(path)

@@ -10,6 +10,7 @@ depend on the scan it is matched against. No torch anywhere on this path.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Iterator
@@ -31,7 +32,11 @@ from ugp_core.pipeline.confidence import (
 from ugp_core.assets import bundled_model_path
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
-from ugp_core.pipeline.onnx_encoder import OnnxEncoder
+from ugp_core.pipeline.onnx_encoder import (
+    ENCODER_BYTES_PER_SUPERPOINT_PAIR,
+    OnnxEncoder,
+    encoder_memory_estimate,
+)
 from ugp_core.pipeline.registration import Registration
 from ugp_core.pipeline.validation import validate_points
 from ugp_core.preprocess import preprocess_cloud
@@ -44,6 +49,7 @@ PointSource = np.ndarray | str | os.PathLike
 # 512-superpoint cloud peaks at +0.33 GB, 1000 at +1.2 GB; LiDAR scans form 150-600 (simulated
 # 64/128-beam and real OS1-64 scans). Beyond this bound a cloud is refused before the encoder.
 MAX_SUPERPOINTS = 1024
+MIB = 1024 * 1024
 
 
 @contextmanager
@@ -62,7 +68,10 @@ class Registrar:
     model_path: .onnx file from `ugp export` (None: the bundled ugp_core/assets/ugp_compact.onnx);
     num_threads: onnxruntime intra-op threads (None: onnxruntime's default);
     max_superpoints: clouds forming more superpoints are refused before the encoder (its memory
-    grows with their square, see MAX_SUPERPOINTS).
+    grows with their square, see MAX_SUPERPOINTS);
+    max_encoder_memory_bytes: clouds whose estimated encoder memory
+    (onnx_encoder.encoder_memory_estimate) exceeds it are refused before the encoder (None: no
+    such bound).
     Attributes: metadata (dict, every decoded ONNX metadata key), config (UGPConfig),
     min_points (smallest point count that can form the superpoint level), model_path.
     """
@@ -72,6 +81,7 @@ class Registrar:
         model_path: str | os.PathLike | None = None,
         num_threads: int | None = None,
         max_superpoints: int = MAX_SUPERPOINTS,
+        max_encoder_memory_bytes: int | None = None,
     ):
         if max_superpoints < 1:
             raise ValueError(f"max_superpoints must be >= 1, got {max_superpoints}")
@@ -91,10 +101,18 @@ class Registrar:
         self.min_superpoints = self.config.model.angle_k + 1
         self.min_points = self.min_superpoints
         self.max_superpoints = int(max_superpoints)
+        self.max_encoder_memory_bytes = max_encoder_memory_bytes
         pyramid = self.config.preprocess.pyramid
         self._coarse_voxel = pyramid.voxel(pyramid.num_stages - 1)
         # register() prepares its two clouds side by side; idle threads cost nothing.
         self._cloud_pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ugp-cloud")
+
+    def max_encodable_superpoints(self) -> int:
+        """Most superpoints a cloud may form under both superpoint bounds."""
+        if self.max_encoder_memory_bytes is None:
+            return self.max_superpoints
+        by_memory = math.isqrt(self.max_encoder_memory_bytes // ENCODER_BYTES_PER_SUPERPOINT_PAIR)
+        return min(self.max_superpoints, by_memory)
 
     @property
     def model_name(self) -> str:
@@ -130,6 +148,15 @@ class Registrar:
                 f"the cloud forms {num_superpoints} superpoints (occupied coarse voxels of "
                 f"{self._coarse_voxel:g} m)",
                 f"at most {self.max_superpoints} superpoints (a LiDAR scan forms 150-600)",
+            )
+        estimate = encoder_memory_estimate(num_superpoints)
+        if self.max_encoder_memory_bytes is not None and estimate > self.max_encoder_memory_bytes:
+            raise InvalidPointCloud.build(
+                field,
+                f"the cloud's {num_superpoints} superpoints need an estimated "
+                f"{estimate / MIB:.0f} MiB of encoder memory",
+                f"at most {self.max_encoder_memory_bytes / MIB:.0f} MiB "
+                f"(UGP_MAX_ENCODER_MEMORY_MB; about {self.max_encodable_superpoints()} superpoints)",
             )
         with _timed(timings, "encode"):
             superpoint_features, fine_features = self._encoder.run(inputs)
