@@ -3,7 +3,8 @@
 `uvicorn --factory service.app:create_app` (or `ugp serve`) builds it from UGP_* environment
 settings and loads the bundled model; tests pass settings and a registrar directly.
 
-Middleware, outermost first: metrics (counts every answer, including 413s), body size limit.
+Middleware, outermost first: metrics (counts every answer, including 413s), body size limit,
+heap trim after each POST.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from service.body_limit import BodySizeLimitMiddleware
 from service.errors import install_error_handlers
 from service.lifecycle import ServiceState
 from service.limiter import InferenceLimiter
+from service.memory import ReleaseMemoryMiddleware
 from service.metrics import MetricsMiddleware, ServiceMetrics
 from service.openapi import install_openapi
 from service.parsing import ALLOWED_BY_FIELD
@@ -77,6 +79,7 @@ def create_app(settings: Settings | None = None, registrar: RegistrarLike | None
         [route.path for router in routers for route in router.routes]
         + [url for url in (app.openapi_url, app.docs_url, app.redoc_url) if url]
     )
+    app.add_middleware(ReleaseMemoryMiddleware)
     app.add_middleware(BodySizeLimitMiddleware, max_body_bytes=settings.max_request_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics, known_paths=known_paths)
     return app

@@ -65,7 +65,9 @@ class Settings(BaseSettings):
         "inference pool); others wait for a parse slot inside their admission.",
     )
     max_encoder_memory_mb: float = Field(
-        default=1024.0,
+        # Both clouds of a request encode at once: 2 x 640 MiB plus the idle process stays under
+        # 2 GB. 640 MiB admits about 700 superpoints; LiDAR scans form 150-600.
+        default=640.0,
         gt=0,
         description="Most MiB the encoder may be estimated to need for one cloud (grows with the "
         "square of its superpoints); checked before the encoder runs (422 beyond).",

@@ -95,27 +95,33 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
             f"{int(starts[first])} points before the start of the data"
         )
     index_type = np.int32 if total < np.iinfo(np.int32).max else np.int64
+    # Byte q of token t copies output byte base[t] + (q - start[t]) % period[t]. A literal token
+    # points at itself (period longer than the run); a back-reference at the bytes `distance`
+    # before it, repeating them when it overlaps itself (distance < length), so chains never
+    # run inside one token.
+    period = np.where(literal, lengths + 1, distance).astype(index_type)
+    base = np.where(literal, starts, starts - distance).astype(index_type)
     token_of = np.repeat(np.arange(tokens.shape[0], dtype=index_type), lengths)
-    within = np.arange(total, dtype=index_type) - starts.astype(index_type)[token_of]
-    # source[q]: q itself for a literal byte (its value comes from the input), else q - distance.
+    source = np.arange(total, dtype=index_type)
+    source -= starts.astype(index_type)[token_of]
+    source %= period[token_of]
+    source += base[token_of]
     is_literal = literal[token_of]
-    positions = np.arange(total, dtype=index_type)
-    # An overlapping copy (distance < length) repeats the distance bytes before the token, so
-    # every byte can point straight there: chains then never run inside one token.
-    token_distance = distance.astype(index_type)[token_of]
-    back = (within % token_distance) - token_distance
-    source = np.where(is_literal, positions, positions - within + back)
-    del token_distance, back
+    del token_of, period, base
+    # Literal payloads appear in the same order in the input and the output.
+    payload = np.zeros(buffer.shape[0] + 1, dtype=np.int8)
+    literal_tokens = tokens[literal]
+    payload[literal_tokens + 1] += 1
+    payload[literal_tokens + 1 + lengths[literal]] -= 1
     values = np.zeros(total, dtype=np.uint8)
-    literal_bytes = np.flatnonzero(is_literal)
-    values[literal_bytes] = buffer[
-        tokens[token_of[literal_bytes]] + 1 + within[literal_bytes].astype(np.int64)
-    ]
-    del token_of, within, positions, literal_bytes
+    values[is_literal] = buffer[np.cumsum(payload[:-1], dtype=np.int8).view(bool)]
+    del payload
     # Pointer doubling: each round halves every remaining chain of back-referenced bytes (long
     # chains only arise from long runs of repeated data), so rounds are log2 of the longest chain.
+    # The convergence check costs a gather like a round itself, so it runs every third round.
     while not is_literal[source].all():
-        source = source[source]
+        for _ in range(3):
+            source = source[source]
     return values[source].tobytes()
 
 
