@@ -16,6 +16,7 @@ from contextlib import asynccontextmanager
 import anyio
 from fastapi import FastAPI
 
+from service.body_budget import BodyBudget
 from service.body_limit import BodySizeLimitMiddleware
 from service.errors import install_error_handlers
 from service.lifecycle import ServiceState
@@ -53,6 +54,7 @@ def create_app(settings: Settings | None = None, registrar: RegistrarLike | None
             metrics,
         )
         state.parse_limiter = anyio.CapacityLimiter(settings.max_concurrent_parses)
+        state.body_budget = BodyBudget(settings.max_body_bytes_in_flight, metrics)
         loading = asyncio.create_task(state.start(registrar))
         try:
             yield

@@ -15,6 +15,7 @@ from typing import Any
 import anyio
 import numpy as np
 
+from service.body_budget import BodyBudget
 from service.limiter import InferenceLimiter
 from service.metrics import ServiceMetrics
 from service.settings import Settings
@@ -74,6 +75,7 @@ class ServiceState:
     registrar: RegistrarLike | None = None
     limiter: InferenceLimiter | None = None
     parse_limiter: anyio.CapacityLimiter | None = None  # the bounded parse pool
+    body_budget: BodyBudget | None = None
     ready: bool = False
     failed: bool = False  # loading or warm-up raised: the process cannot serve, /healthz says so
     detail: str = "loading model"

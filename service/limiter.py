@@ -1,6 +1,6 @@
 """The bounded inference pool: at most N registrations at once, a bounded wait, a quick 503 beyond.
 
-A request is first *admitted* (before its body is read, so refused requests cost no memory):
+A request is first *admitted* (once its body has arrived, see service.body_budget):
 at most `max_concurrent + max_queued` requests are admitted at once, the rest are refused at
 once. An admitted request then waits at most `queue_wait_s` for one of the `max_concurrent`
 slots of the thread pool, and is refused if none frees in time. Both refusals raise
@@ -32,6 +32,7 @@ class Overloaded(ApiError):
         problems = {
             "queue_full": "busy: the inference queue is full",
             "queue_wait": "busy: no inference slot freed within the queue wait limit",
+            "body_bytes": "busy: too many request body bytes are being received or served",
         }
         super().__init__(
             503,

@@ -22,10 +22,11 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import Request
 
+from service.body_budget import BodyBudget
 from service.errors import ApiError, validation_error
 from service.schemas import ESTIMATORS, Estimator, RegisterJSONRequest
-from ugp_core.config import DEFAULT_ESTIMATOR
 from service.settings import Settings
+from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.io import (
     SUPPORTED_FORMATS,
     DeclaredSizeError,
@@ -77,15 +78,30 @@ _LIMIT_SETTINGS = {"max_points": "UGP_MAX_POINTS", "max_decoded_bytes": "UGP_MAX
 _JSON_BRACKETS_BESIDE_ROWS = 8
 
 
-async def receive_body(request: Request, timeout_s: float) -> None:
-    """Read the whole body (Starlette keeps it on the request) within ``timeout_s``; 408 beyond.
+async def receive_body(request: Request, timeout_s: float, budget: BodyBudget) -> int:
+    """Receive the whole body within ``timeout_s`` (408 beyond), holding its bytes in
+    ``budget`` (503 beyond); returns the bytes held, for the caller to give back when the
+    request ends.
 
     Runs before admission, so a client that sends headers and stalls holds no slot, and is cut
     off after the timeout.
     """
+    held = 0
+
+    async def receive() -> None:
+        nonlocal held
+        chunks = []
+        async for chunk in request.stream():
+            budget.take(len(chunk))
+            held += len(chunk)
+            chunks.append(chunk)
+        # Starlette's own cache of the body: request.body() and request.form() read it from here.
+        request._body = b"".join(chunks)
+
     try:
-        await asyncio.wait_for(request.body(), timeout=timeout_s)
+        await asyncio.wait_for(receive(), timeout=timeout_s)
     except TimeoutError:
+        budget.give_back(held)
         raise ApiError(
             408,
             "body",
@@ -93,6 +109,10 @@ async def receive_body(request: Request, timeout_s: float) -> None:
             f"the whole body within {timeout_s:g} s (UGP_BODY_READ_TIMEOUT_S)",
             headers={"Connection": "close"},
         ) from None
+    except BaseException:
+        budget.give_back(held)
+        raise
+    return held
 
 
 def _settings(request: Request) -> Settings:

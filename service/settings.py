@@ -58,6 +58,12 @@ class Settings(BaseSettings):
         description="Longest time a client may take to send its whole body (408 beyond); the "
         "body is read before the request is admitted, so slow clients hold no inference slot.",
     )
+    max_body_bytes_in_flight: int = Field(
+        default=256 * MIB,
+        ge=1024,
+        description="Most bytes of request bodies held at once, while they arrive and until "
+        "their request ends (503 beyond); counts bytes, so stalled clients cost nothing.",
+    )
     max_concurrent_parses: int = Field(
         default=2,
         ge=1,

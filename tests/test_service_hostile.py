@@ -151,3 +151,18 @@ def test_superpoint_lattices_answer_422_with_bounded_memory(side):
     error = answer.json()["error"]
     assert f"{side**3} superpoints" in error["problem"], error
     assert elapsed < GENEROUS_S and grown < 100 * MIB, (elapsed, grown)
+
+
+def test_bodies_in_flight_are_bounded_in_bytes():
+    settings = Settings(max_body_bytes_in_flight=256 * 1024)
+    pair = make_pair(seed=4, num_points=4000)  # about 0.3 MB as JSON
+    small = make_pair(seed=5, num_points=300)
+    with live_server(settings) as server:
+        refused = server.client.post("/register", json=json_body(pair.source, pair.target))
+        served = server.client.post("/register", json=json_body(small.source, small.target))
+        values = metric_values(server.client.get("/metrics").text)
+    assert refused.status_code == 503 and "Retry-After" in refused.headers
+    assert "body bytes" in refused.json()["error"]["problem"]
+    assert metric(values, "ugp_overload_refusals_total", reason="body_bytes") == 1
+    # The refused body's bytes were given back: the next request fits.
+    assert served.status_code == 200, served.text

@@ -31,5 +31,9 @@ async def register(
     service: Annotated[RegistrationService, Depends(get_registration_service)],
 ) -> RegisterResponse:
     # The whole body first, then admission: stalled uploads never hold an inference slot.
-    await receive_body(request, state.settings.body_read_timeout_s)
-    return await service.register(request)
+    assert state.body_budget is not None  # created by the lifespan, before any request
+    held = await receive_body(request, state.settings.body_read_timeout_s, state.body_budget)
+    try:
+        return await service.register(request)
+    finally:
+        state.body_budget.give_back(held)
