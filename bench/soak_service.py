@@ -110,6 +110,10 @@ def hostile_requests() -> dict[str, dict]:
         kind: {"files": {"source": (f"a.{fmt}", data), "target": (f"b.{fmt}", data)}}
         for kind, (fmt, data) in bombs.items()
     }
+    # The most rows a JSON body may carry (UGP_MAX_POINTS per cloud): decoded in full, then refused
+    # for its superpoints; about 30 MB.
+    at_limit = np.round(ascii_cloud.astype(np.float64), 2)
+    requests["json_rows_at_limit"] = {"content": _json_cloud_pair(at_limit, at_limit + 0.5)}
     requests["json_64mb_rows"] = {
         "content": b'{"source": {"points": [' + b"[0,0,0]," * 8_000_000 + b"[0,0,0]]}}"
     }
