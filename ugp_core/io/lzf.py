@@ -16,6 +16,9 @@ _MAX_DISTANCE = 1 << 13  # 13-bit offset field holds distance - 1
 _MIN_MATCH = 3  # shorter references cost more than the literals they replace
 _MAX_MATCH = 7 + 255 + 2  # length code 7 plus one extra byte, biased by 2
 _SHORT_LENGTH_CODES = 7
+# Output bytes resolved per step of the back-reference pass: small enough for its temporaries
+# to stay in cache, large enough that the Python loop over segments costs nothing.
+_RESOLVE_SEGMENT = 1 << 16
 
 
 def _step_table() -> bytes:
@@ -57,10 +60,11 @@ def _token_positions(data: bytes) -> np.ndarray:
 def lzf_decompress(data: bytes, expected_size: int) -> bytes:
     """Decompress an LZF stream whose output must be exactly ``expected_size`` bytes.
 
-    Vectorised: token offsets by pointer doubling, then every output byte is given its source
-    (an input literal byte, or an earlier output byte for a back-reference) and the chains of
-    back-references are resolved by pointer doubling too. Memory is about 12 bytes per output
-    byte plus 20 per input byte, and the output size is checked before any of it is allocated.
+    Vectorised: token offsets from a walk over a translated step table, then every output byte
+    is given its source (an input literal byte, or an earlier output byte for a
+    back-reference), and back-references are resolved segment by segment. Memory is about 10
+    bytes per output byte plus 30 per token, and the output size is checked before any of it
+    is allocated.
 
     Raises ValueError for a corrupt stream (run past the input, reference before the start
     of the output, output longer or shorter than expected).
@@ -116,13 +120,36 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
     values = np.zeros(total, dtype=np.uint8)
     values[is_literal] = buffer[np.cumsum(payload[:-1], dtype=np.int8).view(bool)]
     del payload
-    # Pointer doubling: each round halves every remaining chain of back-referenced bytes (long
-    # chains only arise from long runs of repeated data), so rounds are log2 of the longest chain.
-    # The convergence check costs a gather like a round itself, so it runs every third round.
-    while not is_literal[source].all():
-        for _ in range(3):
-            source = source[source]
-    return values[source].tobytes()
+    _resolve_references(values, source, is_literal)
+    return values.tobytes()
+
+
+def _resolve_references(values: np.ndarray, source: np.ndarray, is_literal: np.ndarray) -> None:
+    """Fill ``values`` ((T,) uint8, literal bytes already set) in place: byte q copies byte
+    source[q] < q unless is_literal[q].
+
+    Segment by segment in output order: bytes copied from earlier segments (final already) take
+    one gather; chains inside a segment are resolved by pointer doubling over that segment
+    only, so the rounds are at most log2 of the segment size and the temporaries stay small.
+    """
+    total = values.shape[0]
+    for start in range(0, total, _RESOLVE_SEGMENT):
+        stop = min(start + _RESOLVE_SEGMENT, total)
+        segment = values[start:stop]
+        sources = source[start:stop]
+        earlier = sources < start
+        segment[earlier] = values[sources[earlier]]
+        inside = ~earlier & ~is_literal[start:stop]
+        if not inside.any():
+            continue
+        pointer = np.arange(stop - start, dtype=source.dtype)
+        pointer[inside] = sources[inside] - start
+        while True:
+            hop = pointer[pointer]
+            if np.array_equal(hop, pointer):
+                break
+            pointer = hop
+        segment[:] = segment[pointer]
 
 
 def _previous_occurrences(buffer: np.ndarray) -> np.ndarray:
