@@ -47,7 +47,9 @@ class Settings(BaseSettings):
         description="Largest request body, counted while it streams in (413 beyond).",
     )
     max_decoded_mb: float = Field(
-        default=64.0,
+        # 500k points of 64-byte records (an Ouster PCD has 48); the sequential LZF decoder takes
+        # about 5 s for 32 MiB of the shortest back-references on a 2-core box.
+        default=32.0,
         gt=0,
         description="Most MiB one uploaded file may declare its point data decodes to (binary "
         "records, decompressed PCD binary_compressed); checked from the header (422 beyond).",
