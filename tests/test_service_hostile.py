@@ -18,6 +18,7 @@ from test_io_declared_sizes import HOSTILE
 from test_service_support import json_body, live_server, make_pair, metric, metric_values
 
 from service.settings import Settings
+from ugp_core.io import encode_points
 from ugp_core.pipeline import Registrar
 
 MIB = 1024 * 1024
@@ -166,3 +167,31 @@ def test_bodies_in_flight_are_bounded_in_bytes():
     assert metric(values, "ugp_overload_refusals_total", reason="body_bytes") == 1
     # The refused body's bytes were given back: the next request fits.
     assert served.status_code == 200, served.text
+
+
+def _truncated_las() -> bytes:
+    data = encode_points(make_pair(seed=6, num_points=50).source, "las")
+    return data[: len(data) - 25 * 20]  # half of the 50 20-byte records
+
+
+_PLY_NEGATIVE_LIST = (
+    b"ply\nformat ascii 1.0\nelement vertex 2\nproperty list uchar int extra\n"
+    b"property float x\nproperty float y\nproperty float z\nend_header\n0 1 2 3\n-1 7 1 2 3\n"
+)
+
+
+@pytest.mark.parametrize(
+    ("name", "data", "problem"),
+    [
+        ("half.las", _truncated_las(), "truncated file: LAS file"),
+        ("minus.ply", _PLY_NEGATIVE_LIST, "the length -1"),
+    ],
+)
+def test_malformed_files_answer_422_naming_the_problem(name, data, problem):
+    with live_server() as server:
+        answer = server.client.post(
+            "/register", files={"source": (name, data), "target": (name, data + b"\n")}
+        )
+    assert answer.status_code == 422, answer.text
+    error = answer.json()["error"]
+    assert error["field"] == "source" and problem in error["problem"], error
