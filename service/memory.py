@@ -2,35 +2,46 @@
 
 Decoding an upload frees tens of MB of numpy temporaries; glibc keeps freed blocks in its heap
 (its mmap threshold rises after the first large free), so without a trim a process that served
-one large request stays that large. The trim costs about a millisecond.
+one large request stays that large. A refused request's clouds are often still held by the
+reference cycle of its exception's traceback, so a garbage collection runs first. Both cost
+milliseconds (measured in bench/soak_service.py: a refused 500k-point JSON pair left the process
+at 1148 MB until the next request without the collection).
 """
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import gc
 from collections.abc import Callable
 
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 
-def _malloc_trim() -> Callable[[], None]:
-    """malloc_trim(0) of the C library, or a no-op where there is none (musl, macOS)."""
+def _collect_and_trim() -> Callable[[], None]:
+    """gc.collect() then malloc_trim(0) of the C library (only the collection where there is
+    no malloc_trim: musl, macOS)."""
     name = ctypes.util.find_library("c")
     try:
         trim = ctypes.CDLL(name).malloc_trim if name else None
     except (OSError, AttributeError):
         trim = None
     if trim is None:
-        return lambda: None
-    return lambda: trim(0)
+        return gc.collect
+
+    def collect_and_trim() -> None:
+        gc.collect()
+        trim(0)
+
+    return collect_and_trim
 
 
-release_freed_memory = _malloc_trim()
+release_freed_memory = _collect_and_trim()
 
 
 class ReleaseMemoryMiddleware:
-    """ASGI middleware: trims the heap after every POST (the requests that carry clouds)."""
+    """ASGI middleware: collects and trims the heap after every POST (the requests that carry
+    clouds)."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
