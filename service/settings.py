@@ -67,7 +67,9 @@ class Settings(BaseSettings):
         "their request ends (503 beyond); counts bytes, so stalled clients cost nothing.",
     )
     max_concurrent_parses: int = Field(
-        default=2,
+        # One: a JSON pair at UGP_MAX_POINTS takes ~0.4 GB to decode, beside one inference of up to
+        # ~1.2 GB (measured, bench/soak_service.py); two parses at once took the soak to 2.9 GB.
+        default=1,
         ge=1,
         description="Bodies parsed and decoded at the same time (a bounded pool beside the "
         "inference pool); others wait for a parse slot inside their admission.",
