@@ -302,3 +302,16 @@ def test_too_many_superpoints_are_refused_before_the_encoder(model_path, monkeyp
     with pytest.raises(InvalidPointCloud, match="at most 100 superpoints"):
         small.encode(_lattice(5))  # 125 superpoints
     assert small.encode(_lattice(4)).superpoints.shape[0] == 64
+
+
+def test_encoder_memory_estimate_is_checked_before_the_encoder(model_path, monkeypatch):
+    """A cloud whose estimated encoder memory (grows with superpoints^2) passes the bound is
+    refused before the encoder runs, naming the bound and the superpoints it admits."""
+    registrar = Registrar(model_path, num_threads=1, max_encoder_memory_bytes=64 * 2**20)
+    calls = []
+    monkeypatch.setattr(registrar._encoder, "run", lambda inputs: calls.append(inputs))
+    with pytest.raises(InvalidPointCloud) as info:
+        registrar.encode(_lattice(7), field="target")  # 343 superpoints: about 157 MiB
+    assert info.value.field == "target" and "343 superpoints" in info.value.problem
+    assert "at most 64 MiB" in info.value.allowed and calls == []
+    assert registrar.max_encodable_superpoints() == 218  # isqrt(64 MiB / 1400 bytes)

@@ -156,7 +156,7 @@ class Registrar:
                 f"the cloud's {num_superpoints} superpoints need an estimated "
                 f"{estimate / MIB:.0f} MiB of encoder memory",
                 f"at most {self.max_encoder_memory_bytes / MIB:.0f} MiB "
-                f"(UGP_MAX_ENCODER_MEMORY_MB; about {self.max_encodable_superpoints()} superpoints)",
+                f"(about {self.max_encodable_superpoints()} superpoints)",
             )
         with _timed(timings, "encode"):
             superpoint_features, fine_features = self._encoder.run(inputs)
