@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+import traceback
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import asynccontextmanager
@@ -105,12 +106,12 @@ class InferenceLimiter:
     def beside(self, work: Callable[[], T]) -> Future[T]:
         """Start `work()` on a companion thread; only for a job running in the pool, which must
         wait for the returned future (done or cancelled) before it ends."""
-        return self._companions.submit(work)
+        return self._companions.submit(_run_releasing_frames, work)
 
     def _timed(self, work: Callable[[], T]) -> T:
         start = time.perf_counter()
         try:
-            return work()
+            return _run_releasing_frames(work)
         finally:
             self._last_inference_s = time.perf_counter() - start
 
@@ -121,6 +122,17 @@ class InferenceLimiter:
     def close(self) -> None:
         self._executor.shutdown(wait=False, cancel_futures=True)
         self._companions.shutdown(wait=False, cancel_futures=True)
+
+
+def _run_releasing_frames(work: Callable[[], T]) -> T:
+    """work(), dropping the locals of the frames of an exception it raises: a refusal's traceback
+    would keep them (a refused 500k-point cloud's preprocessed pyramid, about 0.9 GB) alive as
+    long as anything holds the error; the work is over, so they can go now."""
+    try:
+        return work()
+    except BaseException as error:
+        traceback.clear_frames(error.__traceback__)
+        raise
 
 
 def _call_soon_if_open(loop: asyncio.AbstractEventLoop, callback: Callable[[], object]) -> None:
