@@ -3,7 +3,8 @@
 `uvicorn --factory service.app:create_app` (or `ugp serve`) builds it from UGP_* environment
 settings and loads the bundled model; tests pass settings and a registrar directly.
 
-Middleware, outermost first: metrics (counts every answer, including 413s), body size limit.
+Middleware, outermost first: metrics (counts every answer, including 413s), body size limit,
+heap trim after each POST.
 """
 
 from __future__ import annotations
@@ -12,13 +13,16 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+import anyio
 from fastapi import FastAPI
 from starlette.routing import Route
 
+from service.body_budget import BodyBudget
 from service.body_limit import BodySizeLimitMiddleware
 from service.errors import install_error_handlers
 from service.lifecycle import ServiceState
 from service.limiter import InferenceLimiter
+from service.memory import ReleaseMemoryMiddleware
 from service.monitoring import MetricsMiddleware, ServiceMetrics
 from service.openapi import install_openapi
 from service.parsing import ALLOWED_BY_FIELD
@@ -54,6 +58,8 @@ def create_app(
             settings.queue_wait_limit_s,
             metrics,
         )
+        state.parse_limiter = anyio.CapacityLimiter(settings.max_concurrent_parses)
+        state.body_budget = BodyBudget(settings.max_body_bytes_in_flight, metrics)
         loading = asyncio.create_task(state.start(registrar))
         try:
             yield
@@ -86,6 +92,7 @@ def create_app(
         [route.path for router in routers for route in router.routes if isinstance(route, Route)]
         + [url for url in (app.openapi_url, app.docs_url, app.redoc_url) if url]
     )
+    app.add_middleware(ReleaseMemoryMiddleware)
     app.add_middleware(BodySizeLimitMiddleware, max_body_bytes=settings.max_request_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics, known_paths=known_paths)
     return app

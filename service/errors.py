@@ -15,8 +15,13 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
+from starlette.responses import Response
 
 from ugp_core.io import PointCloudError
+
+# nginx's "client closed request": nobody reads this answer, but the metrics count it apart.
+CLIENT_CLOSED_REQUEST = 499
 
 logger = logging.getLogger("ugp.service")
 
@@ -114,6 +119,12 @@ def install_error_handlers(app: FastAPI, allowed_by_field: Mapping[str, str]) ->
             headers=exc.headers,
         )
         return error_response(error)
+
+    @app.exception_handler(ClientDisconnect)
+    async def on_client_disconnect(request: Request, exc: ClientDisconnect) -> Response:
+        # The client left mid-body: not a server fault, so neither a 500 nor an unhandled error.
+        logger.info("client disconnected during %s %s", request.method, request.url.path)
+        return Response(status_code=CLIENT_CLOSED_REQUEST)
 
     @app.exception_handler(Exception)
     async def on_unexpected(request: Request, exc: Exception) -> JSONResponse:

@@ -12,8 +12,10 @@ import logging
 from dataclasses import dataclass
 from typing import Any
 
+import anyio
 import numpy as np
 
+from service.body_budget import BodyBudget
 from service.limiter import InferenceLimiter
 from service.monitoring import ServiceMetrics
 from service.registration import model_info
@@ -60,6 +62,7 @@ def load_registrar(settings: Settings) -> ServableRegistrar:
         model_path=settings.model_path,
         num_threads=settings.num_threads,
         max_superpoints=settings.max_superpoints,
+        max_encoder_memory_bytes=int(settings.max_encoder_memory_mb * 1024 * 1024),
     )
 
 
@@ -72,6 +75,8 @@ class ServiceState:
     cache: EncodingCache[Any]
     registrar: ServableRegistrar | None = None
     limiter: InferenceLimiter | None = None
+    parse_limiter: anyio.CapacityLimiter | None = None  # the bounded parse pool
+    body_budget: BodyBudget | None = None
     ready: bool = False
     failed: bool = False  # loading or warm-up raised: the process cannot serve, /healthz says so
     detail: str = "loading model"

@@ -1,6 +1,6 @@
 """The bounded inference pool: at most N registrations at once, a bounded wait, a quick 503 beyond.
 
-A request is first *admitted* (before its body is read, so refused requests cost no memory):
+A request is first *admitted* (once its body has arrived, see service.body_budget):
 at most `max_concurrent + max_queued` requests are admitted at once, the rest are refused at
 once. An admitted request then waits at most `queue_wait_s` for one of the `max_concurrent`
 slots of the thread pool, and is refused if none frees in time. Both refusals raise
@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+import traceback
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import asynccontextmanager
@@ -32,6 +33,7 @@ class Overloaded(ApiError):
         problems = {
             "queue_full": "busy: the inference queue is full",
             "queue_wait": "busy: no inference slot freed within the queue wait limit",
+            "body_bytes": "busy: too many request body bytes are being received or served",
         }
         super().__init__(
             503,
@@ -107,12 +109,12 @@ class InferenceLimiter:
     def beside(self, work: Callable[[], T]) -> Future[T]:
         """Start `work()` on a companion thread; only for a job running in the pool, which must
         wait for the returned future (done or cancelled) before it ends."""
-        return self._companions.submit(work)
+        return self._companions.submit(_run_releasing_frames, work)
 
     def _timed(self, work: Callable[[], T]) -> T:
         start = time.perf_counter()
         try:
-            return work()
+            return _run_releasing_frames(work)
         finally:
             self._last_inference_s = time.perf_counter() - start
 
@@ -123,6 +125,17 @@ class InferenceLimiter:
     def close(self) -> None:
         self._executor.shutdown(wait=False, cancel_futures=True)
         self._companions.shutdown(wait=False, cancel_futures=True)
+
+
+def _run_releasing_frames(work: Callable[[], T]) -> T:
+    """work(), dropping the locals of the frames of an exception it raises: a refusal's traceback
+    would keep them (a refused 500k-point cloud's preprocessed pyramid, about 0.9 GB) alive as
+    long as anything holds the error; the work is over, so they can go now."""
+    try:
+        return work()
+    except BaseException as error:
+        traceback.clear_frames(error.__traceback__)
+        raise
 
 
 def _call_soon_if_open(loop: asyncio.AbstractEventLoop, callback: Callable[[], object]) -> None:

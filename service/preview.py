@@ -42,7 +42,7 @@ async def read_preview(request: Request, min_points: int, max_points: int) -> JS
         )
     form = await read_form(request, (CLOUD_PART,), ("format",))
     try:
-        points = await read_cloud_part(form, CLOUD_PART, read_format_field(form))
+        points = await read_cloud_part(request, form, CLOUD_PART, read_format_field(form))
     finally:
         await form.close()
     check_cloud(points, CLOUD_PART, min_points, max_points)

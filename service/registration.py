@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from starlette.requests import Request
 
-from service.errors import point_cloud_error
+from service.errors import ApiError, point_cloud_error
 from service.limiter import InferenceLimiter
 from service.limits import check_cloud, check_distinct
 from service.monitoring import ServiceMetrics
@@ -135,7 +135,10 @@ class RegistrationService:
         except InvalidPointCloud as exc:
             # Refusals found while encoding (too small an extent to form the superpoint level, too
             # many superpoints) are properties of the input: the client's 422, not a 500.
-            raise point_cloud_error(field, exc) from None
+            error = point_cloud_error(field, exc)
+            raise ApiError(
+                422, field, f"cannot be encoded: {error.problem}", error.allowed
+            ) from None
 
     def _response(
         self, job: RegisterJob, computed: _Computed, timings_ms: dict[str, float]

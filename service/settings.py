@@ -48,6 +48,42 @@ class Settings(BaseSettings):
         ge=1024,
         description="Largest request body, counted while it streams in (413 beyond).",
     )
+    max_decoded_mb: float = Field(
+        # 500k points of 64-byte records (an Ouster PCD has 48); the sequential LZF decoder takes
+        # about 5 s for 32 MiB of the shortest back-references on a 2-core box.
+        default=32.0,
+        gt=0,
+        description="Most MiB one uploaded file may declare its point data decodes to (binary "
+        "records, decompressed PCD binary_compressed); checked from the header (422 beyond).",
+    )
+    body_read_timeout_s: float = Field(
+        default=30.0,
+        gt=0,
+        description="Longest time a client may take to send its whole body (408 beyond); the "
+        "body is read before the request is admitted, so slow clients hold no inference slot.",
+    )
+    max_body_bytes_in_flight: int = Field(
+        default=256 * MIB,
+        ge=1024,
+        description="Most bytes of request bodies held at once, while they arrive and until "
+        "their request ends (503 beyond); counts bytes, so stalled clients cost nothing.",
+    )
+    max_concurrent_parses: int = Field(
+        # One: a JSON pair at UGP_MAX_POINTS takes ~0.4 GB to decode, beside one inference of up to
+        # ~1.2 GB (measured, bench/soak_service.py); two parses at once took the soak to 2.9 GB.
+        default=1,
+        ge=1,
+        description="Bodies parsed and decoded at the same time (a bounded pool beside the "
+        "inference pool); others wait for a parse slot inside their admission.",
+    )
+    max_encoder_memory_mb: float = Field(
+        # Both clouds of a request encode at once: 2 x 640 MiB plus the idle process stays under
+        # 2 GB. 640 MiB admits about 700 superpoints; LiDAR scans form 150-600.
+        default=640.0,
+        gt=0,
+        description="Most MiB the encoder may be estimated to need for one cloud (grows with the "
+        "square of its superpoints); checked before the encoder runs (422 beyond).",
+    )
     max_concurrent_inferences: int = Field(
         default=1,
         ge=1,
@@ -76,3 +112,7 @@ class Settings(BaseSettings):
     @property
     def cache_max_bytes(self) -> int:
         return int(self.cache_memory_mb * MIB)
+
+    @property
+    def max_decoded_bytes(self) -> int:
+        return int(self.max_decoded_mb * MIB)

@@ -107,7 +107,7 @@ def test_preview_keeps_a_small_scan_whole(client):
         ("scan.xyz", b"\x00" * 16, {}, 422, "cloud", "xyz"),
         ("scan.bin", b"\x00" * 16, {"format": "obj"}, 422, "format", "unknown format 'obj'"),
         ("scan.bin", kitti_bin(np.zeros((3, 3))), {}, 422, "cloud", "too few points: 3"),
-        ("scan.bin", kitti_bin(np.zeros((100_001, 3))), {}, 422, "cloud", "too many points"),
+        ("scan.bin", kitti_bin(np.zeros((100_001, 3))), {}, 422, "cloud", "declares 100001 points"),
         ("scan.bin", kitti_bin(np.full((20, 3), 2e5)), {}, 422, "cloud", "beyond"),
     ],
     ids=["truncated", "unknown-extension", "unknown-format", "too-few", "too-many", "too-far"],
