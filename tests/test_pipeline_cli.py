@@ -10,25 +10,13 @@ import pytest
 
 from export.sample_clouds import synthetic_scan_sample
 from helpers.random_compact import random_compact_model, shared_export
+from helpers.result_fields import RESULT_KEYS
 from ugp_core.cli import main
 from ugp_core.geometry import apply_transform, make_transform, rotation_about_z
 from ugp_core.io import read_points, write_points
 from ugp_core.pipeline import Registrar
 
 pytestmark = pytest.mark.torch
-
-RESULT_KEYS = {
-    "transform",
-    "ok",
-    "confidence",
-    "inliers",
-    "num_correspondences",
-    "estimator",
-    "refined",
-    "fitness",
-    "translation_conditioning",
-    "timings_ms",
-}
 
 
 @pytest.fixture(scope="module")

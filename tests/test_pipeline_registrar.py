@@ -18,6 +18,7 @@ import pytest
 
 from export.sample_clouds import synthetic_scan_sample
 from helpers.random_compact import random_compact_model, shared_export
+from helpers.result_fields import RESULT_KEYS
 from ugp_core.geometry import apply_transform, inverse_transform, make_transform, rotation_about_z
 from ugp_core.model import register_pair_torch_detailed
 from ugp_core.pipeline import Encoding, InvalidPointCloud, Registrar, Registration
@@ -26,18 +27,6 @@ pytestmark = pytest.mark.torch
 
 SCENE = 21
 TRANSFORM = make_transform(rotation_about_z(np.deg2rad(20.0)), np.array([3.0, -2.0, 0.2]))
-RESULT_KEYS = {
-    "transform",
-    "ok",
-    "confidence",
-    "inliers",
-    "num_correspondences",
-    "estimator",
-    "refined",
-    "fitness",
-    "translation_conditioning",
-    "timings_ms",
-}
 
 
 @pytest.fixture(scope="module")
