@@ -43,7 +43,7 @@ TARGET_CACHED_MATCH_MS = 150.0
 TARGET_PEAK_RSS_MB = 1536.0
 PAIR_DISTANCE_M = 10.0
 DEFAULT_DATA = Path("data/sim/hdl64")
-STAGES = ("read", "preprocess", "encode", "match", "estimate", "total")
+STAGES = ("read", "preprocess", "encode", "match", "estimate", "refine", "total")
 
 
 def _peak_rss_mb() -> float:
@@ -51,12 +51,17 @@ def _peak_rss_mb() -> float:
 
 
 def _dataset_pair(root: Path) -> tuple[Path, Path] | None:
-    """Scan files of the first PAIR_DISTANCE_M pair of the root's validation split."""
+    """Scan files of the first PAIR_DISTANCE_M pair of the root's validation split (None when the
+    root has none, e.g. a dataset built with --splits test: never benchmark on test worlds)."""
     from ugp_core.data import make_pair_indices, split_sequences
 
     if not (root / "splits.json").exists():
         return None
-    for sequence in split_sequences(root, "val"):
+    try:
+        sequences = split_sequences(root, "val")
+    except KeyError:
+        return None
+    for sequence in sequences:
         pairs = make_pair_indices(sequence.lidar_poses(), PAIR_DISTANCE_M)
         if pairs:
             scans = sorted((sequence.directory / "velodyne").glob("*.bin"))
