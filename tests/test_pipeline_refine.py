@@ -1,0 +1,83 @@
+"""Refinement (ugp_core.pipeline.refine): ICP from a perturbed or a wrong start never returns a
+transform with a lower overlap fitness than its start, and from a near start it converges."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import cKDTree
+
+from ugp_core.config import MatchingConfig
+from ugp_core.data.analytic_scan import ScanConfig, analytic_scan
+from ugp_core.geometry import grid_subsample
+from ugp_core.geometry.se3 import (
+    apply_transform,
+    inverse_transform,
+    make_transform,
+    rotation_about_z,
+)
+from ugp_core.metrics import registration_errors
+from ugp_core.pipeline.refine import overlap_fitness, refine_transform
+
+TRUTH = make_transform(rotation_about_z(np.deg2rad(25.0)), np.array([6.0, -3.0, 0.1]))
+
+
+@pytest.fixture(scope="module")
+def clouds():
+    """Encoding stand-ins (refinement reads fine_points only): one scene at 0.6 m voxels, the
+    source moved so that target ~= TRUTH @ source."""
+    scene = analytic_scan(5, ScanConfig(num_azimuths=900, max_range=40.0))
+    target = grid_subsample(scene, 0.6)
+    source = apply_transform(grid_subsample(scene[::2], 0.6), inverse_transform(TRUTH))
+    return (
+        SimpleNamespace(fine_points=source.astype(np.float32)),
+        SimpleNamespace(fine_points=target.astype(np.float32)),
+    )
+
+
+def _perturbed(yaw_deg: float, shift: tuple[float, float]) -> np.ndarray:
+    offset = make_transform(rotation_about_z(np.deg2rad(yaw_deg)), np.array([*shift, 0.0]))
+    return offset @ TRUTH
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    yaw=st.floats(-40.0, 40.0),
+    dx=st.floats(-8.0, 8.0),
+    dy=st.floats(-8.0, 8.0),
+)
+def test_refinement_never_lowers_the_overlap_fitness(clouds, yaw, dx, dy):
+    source, target = clouds
+    start = _perturbed(yaw, (dx, dy))
+    result = refine_transform(source, target, start, MatchingConfig())
+    tree = cKDTree(target.fine_points.astype(np.float64))
+    radius = MatchingConfig().refine_radii[-1]
+    assert result.fitness >= result.fitness_before
+    assert result.fitness == pytest.approx(
+        overlap_fitness(source.fine_points, tree, result.transform, radius)
+    )
+    if not result.applied:
+        np.testing.assert_array_equal(result.transform, start)
+
+
+def test_refinement_converges_from_a_near_start(clouds):
+    source, target = clouds
+    start = _perturbed(1.5, (0.4, -0.3))
+    result = refine_transform(source, target, start, MatchingConfig())
+    rotation_error, translation_error = registration_errors(result.transform, TRUTH)
+    assert result.applied and rotation_error < 0.1 and translation_error < 0.05
+    assert 0.0 < result.translation_conditioning <= 1.0
+
+
+def test_zero_iterations_only_verifies(clouds):
+    source, target = clouds
+    start = _perturbed(1.5, (0.4, -0.3))
+    config = MatchingConfig(refine_iterations=0)
+    result = refine_transform(source, target, start, config)
+    assert not result.applied and result.translation_conditioning is None
+    assert result.fitness == result.fitness_before
+    np.testing.assert_array_equal(result.transform, start)
