@@ -1,4 +1,4 @@
-"""Give freed heap memory back to the OS after each request (glibc's malloc_trim).
+"""Give freed heap memory back to the OS after each large request (glibc's malloc_trim).
 
 Decoding an upload frees tens of MB of numpy temporaries; glibc keeps freed blocks in its heap
 (its mmap threshold rises after the first large free), so without a trim a process that served
@@ -15,7 +15,7 @@ import ctypes.util
 import gc
 from collections.abc import Callable
 
-from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 
 def _collect_and_trim() -> Callable[[], None]:
@@ -43,16 +43,32 @@ def _collect_and_trim() -> Callable[[], None]:
 release_freed_memory = _collect_and_trim()
 
 
+# Smaller bodies leave too little behind to pay for a collection, which holds the GIL (and so the
+# event loop) for tens to hundreds of milliseconds in a large process.
+RELEASE_AFTER_BODY_BYTES = 1 << 20
+
+
 class ReleaseMemoryMiddleware:
-    """ASGI middleware: collects and trims the heap after every POST (the requests that carry
-    clouds)."""
+    """ASGI middleware: collects and trims the heap after every POST whose body reached
+    RELEASE_AFTER_BODY_BYTES (the requests that carry real clouds)."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        try:
+        if scope["type"] != "http" or scope["method"] != "POST":
             await self.app(scope, receive, send)
+            return
+        received = 0
+
+        async def counting_receive() -> Message:
+            nonlocal received
+            message = await receive()
+            received += len(message.get("body", b""))
+            return message
+
+        try:
+            await self.app(scope, counting_receive, send)
         finally:
-            if scope["type"] == "http" and scope["method"] == "POST":
+            if received >= RELEASE_AFTER_BODY_BYTES:
                 release_freed_memory()
