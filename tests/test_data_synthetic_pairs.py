@@ -19,11 +19,13 @@ from ugp_core.data.sequence import SimulatedDrive, SimulationSpec  # noqa: E402
 from ugp_core.data.synthetic_pairs import (  # noqa: E402
     HELD_OUT_SENSORS,
     TRAIN_SENSORS,
+    VALIDATION_STYLES,
     SyntheticPairConfig,
     SyntheticPairs,
     frames_apart,
     validation_pairs,
 )
+from ugp_core.data.world import STYLES  # noqa: E402
 from ugp_core.geometry.se3 import apply_transform, make_transform  # noqa: E402
 from ugp_core.train.settings import TrainConfig, get_train_config  # noqa: E402
 
@@ -85,6 +87,35 @@ def test_ego_body_hides_steep_rays_only():
     hits = ego_body_hits(np.concatenate([down, level, steep_forward, steep_sideways]), sensor)
     # The bonnet (2.25 m ahead, 0.53 m below) hides a -24.8 deg beam; 0.9 m to the side it clears.
     assert hits.tolist() == [True, False, True, False]
+
+
+def test_a_blocked_sector_hides_its_azimuths_in_the_scan():
+    base = SENSORS["os1-64"]
+    sensor = type(base)(**{**base.__dict__, "blocked_sector_deg": (170.0, 60.0)})
+    directions, _ = sensor.ray_directions()
+    azimuth = np.degrees(np.arctan2(directions[:, 1], directions[:, 0]))
+    blocked = sensor.blocked(directions)
+    # 140-200 deg: the sector wraps through +-180.
+    inside = (azimuth > 140.5) | (azimuth < -160.5)
+    outside = (azimuth < 139.5) & (azimuth > -159.5)
+    assert blocked[inside].all() and not blocked[outside].any()
+    scan = SimulatedDrive(SimulationSpec("boulevard", "os1-64", 2, 5), sensor=sensor).scan(0)
+    scan_azimuth = np.degrees(np.arctan2(scan.points[:, 1], scan.points[:, 0]))
+    in_sector = (scan_azimuth > 141.0) | (scan_azimuth < -161.0)
+    assert not in_sector.any() and len(scan.points) > 10_000
+
+
+def test_variants_block_a_sector_some_of_the_time():
+    variation = SensorVariation()
+    variants = [randomized_sensor(SENSORS["vlp16"], np.random.default_rng(k)) for k in range(60)]
+    blocked = [v.blocked_sector_deg for v in variants if v.blocked_sector_deg]
+    assert 0.1 < len(blocked) / len(variants) < 0.5  # p = 0.3
+    low, high = variation.blocked_sector_width_deg
+    assert all(low <= width <= high for _, width in blocked)
+
+
+def test_validation_worlds_keep_their_styles_when_training_gains_one():
+    assert set(VALIDATION_STYLES) < set(STYLES) and "boulevard" not in VALIDATION_STYLES
 
 
 def test_range_quantisation_and_dead_beams_reach_the_scan():

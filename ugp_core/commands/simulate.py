@@ -23,7 +23,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--sensor", default="hdl64", help="hdl64 (KITTI-like), hdl32 (nuScenes-like) or vlp16"
     )
-    parser.add_argument("--style", default="urban", help="urban, suburban, rural or highway")
+    parser.add_argument(
+        "--style", default="urban", help="urban, suburban, rural, highway or boulevard"
+    )
     parser.add_argument("--frames", type=int, default=100, help="number of scans (default 100)")
     parser.add_argument("--seed", type=int, default=0, help="world and drive seed (default 0)")
     parser.add_argument("--sequence", default="00", help="KITTI sequence id to write (default 00)")

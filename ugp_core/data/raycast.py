@@ -142,6 +142,7 @@ class LidarSimulator:
             & (ranges <= sensor.max_range)
             & (rng.random(len(ranges)) >= loss)
             & ~ego_body_hits(directions, sensor)
+            & ~sensor.blocked(directions)
         )
         noise = np.clip(
             rng.normal(0.0, sensor.range_noise_std, int(keep.sum())),

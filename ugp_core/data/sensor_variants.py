@@ -3,7 +3,8 @@
 A variant keeps a real table's character (where its beams are dense) and changes what differs
 between units and cars: how many beams a scan keeps, the vertical field of view and its centre,
 the azimuth resolution, the mount height (1.4-2.2 m) and tilt (a few degrees), the range noise and
-quantisation, and which lasers are weak or dead.
+quantisation, which lasers are weak or dead, and whether something mounted beside the sensor
+hides an azimuth sector.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ class SensorVariation:
     dropout: tuple[float, float] = (0.0, 0.06)
     weak_beam_share: tuple[float, float] = (0.0, 0.15)  # share of beams that lose many returns
     weak_beam_loss: tuple[float, float] = (0.3, 1.0)  # their extra loss (1 = dead)
+    blocked_sector_probability: float = 0.3  # an azimuth sector returns nothing
+    blocked_sector_width_deg: tuple[float, float] = (20.0, 120.0)  # centred anywhere
 
 
 def randomized_sensor(
@@ -52,6 +55,12 @@ def randomized_sensor(
     beam_loss[weak] = rng.uniform(*v.weak_beam_loss, int(weak.sum()))
     mount_height = float(rng.uniform(*v.mount_height))
     length, width, body = base.ego_box
+    blocked: tuple[float, ...] = ()
+    if rng.random() < v.blocked_sector_probability:
+        blocked = (
+            float(rng.uniform(-180.0, 180.0)),
+            float(rng.uniform(*v.blocked_sector_width_deg)),
+        )
     return replace(
         base,
         name=f"{base.name}~",
@@ -64,4 +73,5 @@ def randomized_sensor(
         mount_height=mount_height,
         mount_tilt_deg=tuple(float(t) for t in rng.uniform(-v.max_tilt_deg, v.max_tilt_deg, 2)),
         ego_box=(length, width, min(body, mount_height - EGO_CLEARANCE)),
+        blocked_sector_deg=blocked,
     )

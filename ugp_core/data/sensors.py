@@ -17,7 +17,8 @@
 
 Realism common to all: range noise, range quantisation, a base dropout plus per-beam dropout
 (weak or dead lasers), loss growing with range (sparse far field), and the ego vehicle's body,
-which hides what lies under the roof line (its returns are cropped, as every driver does).
+which hides what lies under the roof line (its returns are cropped, as every driver does), and
+optionally an azimuth sector hidden by whatever is mounted beside the sensor.
 `ugp_core.data.sensor_variants` draws randomised sensors around these tables for training.
 
 Motion distortion within a sweep is not modelled (each scan is taken at one pose).
@@ -48,6 +49,9 @@ class SensorModel:
     # Ego body box (length, width, height above the road: the bonnet/boot line, the roof itself is
     # under the sensor's lowest beams), centred under the sensor: rays that hit it return nothing.
     ego_box: tuple[float, float, float] = (4.5, 1.8, 1.2)
+    # (centre, width) in deg of an azimuth sector that returns nothing (another sensor or a rack
+    # in front of this one; MulRan's radar hides ~60 deg ahead of its OS1-64); () = none.
+    blocked_sector_deg: tuple[float, ...] = ()
 
     @property
     def num_beams(self) -> int:
@@ -74,6 +78,15 @@ class SensorModel:
         ).reshape(-1, 3)
         beams = np.broadcast_to(np.arange(self.num_beams, dtype=np.int16), az.shape).reshape(-1)
         return directions, beams
+
+    def blocked(self, directions: np.ndarray) -> np.ndarray:
+        """(R,) bool: sensor-frame directions (R, 3) inside the blocked azimuth sector."""
+        if not self.blocked_sector_deg:
+            return np.zeros(len(directions), bool)
+        centre, width = self.blocked_sector_deg
+        azimuth = np.degrees(np.arctan2(directions[:, 1], directions[:, 0]))
+        off_centre = (azimuth - centre + 180.0) % 360.0 - 180.0
+        return np.abs(off_centre) < width / 2
 
     def beam_loss(self) -> np.ndarray:
         """(B,) float64 extra loss probability of each beam (zeros without a beam_dropout table)."""

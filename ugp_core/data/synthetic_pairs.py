@@ -29,6 +29,9 @@ HELD_OUT_SENSORS = ("hdl32",)
 # World seeds of the streams: far from the dataset presets' split ranges (1e5-3e5 + k).
 TRAIN_WORLD_SEEDS = 10_000_000
 VAL_WORLD_SEEDS = 20_000_000
+# Styles of the validation worlds, fixed so that validation figures stay comparable across runs
+# and releases when a style is added to training.
+VALIDATION_STYLES = ("urban", "suburban", "rural", "highway")
 DRIVE_FRAMES = 80  # >= 64 m of drive at the slowest style speed (8 m/s, 10 Hz)
 
 
@@ -133,7 +136,7 @@ def validation_pairs(
     """The fixed mixed validation set: every sensor's real table (no variants) at every
     distance, `worlds_per_sensor` worlds each, styles in turn; worlds disjoint from training."""
     pairs = []
-    styles = tuple(STYLES)
+    styles = VALIDATION_STYLES
     for s, sensor in enumerate(sensors):
         for w in range(worlds_per_sensor):
             world = s * worlds_per_sensor + w

@@ -1,4 +1,4 @@
-"""World styles: the parameters that make a town dense-urban, suburban, highway or rural.
+"""World styles: what makes a town urban, suburban, highway, rural or a boulevard.
 
 A style fixes distributions (ranges, probabilities, spacings); the world seed draws from them, so
 two worlds of one style share a character but no layout. Ranges are (low, high) in metres unless
@@ -255,5 +255,51 @@ STYLES: dict[str, WorldStyle] = {
             moving_cars_per_km_lane=14.0,
         ),
         drive_speed=(17.0, 20.0),
+    ),
+    # The corridor case: a long, nearly straight road between regular tree rows with open land
+    # behind (a riverside or park drive, like MulRan Riverside). Translation along the road is
+    # weakly constrained, so a model must tell one stretch of trees from the next.
+    "boulevard": WorldStyle(
+        name="boulevard",
+        road=RoadStyle(
+            lanes_per_direction=2,
+            parking_width=0.0,
+            median_width=0.0,
+            sidewalk_width=(2.5, 4.5),
+            junction_spacing=(250.0, 700.0),
+            turn_probability=0.2,
+            curve_probability=0.15,
+            curve_radius=(300.0, 900.0),
+            drift_curvature_std=1.0 / 2000.0,
+            crossroad_probability=0.4,
+        ),
+        terrain=TerrainStyle(base_amplitude=1.0, detail_amplitude=0.5, blend_distance=10.0),
+        buildings=BuildingStyle(
+            lot_probability=0.15,
+            rows=1,
+            frontage=(15.0, 40.0),
+            depth=(12.0, 25.0),
+            gap=(25.0, 90.0),
+            setback=(12.0, 40.0),
+            height=(6.0, 30.0),
+            relief_probability=0.3,
+        ),
+        vegetation=VegetationStyle(
+            street_tree_spacing=(6.0, 12.0),
+            street_tree_probability=0.95,
+            scattered_tree_density=0.8,
+            bush_density=1.5,
+            conifer_fraction=0.15,
+        ),
+        street=StreetStyle(
+            lamp_spacing=(28.0, 40.0),
+            sign_spacing=(80.0, 200.0),
+            furniture_density=0.01,
+            fence_probability=0.2,
+            guardrail_probability=0.3,
+            parked_car_probability=0.0,
+            moving_cars_per_km_lane=8.0,
+        ),
+        drive_speed=(11.0, 16.0),
     ),
 }

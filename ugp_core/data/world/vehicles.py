@@ -38,6 +38,7 @@ MOVING_SPEED = {
     "suburban": (7.0, 14.0),
     "rural": (10.0, 20.0),
     "highway": (20.0, 32.0),
+    "boulevard": (10.0, 17.0),
 }
 MOVING_SPEED_DEFAULT = (7.0, 14.0)
 
