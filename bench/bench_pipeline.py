@@ -8,9 +8,10 @@ Pair: the first 10 m pair of the validation split of a simulated 64-beam dataset
 else the bundled ugp_core/assets/ugp_compact.onnx, else an untrained compact export (speed does not
 depend on the weights). Measures, in this order:
   1. end-to-end Registrar.register(source.bin, target.bin): median of each stage (read,
-     preprocess, encode summed over both clouds, which register() prepares on two threads at
-     once, match, estimate) and of the total; and, as the baseline in the same process, the
-     same work one cloud after the other (read, encode, read, encode, match)
+     preprocess, encode summed over both clouds, which register() reads and preprocesses on two
+     threads at once and encodes as the encoder admits runs, match, estimate) and of the total;
+     and, as the baseline in the same process, the same work one cloud after the other (read,
+     encode, read, encode, match)
   2. match() on two cached encodings
   3. peak RSS of the process so far (resource.getrusage): the pipeline alone, torch not imported
   4. onnxruntime vs torch encode time on the same preprocessed cloud, same thread count (this

@@ -11,6 +11,7 @@ import json
 import pickle
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -325,3 +326,26 @@ def test_encoder_memory_estimate_is_checked_before_the_encoder(model_path, monke
     assert info.value.field == "target" and "343 superpoints" in info.value.problem
     assert "at most 64 MiB" in info.value.allowed and calls == []
     assert registrar.max_encodable_superpoints() == 218  # isqrt(64 MiB / 1400 bytes)
+
+
+def test_encoder_runs_take_turns_and_time_the_run_not_the_wait(model_path, registrar, pair):
+    from ugp_core.pipeline.onnx_encoder import OnnxEncoder, available_cpus
+    from ugp_core.preprocess import preprocess_cloud
+
+    assert OnnxEncoder(model_path, num_threads=available_cpus()).max_concurrent_runs == 1
+    encoder = OnnxEncoder(model_path, num_threads=1)
+    assert encoder.max_concurrent_runs == available_cpus()
+    inputs = preprocess_cloud(pair[1], registrar.config.preprocess)
+    timings: dict[str, float] = {}
+    for _ in range(encoder.max_concurrent_runs):  # every turn taken: the next run must wait
+        encoder._turns.acquire()
+    start = time.perf_counter()
+    runner = threading.Thread(target=encoder.run, args=(inputs, timings))
+    runner.start()
+    time.sleep(0.5)
+    assert "encode" not in timings  # still waiting for a turn
+    for _ in range(encoder.max_concurrent_runs):
+        encoder._turns.release()
+    runner.join()
+    wall_ms = 1e3 * (time.perf_counter() - start)
+    assert 0 < timings["encode"] < wall_ms - 400

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import threading
+import time
 
 import numpy as np
 import onnxruntime as ort
@@ -44,9 +46,18 @@ def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLe
     return GRAPH_OPTIMIZATION_LEVELS[name]
 
 
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask, which containers narrow)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
 class OnnxEncoder:
     """onnxruntime session of a UGP encoder export plus its parsed metadata. Thread-safe: one
-    session serves concurrent `run` calls."""
+    session serves concurrent `run` calls, and admits as many at a time as the CPUs hold sets of
+    its intra-op threads; the others wait their turn."""
 
     def __init__(
         self,
@@ -93,10 +104,26 @@ class OnnxEncoder:
                 f"{self.metadata.input_names}"
             )
         self._output_names = list(self.metadata.output_names)
+        # A run already spreads over its intra-op threads (by default one per core), so two runs
+        # at once only trade time slices and each finishes late (measured: two encodes at once on
+        # 2 cores with 2 threads each took 1.6-1.9 s summed against 2 x 344 ms one after the
+        # other). Runs beyond CPUs // threads wait instead.
+        threads = num_threads or available_cpus()
+        self.max_concurrent_runs = max(1, available_cpus() // threads)
+        self._turns = threading.BoundedSemaphore(self.max_concurrent_runs)
 
-    def run(self, inputs: CloudInputs) -> tuple[np.ndarray, np.ndarray]:
-        """Preprocessed cloud -> (superpoint_features (M, d), fine_features (N1, df)) float32."""
+    def run(
+        self, inputs: CloudInputs, timings: dict[str, float] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Preprocessed cloud -> (superpoint_features (M, d), fine_features (N1, df)) float32.
+        timings: when given, the run's own wall time (not the wait for a turn) is added to
+        timings["encode"] in ms."""
         named = named_encoder_arrays(inputs)
         feed = {name: named[name] for name in self.metadata.input_names}
-        superpoint_features, fine_features = self.session.run(self._output_names, feed)
+        with self._turns:
+            start = time.perf_counter()
+            superpoint_features, fine_features = self.session.run(self._output_names, feed)
+            if timings is not None:
+                elapsed_ms = 1e3 * (time.perf_counter() - start)
+                timings["encode"] = timings.get("encode", 0.0) + elapsed_ms
         return superpoint_features, fine_features

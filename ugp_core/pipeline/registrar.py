@@ -160,8 +160,7 @@ class Registrar:
                 f"at most {self.max_encoder_memory_bytes / MIB:.0f} MiB "
                 f"(about {self.max_encodable_superpoints()} superpoints)",
             )
-        with _timed(timings, "encode"):
-            superpoint_features, fine_features = self._encoder.run(inputs)
+        superpoint_features, fine_features = self._encoder.run(inputs, timings)
         return Encoding.from_cloud_inputs(inputs, superpoint_features, fine_features)
 
     def match(
@@ -251,10 +250,11 @@ class Registrar:
         refine: bool = True,
     ) -> Registration:
         """Register two clouds: (N, 3) arrays, or paths of any format ugp_core.io reads.
-        The two clouds are read, preprocessed and encoded concurrently (two threads: numpy and
-        onnxruntime release the GIL), so timings_ms read, preprocess and encode are sums over both
-        clouds that overlap in time; match, estimate and total are wall times. A bad source is
-        reported before a bad target."""
+        The two clouds are read and preprocessed concurrently (two threads: numpy releases the
+        GIL) and encoded as the encoder admits runs (one at a time with its default threads, see
+        OnnxEncoder), so timings_ms read, preprocess and encode are sums over both clouds that
+        may overlap in time (encode: run time, not the wait for a turn); match, estimate, refine
+        and total are wall times. A bad source is reported before a bad target."""
         start = time.perf_counter()
 
         def prepare(field: str, cloud: PointSource) -> tuple[Encoding, dict[str, float]]:
