@@ -136,7 +136,7 @@ def test_rerun_of_a_finished_job_registers_nothing(drive, tmp_path, capsys):
     ]
     assert main(arguments) == 0
     first = out.read_bytes()
-    capsys.readouterr()
+    assert f"this run: {NUM_PAIRS} pairs in" in capsys.readouterr().out
     assert main(arguments) == 0
     assert out.read_bytes() == first
     summary = capsys.readouterr().out
@@ -145,6 +145,7 @@ def test_rerun_of_a_finished_job_registers_nothing(drive, tmp_path, capsys):
         in summary
     )
     assert "| UGP | 0.000 | 0.000 | 0.000 | 0.000 | 100.0 |" in summary
+    assert "this run registered no pairs" in summary
 
 
 def test_each_scan_of_a_drive_is_encoded_once(drive, tmp_path):
@@ -153,8 +154,15 @@ def test_each_scan_of_a_drive_is_encoded_once(drive, tmp_path):
     scans = {pair.source for pair in pairs} | {pair.target for pair in pairs}
     assert len(pairs) >= 5 and len(scans) < 2 * len(pairs)  # consecutive pairs share scans
     registrar = FakeRegistrar()
-    run_batch(pairs, InProcessBackend(registrar), tmp_path / "results.jsonl", progress=False)
+    outcome = run_batch(
+        pairs, InProcessBackend(registrar), tmp_path / "results.jsonl", progress=False
+    )
     assert registrar.encode_calls == len(scans)
+    assert (outcome.encodes, outcome.scans, outcome.written) == (len(scans), len(scans), len(pairs))
+    assert outcome.seconds > 0
+    assert f"{len(scans)} encodes for {len(scans)} distinct scans (1.00 per scan)" in (
+        outcome.throughput()
+    )
     records = list(ResultsFile(tmp_path / "results.jsonl").load().values())
     hits = sum(
         record["run"]["source_cache_hit"] + record["run"]["target_cache_hit"] for record in records

@@ -9,6 +9,7 @@ ends with the same records as an uninterrupted one (see results.py for the `run`
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +19,7 @@ from tqdm import tqdm
 
 from ugp_core.batch.manifest import PairSpec
 from ugp_core.batch.records import is_failed
-from ugp_core.batch.results import ResultsFile
+from ugp_core.batch.results import RUN_FIELD, ResultsFile
 
 
 class Backend(Protocol):
@@ -31,6 +32,21 @@ class BatchOutcome:
     skipped: int  # already in the results file before this run
     written: int  # records this run wrote
     views: tuple[Path, ...]  # pictures of failed pairs written by this run
+    seconds: float = 0.0  # wall time of this run's registrations
+    scans: int = 0  # distinct scans in this run's pairs
+    encodes: int = 0  # encodings this run computed (cache misses; hits cost none)
+
+    def throughput(self) -> str:
+        """One line: pairs and scans per second of this run, and encodes per scan."""
+        if not self.written or self.seconds <= 0:
+            return "this run registered no pairs"
+        pairs_per_s, scans_per_s = self.written / self.seconds, self.scans / self.seconds
+        return (
+            f"this run: {self.written} pairs in {self.seconds:.1f} s "
+            f"({pairs_per_s:.2f} pairs/s, {scans_per_s:.2f} scans/s); "
+            f"{self.encodes} encodes for {self.scans} distinct scans "
+            f"({self.encodes / max(self.scans, 1):.2f} per scan)"
+        )
 
 
 def view_path(views_dir: Path, record: dict[str, Any]) -> Path:
@@ -73,7 +89,9 @@ def run_batch(
     done = results.load()
     pending = [pair for pair in pairs if pair.pair_id not in done]
     views: list[Path] = []
-    written = 0
+    written = encodes = 0
+    scans: set[str] = set()
+    start = time.perf_counter()
     bar = tqdm(
         total=len(pairs),
         initial=len(pairs) - len(pending),
@@ -85,6 +103,9 @@ def run_batch(
         for record in backend.records(pending):
             results.append(record)
             written += 1
+            scans.update((str(record["source"]), str(record["target"])))
+            run = record.get(RUN_FIELD, {})
+            encodes += sum(run.get(f"{part}_cache_hit") is False for part in ("source", "target"))
             if views_dir is not None and is_failed(record):
                 drawn = draw_failed_pair(record, Path(views_dir))
                 if drawn is not None:
@@ -93,5 +114,11 @@ def run_batch(
     finally:
         bar.close()
     return BatchOutcome(
-        total=len(pairs), skipped=len(pairs) - len(pending), written=written, views=tuple(views)
+        total=len(pairs),
+        skipped=len(pairs) - len(pending),
+        written=written,
+        views=tuple(views),
+        seconds=time.perf_counter() - start,
+        scans=len(scans),
+        encodes=encodes,
     )

@@ -197,6 +197,7 @@ def run(args: argparse.Namespace) -> int:
         record for pair_id, record in ResultsFile(args.out).load().items() if pair_id in wanted
     ]
     print(render_summary(records, outcome.skipped, outcome.written, split), end="")
+    print(outcome.throughput())
     if outcome.views:
         print(f"pictures of {len(outcome.views)} failed pairs in {args.views_dir}")
     return 0
