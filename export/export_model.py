@@ -1,4 +1,5 @@
-"""Checkpoint -> ONNX encoder with metadata, checked (onnx.checker + parity) before it is written.
+"""Checkpoint -> ONNX encoder with metadata, checked (onnx.checker + parity) before it is written,
+its graph saved as onnxruntime optimises it for CPUs (export/cpu_graph.py).
 
     export_checkpoint("models/ugp_compact.pt", "ugp_core/assets/ugp_compact.onnx")
 
@@ -24,6 +25,7 @@ import onnx
 import torch
 
 from export.checkpoint import load_checkpoint_model
+from export.cpu_graph import optimize_graph
 from export.metadata import build_metadata, read_metadata, set_metadata, weights_sha256
 from export.onnx_export import DEFAULT_OPSET, export_encoder
 from export.parity import ParityError, ParityReport, check_parity
@@ -108,6 +110,8 @@ def export_model(
     )
     set_metadata(proto, values)
     onnx.checker.check_model(proto, full_check=True)
+    # Checked as exported (the checker knows no com.microsoft kernels), served as optimised.
+    proto = optimize_graph(proto)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = out.with_name(out.name + ".partial")

@@ -93,6 +93,42 @@ def test_opset_17_and_dynamic_point_axes(model, exported):
     }
 
 
+def test_the_graph_is_saved_optimised_and_served_without_passes(
+    exported, metadata, monkeypatch, tmp_path
+):
+    import onnxruntime as ort
+
+    from export.cpu_graph import SAVED_LEVEL
+    from ugp_core.pipeline import onnx_encoder
+    from ugp_core.pipeline.onnx_encoder import GRAPH_OPTIMIZATION_ENV, OnnxEncoder
+
+    assert metadata["graph_optimization"] == {"level": SAVED_LEVEL, "onnxruntime": ort.__version__}
+    assert any(node.domain == "com.microsoft" for node in onnx.load(str(exported[1])).graph.node)
+    levels = []
+    session = onnx_encoder._session
+    monkeypatch.setattr(
+        onnx_encoder,
+        "_session",
+        lambda path, level, threads: levels.append(level) or session(path, level, threads),
+    )
+    monkeypatch.delenv(GRAPH_OPTIMIZATION_ENV, raising=False)
+    assert OnnxEncoder(exported[1], 1).metadata.graph_optimized
+    assert levels == [ort.GraphOptimizationLevel.ORT_DISABLE_ALL]  # one session, no passes
+    # An export without the mark (made before this step) is optimised by its session, as before.
+    proto = onnx.load(str(exported[1]))
+    kept = [p for p in proto.metadata_props if p.key != "graph_optimization"]
+    del proto.metadata_props[:]
+    proto.metadata_props.extend(kept)
+    older = tmp_path / "older.onnx"
+    onnx.save(proto, older)
+    levels.clear()
+    assert not OnnxEncoder(older, 1).metadata.graph_optimized
+    assert levels == [
+        ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
+        ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+    ]
+
+
 def test_metadata_rebuilds_the_model_configuration(model, exported, metadata):
     checkpoint, out = exported
     assert UGPConfig.from_dict(metadata["ugp_config"]) == model.config

@@ -33,6 +33,8 @@ KEY_MODEL_VERSION = "model_version"
 KEY_CONFIDENCE = "confidence"  # {estimator: ConfidenceModel.to_dict()}
 KEY_PARITY = "parity"  # ONNX-vs-torch figures measured at export time
 KEY_EXPORTER = "exporter"  # torch / onnx versions and exporter kind
+# {"level", "onnxruntime"}: the graph was saved as onnxruntime optimised it (export/cpu_graph.py)
+KEY_GRAPH_OPTIMIZATION = "graph_optimization"
 
 REQUIRED_KEYS = (
     KEY_FORMAT,
@@ -84,6 +86,11 @@ class ModelMetadata:
     version: str
     confidence: dict[str, ConfidenceModel]  # per estimator (config.ESTIMATORS)
     values: dict[str, Any]  # every decoded key, for display (GET /v1/model)
+
+    @property
+    def graph_optimized(self) -> bool:
+        """The graph was saved optimised (export/cpu_graph.py): sessions need no passes."""
+        return KEY_GRAPH_OPTIMIZATION in self.values
 
     def confidence_model(self, estimator: str) -> ConfidenceModel:
         return self.confidence.get(estimator, UNCALIBRATED_PRIOR)

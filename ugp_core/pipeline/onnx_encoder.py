@@ -35,9 +35,12 @@ def encoder_memory_estimate(num_superpoints: int) -> int:
     return ENCODER_BYTES_PER_SUPERPOINT_PAIR * num_superpoints * num_superpoints
 
 
-def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLevel:
-    """The level called `name` (None: $UGP_ORT_GRAPH_OPTIMIZATION, default "all")."""
-    name = name or os.environ.get(GRAPH_OPTIMIZATION_ENV) or "all"
+def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLevel | None:
+    """The level called `name` (None: $UGP_ORT_GRAPH_OPTIMIZATION, else None: the model's
+    default, see OnnxEncoder)."""
+    name = name or os.environ.get(GRAPH_OPTIMIZATION_ENV)
+    if name is None:
+        return None
     if name not in GRAPH_OPTIMIZATION_LEVELS:
         raise ValueError(
             f"graph optimisation {name!r} (from {GRAPH_OPTIMIZATION_ENV} or the caller) "
@@ -54,6 +57,27 @@ def available_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def _session(
+    path: str | os.PathLike, level: ort.GraphOptimizationLevel, num_threads: int | None
+) -> ort.InferenceSession:
+    options = ort.SessionOptions()
+    options.graph_optimization_level = level
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.intra_op_num_threads = num_threads or 0
+    # One graph runs at a time per call; parallelism comes from intra-op threads (and the
+    # service's own worker pool), so inter-op threads would only oversubscribe the cores.
+    options.inter_op_num_threads = 1
+    # Idle intra-op threads would spin-wait between kernels: CPU taken from the numpy stages
+    # and from concurrent requests on a 2-core host (measured on a shared 2-core machine:
+    # 2 threads 784 ms spinning vs 515 ms not spinning for one 13k-point scan).
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    # The arena keeps the peak of the largest request for the life of the process (7-16 GB
+    # after one hostile cloud); without it, tensors go back to the allocator after each run
+    # (measured: M=726 superpoints leaves RSS at 794 MB with the arena, 197 MB without).
+    options.enable_cpu_mem_arena = False
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
 class OnnxEncoder:
     """onnxruntime session of a UGP encoder export plus its parsed metadata. Thread-safe: one
     session serves concurrent `run` calls, and admits as many at a time as the CPUs hold sets of
@@ -68,7 +92,8 @@ class OnnxEncoder:
         """path: .onnx file written by export/; num_threads: onnxruntime intra-op threads
         (None: $UGP_ORT_THREADS, else onnxruntime's default, one per physical core);
         graph_optimization: a key of GRAPH_OPTIMIZATION_LEVELS (None: $UGP_ORT_GRAPH_OPTIMIZATION,
-        default "all")."""
+        else "disable" for a graph export/cpu_graph.py saved optimised, whose passes are done,
+        and "all" for any other)."""
         if num_threads is None and os.environ.get(THREADS_ENV):
             try:
                 num_threads = int(os.environ[THREADS_ENV])
@@ -78,25 +103,16 @@ class OnnxEncoder:
                 ) from None
         if num_threads is not None and num_threads < 1:
             raise ValueError(f"num_threads must be >= 1 or None, got {num_threads}")
-        options = ort.SessionOptions()
-        options.graph_optimization_level = graph_optimization_level(graph_optimization)
-        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        options.intra_op_num_threads = num_threads or 0
-        # One graph runs at a time per call; parallelism comes from intra-op threads (and the
-        # service's own worker pool), so inter-op threads would only oversubscribe the cores.
-        options.inter_op_num_threads = 1
-        # Idle intra-op threads would spin-wait between kernels: CPU taken from the numpy stages
-        # and from concurrent requests on a 2-core host (measured on a shared 2-core machine:
-        # 2 threads 784 ms spinning vs 515 ms not spinning for one 13k-point scan).
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        # The arena keeps the peak of the largest request for the life of the process (7-16 GB
-        # after one hostile cloud); without it, tensors go back to the allocator after each run
-        # (measured: M=726 superpoints leaves RSS at 794 MB with the arena, 197 MB without).
-        options.enable_cpu_mem_arena = False
-        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        level = graph_optimization_level(graph_optimization)
+        # A saved optimised graph needs no passes (~1 s of session start saved); whether the file
+        # is one shows in its metadata, read from this first session.
+        first = ort.GraphOptimizationLevel.ORT_DISABLE_ALL if level is None else level
+        self.session = _session(path, first, num_threads)
         self.metadata = ModelMetadata.from_props(
             dict(self.session.get_modelmeta().custom_metadata_map), str(path)
         )
+        if level is None and not self.metadata.graph_optimized:
+            self.session = _session(path, ort.GraphOptimizationLevel.ORT_ENABLE_ALL, num_threads)
         graph_inputs = tuple(node.name for node in self.session.get_inputs())
         if graph_inputs != self.metadata.input_names:
             raise ValueError(
