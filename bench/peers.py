@@ -85,6 +85,7 @@ class FPFHRansacPeer:
         estimator: str = "ransac",
         return_correspondences: bool = False,
         refine: bool = True,  # unused: the peer runs its own pipeline end to end
+        fallback: bool = True,  # unused: the peer has one estimator
     ) -> Registration:
         registration = self.o3d.pipelines.registration
         self.o3d.utility.random.seed(self.seed)
@@ -151,6 +152,7 @@ class KissMatcherPeer:
         estimator: str = "kiss",
         return_correspondences: bool = False,
         refine: bool = True,  # unused: the peer runs its own pipeline end to end
+        fallback: bool = True,  # unused: the peer has one estimator
     ) -> Registration:
         km = self.kiss_matcher
         matcher = km.KISSMatcher(km.KISSMatcherConfig(self.voxel_size))

@@ -57,12 +57,16 @@ def warm_up(registrar: ServableRegistrar, config: WarmupConfig = WarmupConfig())
 
 def load_registrar(settings: Settings) -> ServableRegistrar:
     from ugp_core.pipeline import Registrar  # onnxruntime loads here, not at import of the app
+    from ugp_core.pipeline.fallback import FallbackConfig
 
     return Registrar(
         model_path=settings.model_path,
         num_threads=settings.num_threads,
         max_superpoints=settings.max_superpoints,
         max_encoder_memory_bytes=int(settings.max_encoder_memory_mb * 1024 * 1024),
+        fallback=FallbackConfig(budget_ms=settings.fallback_budget_ms)
+        if settings.fallback
+        else None,
     )
 
 

@@ -39,7 +39,9 @@ ESTIMATOR_FIELD = Field(
     default=DEFAULT_ESTIMATOR,
     description=(
         "Pose estimator on the point correspondences: 'ransac' (default; more robust with the"
-        " bundled model) or 'lgr' (the paper's local-to-global registration)."
+        " bundled model), 'sc2' (second-order spatial compatibility) or 'lgr' (the paper's"
+        " local-to-global registration). Tried first; when its answer is not ok the service's"
+        " fallback chain tries the others (see attempts in the response)."
     ),
     examples=[DEFAULT_ESTIMATOR],
 )
@@ -116,6 +118,20 @@ class CacheInfo(BaseModel):
     )
 
 
+class AttemptInfo(BaseModel):
+    estimator: Estimator = Field(description="The estimator tried.", examples=["ransac"])
+    confidence: float = Field(
+        ge=0.0,
+        le=1.0,
+        description="Its answer's calibrated confidence (that estimator's own calibration).",
+        examples=[0.31],
+    )
+    ok: bool = Field(description="Its answer reached that estimator's threshold.", examples=[False])
+    time_ms: float = Field(
+        ge=0.0, description="Milliseconds of estimation, refinement and scoring.", examples=[61.4]
+    )
+
+
 Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Row4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
@@ -157,7 +173,20 @@ class RegisterResponse(BaseModel):
         examples=[{"parse": 35.2, "encode_source": 210.4, "encode_target": 0.0, "match": 96.1}],
     )
     estimator: Estimator = Field(
-        description="The estimator that produced transform.", examples=[DEFAULT_ESTIMATOR]
+        description="The estimator that produced transform: the requested one, or the fallback "
+        "chain's best verified candidate when the requested one's answer was not ok.",
+        examples=["sc2"],
+    )
+    attempts: list[AttemptInfo] = Field(
+        description="The estimators tried, in order (the requested one first; one entry when its "
+        "answer was ok or the fallback chain is off, UGP_FALLBACK); ends at the first ok answer "
+        "or when UGP_FALLBACK_BUDGET_MS is spent.",
+        examples=[
+            [
+                {"estimator": "ransac", "confidence": 0.31, "ok": False, "time_ms": 61.4},
+                {"estimator": "sc2", "confidence": 0.97, "ok": True, "time_ms": 212.8},
+            ]
+        ],
     )
     refined: bool = Field(
         description="ICP refinement after the global estimate was applied (it kept or raised "

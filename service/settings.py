@@ -13,6 +13,7 @@ from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from ugp_core.pipeline.cache import MIB
+from ugp_core.pipeline.fallback import DEFAULT_BUDGET_MS
 
 
 class Settings(BaseSettings):
@@ -98,6 +99,18 @@ class Settings(BaseSettings):
         default=5.0,
         gt=0,
         description="Longest wait for a pool slot before answering 503 with Retry-After.",
+    )
+    fallback: bool = Field(
+        default=True,
+        description="When the requested estimator's answer is not ok, try the other estimators "
+        "on the same matches and answer with the best verified one (response: estimator, "
+        "attempts).",
+    )
+    fallback_budget_ms: float = Field(
+        default=DEFAULT_BUDGET_MS,
+        gt=0,
+        description="Bound on the fallback chain's time per request in ms: a further estimator "
+        "is tried only while the time used plus the longest attempt so far fits.",
     )
     cache_memory_mb: float = Field(
         default=512.0,

@@ -110,7 +110,7 @@ def test_an_unreadable_middle_line_is_refused(tmp_path):
 def test_done_record_takes_a_registration_to_dict_as_documented():
     from ugp_core.batch.manifest import PairSpec
     from ugp_core.batch.records import done_record
-    from ugp_core.pipeline.registration import Registration
+    from ugp_core.pipeline.registration import Attempt, Registration
 
     truth = np.eye(4)
     truth[0, 3] = 10.0
@@ -122,7 +122,12 @@ def test_done_record_takes_a_registration_to_dict_as_documented():
         num_correspondences=800,
         timings_ms={"total": 5.0},
         estimator="sc2",
+        attempts=(Attempt("ransac", 0.2, False, 40.0), Attempt("sc2", 0.9, True, 90.0)),
     )
     record = done_record(PairSpec("a-b", "a.bin", "b.bin", truth), registration.to_dict(), {})
     assert (record["estimator"], record["inliers"], record["registered"]) == ("sc2", 120, True)
     assert record["rre"] == 0.0 and record["rte"] == 0.0
+    assert [(a["estimator"], a["ok"]) for a in record["attempts"]] == [
+        ("ransac", False),
+        ("sc2", True),
+    ]

@@ -71,9 +71,21 @@ def test_cross_sensor_cli_writes_table_json_and_plots(sensors_root, tmp_path, ca
             assert result["RR"] == 1.0 and result["IR"] == pytest.approx(1.0)
     assert {p["sequence"] for p in pairs} == {"00"}
     assert {p["pair_id"].split("/")[1] for p in pairs} == {"hdl64", "hdl32"}
-    for name in ("recall_vs_rre.png", "recall_vs_rte.png", "error_histograms.png"):
+    for name in (
+        "recall_vs_rre.png",
+        "recall_vs_rte.png",
+        "error_histograms.png",
+        "reliability.png",
+    ):
         assert (out / name).read_bytes()[:8] == PNG_SIGNATURE
     assert "PIR: n/a" in (out / "table.md").read_text()
+    # The fake registers every pair exactly, with confidence 1.0 and ok: all ok and correct.
+    for row in table["rows"]:
+        ok = table["ok"][row["label"]]
+        mine = [p for p in pairs if p["condition"] == row["label"]]
+        assert ok["ok_correct"] == len(mine) and ok["ok_wrong"] == 0
+        assert ok["ok_precision"] == ok["ok_recall"] == 1.0
+    assert "| test on hdl64 |" in (out / "table.md").read_text().split("## ok")[1]
 
 
 def test_an_ambiguous_folder_needs_a_sensor(sensors_root, tmp_path, capsys):
@@ -183,7 +195,15 @@ class RefineRecorder(FakeRegistrar):
         super().__init__()
         self.refine_flags: list[bool] = []
 
-    def match(self, source, target, estimator="ransac", return_correspondences=False, refine=True):
+    def match(
+        self,
+        source,
+        target,
+        estimator="ransac",
+        return_correspondences=False,
+        refine=True,
+        fallback=True,
+    ):
         self.refine_flags.append(refine)
         return super().match(source, target, estimator, return_correspondences)
 

@@ -42,7 +42,9 @@ def model_path(model, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def registrar(model_path):
-    return Registrar(model_path, num_threads=1)
+    # Without the fallback chain: the torch path has one estimator, and a random model's answers
+    # are rarely ok, so the chain would answer with another (tests/test_pipeline_fallback.py).
+    return Registrar(model_path, num_threads=1, fallback=None)
 
 
 @pytest.fixture(scope="module")

@@ -113,6 +113,7 @@ class FakeRegistrar:
         estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
         refine: bool = True,  # unused: the fake has no refinement stage
+        fallback: bool = True,  # unused: the fake has one estimator
     ) -> Registration:
         start = time.perf_counter()
         count = min(len(source.points), len(target.points))

@@ -8,6 +8,7 @@ RESULT_KEYS = {
     "inliers",
     "num_correspondences",
     "estimator",
+    "attempts",
     "refined",
     "fitness",
     "translation_conditioning",

@@ -2,9 +2,9 @@
 
 Record fields (JSON): pair_id, source, target, status ("done" | "error"), error (message or
 null), transform (4x4 row-major or null), ok, confidence, inliers, num_correspondences,
-estimator, gt_transform (4x4 or null), rre (deg), rte (m), registered (RRE < 5 deg and RTE < 2 m;
-null without ground truth), run (timings and cache hits; the one field that varies between runs,
-see results.py).
+estimator, attempts (the fallback chain's tries, see Registration.to_dict), gt_transform (4x4 or
+null), rre (deg), rte (m), registered (RRE < 5 deg and RTE < 2 m; null without ground truth),
+run (timings and cache hits; the one field that varies between runs, see results.py).
 """
 
 from __future__ import annotations
@@ -17,7 +17,14 @@ from ugp_core.batch.manifest import PairSpec
 from ugp_core.batch.results import RUN_FIELD
 from ugp_core.metrics import is_registered, relative_rotation_error, relative_translation_error
 
-REGISTRATION_FIELDS = ("ok", "confidence", "inliers", "num_correspondences", "estimator")
+REGISTRATION_FIELDS = (
+    "ok",
+    "confidence",
+    "inliers",
+    "num_correspondences",
+    "estimator",
+    "attempts",
+)
 
 
 def _matrix(transform: np.ndarray | None) -> list[list[float]] | None:

@@ -3,8 +3,9 @@
     ugp eval --data ROOT --protocol cross-distance --out eval/cross-distance
     ugp eval --data ROOT --protocol noise --distances 10 20 --max-pairs 50 --out eval/noise
 
-Writes OUT/pairs.jsonl (one record a pair, resumable), OUT/table.md, OUT/table.json,
-OUT/recall_vs_rre.png, OUT/recall_vs_rte.png and OUT/error_histograms.png, and prints the table.
+Writes OUT/pairs.jsonl (one record a pair, resumable), OUT/table.md and OUT/table.json (with the
+ok precision / recall table), OUT/recall_vs_rre.png, OUT/recall_vs_rte.png,
+OUT/error_histograms.png and OUT/reliability.png, and prints the table.
 """
 
 from __future__ import annotations

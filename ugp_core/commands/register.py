@@ -1,7 +1,8 @@
 """`ugp register SOURCE TARGET`: register two scan files with the ONNX pipeline (no torch).
 
 --json prints exactly the result object of Registration.to_dict(): transform, ok, confidence,
-inliers, num_correspondences, estimator, timings_ms. Exit status 2 for unreadable or unusable input.
+inliers, num_correspondences, estimator, attempts, refined, fitness, translation_conditioning,
+timings_ms. Exit status 2 for unreadable or unusable input.
 """
 
 from __future__ import annotations
@@ -37,6 +38,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="onnxruntime intra-op threads (default: onnxruntime's choice)",
     )
+    parser.add_argument(
+        "--no-fallback",
+        action="store_true",
+        help="answer with --estimator alone, even when its answer is not ok (default: try the "
+        "other estimators then, see ugp_core.pipeline.fallback)",
+    )
     parser.add_argument("--json", action="store_true", help="print only the JSON result object")
     parser.set_defaults(func=run)
 
@@ -50,6 +57,14 @@ def _print_human(result) -> None:
         f"ok: {result.ok}  confidence: {result.confidence:.3f}  inliers: {result.inliers} "
         f"of {result.num_correspondences} correspondences  ({result.estimator})"
     )
+    if len(result.attempts) > 1:
+        print(
+            "attempts: "
+            + ", ".join(
+                f"{a.estimator} {a.confidence:.3f}{' ok' if a.ok else ''} ({a.time_ms:.0f} ms)"
+                for a in result.attempts
+            )
+        )
     print(
         "timings (ms): " + ", ".join(f"{stage} {ms:.0f}" for stage, ms in result.timings_ms.items())
     )
@@ -64,7 +79,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         registrar = Registrar(args.model, num_threads=args.threads)
-        result = registrar.register(args.source, args.target, estimator=args.estimator)
+        result = registrar.register(
+            args.source, args.target, estimator=args.estimator, fallback=not args.no_fallback
+        )
     except (FileNotFoundError, PointCloudFormatError, InvalidPointCloud) as exc:
         print(f"ugp register: {exc}", file=sys.stderr)
         return 2

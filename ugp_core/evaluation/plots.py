@@ -158,3 +158,56 @@ def plot_error_histograms(
     figure.savefig(path)
     plt.close(figure)
     return path
+
+
+def plot_reliability(
+    records: Sequence[dict[str, Any]],
+    conditions: Sequence[str],
+    out_dir: str | Path,
+    config: PlotConfig = PlotConfig(),
+) -> Path:
+    """Write reliability.png: per condition, the observed share of registered pairs against the
+    mean predicted confidence of each confidence bin (reliability.reliability_bins; on the
+    diagonal: confidence is P(correct)), and the pair count per bin; returns its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ugp_core.evaluation.reliability import reliability_bins
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figure, (curve_axes, count_axes) = plt.subplots(1, 2, figsize=(12, 4.5), dpi=config.dpi)
+    curve_axes.plot([0, 1], [0, 1], color="grey", linestyle="--", label="calibrated")
+    for condition in conditions:
+        bins = reliability_bins([r for r in records if r["condition"] == condition])
+        filled = [b for b in bins if b.count]
+        if not filled:
+            continue
+        curve_axes.plot(
+            [b.mean_confidence for b in filled],
+            [b.observed for b in filled],
+            marker="o",
+            label=condition,
+        )
+        count_axes.step(
+            [b.low for b in bins] + [1.0],
+            [b.count for b in bins] + [bins[-1].count],
+            where="post",
+            label=condition,
+        )
+    curve_axes.set_xlabel("predicted confidence (bin mean)")
+    curve_axes.set_ylabel("observed share registered")
+    curve_axes.set_title("Reliability diagram")
+    count_axes.set_xlabel("confidence")
+    count_axes.set_ylabel("pairs per bin")
+    for axes in (curve_axes, count_axes):
+        axes.set_xlim(0, 1)
+        axes.grid(alpha=0.3)
+        axes.legend(fontsize=8)
+    figure.tight_layout()
+    path = out_dir / "reliability.png"
+    figure.savefig(path)
+    plt.close(figure)
+    return path

@@ -9,7 +9,7 @@ distance splits (table columns).
 - noise: Gaussian point noise sigma 0.01/0.03/0.05 m clipped at 3 sigma, both clouds.
 - sparse: farthest point sampling of both clouds to 5000 points.
 - estimator: LGR vs RANSAC vs SC^2 on the same correspondences, each with and without the final
-  ICP refinement.
+  ICP refinement, each alone (no fallback chain: a row is one estimator's answers).
 Noise and sparse variants come from ugp_core.data (PAPER_VARIANTS).
 """
 
@@ -34,6 +34,9 @@ class Condition:
     estimator: str = DEFAULT_ESTIMATOR
     sensor: str | None = None  # only sequences recorded with this sensor
     refine: bool = True  # the pipeline's final ICP stage
+    # The other estimators when the answer is not ok (ugp_core.pipeline.fallback); off where a
+    # row stands for one estimator.
+    fallback: bool = True
 
 
 @dataclass(frozen=True)
@@ -77,12 +80,12 @@ PROTOCOLS: dict[str, Protocol] = {
             "estimator",
             "Estimator: LGR vs RANSAC vs SC2, with and without ICP refinement",
             (
-                Condition("UGP+LGR", estimator="lgr"),
-                Condition("UGP+RANSAC", estimator="ransac"),
-                Condition("UGP+SC2", estimator="sc2"),
-                Condition("UGP+LGR, no ICP", estimator="lgr", refine=False),
-                Condition("UGP+RANSAC, no ICP", estimator="ransac", refine=False),
-                Condition("UGP+SC2, no ICP", estimator="sc2", refine=False),
+                Condition("UGP+LGR", estimator="lgr", fallback=False),
+                Condition("UGP+RANSAC", estimator="ransac", fallback=False),
+                Condition("UGP+SC2", estimator="sc2", fallback=False),
+                Condition("UGP+LGR, no ICP", estimator="lgr", refine=False, fallback=False),
+                Condition("UGP+RANSAC, no ICP", estimator="ransac", refine=False, fallback=False),
+                Condition("UGP+SC2, no ICP", estimator="sc2", refine=False, fallback=False),
             ),
             PAPER_DISTANCES,
         ),

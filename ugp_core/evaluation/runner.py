@@ -89,6 +89,7 @@ def evaluation_record(
         "target_index": int(pair.target_index),
         "pair_distance": float(pair.distance),
         "estimator": registration.estimator,
+        "attempts": [attempt.to_dict() for attempt in getattr(registration, "attempts", ())],
         "transform": transform.tolist(),
         "gt_transform": np.asarray(pair.transform, np.float64).tolist(),
         "rre": float(rre),
@@ -217,6 +218,7 @@ class ProtocolEvaluation:
                     estimator=condition.estimator,
                     return_correspondences=True,
                     refine=condition.refine,
+                    fallback=condition.fallback,
                 )
             except PointCloudError as exc:  # a scan the pipeline refuses (too few after FPS, ...)
                 record = failed_record(

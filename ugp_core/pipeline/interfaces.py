@@ -38,7 +38,11 @@ class ScanMatcher(Protocol):
         estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
         refine: bool = True,
-    ) -> Registration: ...  # refine: the final ICP stage where a registrar has one
+        fallback: bool = True,
+    ) -> Registration: ...
+
+    # refine: the final ICP stage where a registrar has one; fallback: the other estimators when
+    # the answer is not ok, where a registrar has them (ugp_core.pipeline.fallback)
 
 
 class ServableRegistrar(ScanMatcher, Protocol):

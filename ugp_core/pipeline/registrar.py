@@ -1,8 +1,10 @@
 """Registrar: the inference pipeline shared by the service, the CLI and batch jobs.
 
     read (ugp_core.io, paths only) -> validate -> preprocess_cloud (numpy) -> encode (onnxruntime)
-    -> match (numpy coarse-to-fine, ugp_core.pipeline.coarse_to_fine) -> estimate (LGR / RANSAC)
-    -> confidence (ugp_core.pipeline.confidence)
+    -> match (numpy coarse-to-fine, ugp_core.pipeline.coarse_to_fine) -> estimate (RANSAC / SC2 /
+    LGR) -> refine (ugp_core.pipeline.refine) -> confidence (ugp_core.pipeline.confidence), the
+    last three repeated by the fallback chain while the answer is not ok
+    (ugp_core.pipeline.fallback)
 
 `encode` and `match` are separate so that encodings can be cached: a scan's encoding does not
 depend on the scan it is matched against. No torch anywhere on this path.
@@ -25,7 +27,7 @@ import numpy as np
 from ugp_core.assets import bundled_model_path
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.io import read_points
-from ugp_core.pipeline.coarse_to_fine import estimate_transform, match_encodings
+from ugp_core.pipeline.coarse_to_fine import PairMatches, estimate_transform, match_encodings
 from ugp_core.pipeline.confidence import (
     ConfidenceModel,
     confidence_features,
@@ -33,6 +35,7 @@ from ugp_core.pipeline.confidence import (
 )
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
+from ugp_core.pipeline.fallback import DEFAULT_FALLBACK, FallbackConfig, run_chain
 from ugp_core.pipeline.onnx_encoder import (
     ENCODER_BYTES_PER_SUPERPOINT_PAIR,
     OnnxEncoder,
@@ -73,7 +76,9 @@ class Registrar:
     grows with their square, see MAX_SUPERPOINTS);
     max_encoder_memory_bytes: clouds whose estimated encoder memory
     (onnx_encoder.encoder_memory_estimate) exceeds it are refused before the encoder (None: no
-    such bound).
+    such bound);
+    fallback: the chain of further estimators tried when an answer is not ok
+    (ugp_core.pipeline.fallback; None: every answer comes from the requested estimator alone).
     Attributes: metadata (dict, every decoded ONNX metadata key), config (UGPConfig),
     min_points (smallest point count that can form the superpoint level), model_path.
     """
@@ -84,6 +89,7 @@ class Registrar:
         num_threads: int | None = None,
         max_superpoints: int = MAX_SUPERPOINTS,
         max_encoder_memory_bytes: int | None = None,
+        fallback: FallbackConfig | None = DEFAULT_FALLBACK,
     ):
         if max_superpoints < 1:
             raise ValueError(f"max_superpoints must be >= 1, got {max_superpoints}")
@@ -104,6 +110,7 @@ class Registrar:
         self.min_points = self.min_superpoints
         self.max_superpoints = int(max_superpoints)
         self.max_encoder_memory_bytes = max_encoder_memory_bytes
+        self.fallback = fallback
         pyramid = self.config.preprocess.pyramid
         self._coarse_voxel = pyramid.voxel(pyramid.num_stages - 1)
         # register() prepares its two clouds side by side; idle threads cost nothing.
@@ -170,13 +177,17 @@ class Registrar:
         estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
         refine: bool = True,
+        fallback: bool = True,
     ) -> Registration:
         """Register two encodings of this model; the transform maps source into target.
-        refine: ICP refinement after the global estimate (ugp_core.pipeline.refine).
-        timings_ms: match, estimate, refine."""
-        return self.match_with_features(
-            source, target, estimator, return_correspondences, refine=refine
-        )[0]
+        refine: ICP refinement after the global estimate (ugp_core.pipeline.refine);
+        fallback: when `estimator`'s answer is not ok, run the registrar's fallback chain
+        (ugp_core.pipeline.fallback; never when the registrar has none).
+        timings_ms: match, estimate, refine (estimate and refine summed over the attempts)."""
+        registration, _ = self._match(
+            source, target, estimator, return_correspondences, {}, refine, fallback
+        )
+        return registration
 
     def match_with_features(
         self,
@@ -187,15 +198,58 @@ class Registrar:
         timings: dict[str, float] | None = None,
         refine: bool = True,
     ) -> tuple[Registration, np.ndarray]:
-        """`match`, plus the (3,) float64 confidence features of the result (FEATURE_NAMES of
-        ugp_core.pipeline.confidence) that export/calibrate_confidence.py fits on. `timings` is
-        extended in place when given."""
+        """`match` by `estimator` alone (no fallback), plus the (3,) float64 confidence features
+        of the result (FEATURE_NAMES of ugp_core.pipeline.confidence) that
+        export/calibrate_confidence.py fits on. `timings` is extended in place when given."""
+        timings = {} if timings is None else timings
+        return self._match(
+            source, target, estimator, return_correspondences, timings, refine, fallback=False
+        )
+
+    def _match(
+        self,
+        source: Encoding,
+        target: Encoding,
+        estimator: str,
+        return_correspondences: bool,
+        timings: dict[str, float],
+        refine: bool,
+        fallback: bool,
+    ) -> tuple[Registration, np.ndarray]:
+        """The registration (its attempts filled in) and the confidence features of the returned
+        candidate."""
         if estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")
-        timings = {} if timings is None else timings
-        matching = self.config.matching
         with _timed(timings, "match"):
-            matches = match_encodings(source, target, matching, self._model.dustbin_score)
+            matches = match_encodings(
+                source, target, self.config.matching, self._model.dustbin_score
+            )
+        features: dict[str, np.ndarray] = {}
+
+        def attempt(name: str) -> Registration:
+            registration, features[name] = self._candidate(
+                source, target, matches, name, return_correspondences, timings, refine
+            )
+            return registration
+
+        chain = self.fallback if fallback else None
+        order = (estimator,) if chain is None else chain.order(estimator)
+        budget_ms = math.inf if chain is None else chain.budget_ms
+        registration = run_chain(order, attempt, budget_ms)
+        return registration, features[registration.estimator]
+
+    def _candidate(
+        self,
+        source: Encoding,
+        target: Encoding,
+        matches: PairMatches,
+        estimator: str,
+        return_correspondences: bool,
+        timings: dict[str, float],
+        refine: bool,
+    ) -> tuple[Registration, np.ndarray]:
+        """One estimator's answer on the pair's matches: estimate, refine, score."""
+        matching = self.config.matching
         correspondences = matches.correspondences
         with _timed(timings, "estimate"):
             transform, inliers = estimate_transform(correspondences, estimator, matching)
@@ -248,13 +302,15 @@ class Registrar:
         estimator: str = DEFAULT_ESTIMATOR,
         return_correspondences: bool = False,
         refine: bool = True,
+        fallback: bool = True,
     ) -> Registration:
         """Register two clouds: (N, 3) arrays, or paths of any format ugp_core.io reads.
         The two clouds are read and preprocessed concurrently (two threads: numpy releases the
         GIL) and encoded as the encoder admits runs (one at a time with its default threads, see
         OnnxEncoder), so timings_ms read, preprocess and encode are sums over both clouds that
         may overlap in time (encode: run time, not the wait for a turn); match, estimate, refine
-        and total are wall times. A bad source is reported before a bad target."""
+        and total are wall times. refine, fallback: as for `match`. A bad source is reported
+        before a bad target."""
         start = time.perf_counter()
 
         def prepare(field: str, cloud: PointSource) -> tuple[Encoding, dict[str, float]]:
@@ -277,13 +333,14 @@ class Registrar:
             for stage in ("read", "preprocess", "encode")
         }
         (source_encoding, _), (target_encoding, _) = prepared
-        registration, _ = self.match_with_features(
+        registration, _ = self._match(
             source_encoding,
             target_encoding,
             estimator,
             return_correspondences,
             timings,
-            refine=refine,
+            refine,
+            fallback,
         )
         timings["total"] = 1e3 * (time.perf_counter() - start)
         return registration

@@ -9,13 +9,34 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class Attempt:
+    """One candidate of the fallback chain (ugp_core.pipeline.fallback): its estimator, its own
+    calibrated confidence and ok, and the milliseconds it took (estimate + refine + score)."""
+
+    estimator: str
+    confidence: float
+    ok: bool
+    time_ms: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "estimator": self.estimator,
+            "confidence": float(self.confidence),
+            "ok": bool(self.ok),
+            "time_ms": float(self.time_ms),
+        }
+
+
+@dataclass(frozen=True)
 class Registration:
     """transform: (4, 4) float64, maps source points into the target frame (target ~= T @ source).
     ok: confidence >= the model's calibrated threshold (see ugp_core.pipeline.confidence).
     confidence: float in [0, 1]. inliers: correspondences within the acceptance radius under
     the global estimate (before refinement). num_correspondences: point correspondences fed to
     the estimator.
-    timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr", "ransac" or "sc2".
+    timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr", "ransac" or "sc2", the
+    one whose answer this is. attempts: the candidates tried, in order (one when the first answer
+    was ok or the fallback chain is off; the returned one is among them).
     refined: ICP refinement was applied (it verified: the overlap fitness did not drop).
     fitness: share of the source's fine points within 0.6 m of a target point under `transform`.
     translation_conditioning: smallest / largest translational eigenvalue of the refinement's
@@ -39,10 +60,12 @@ class Registration:
     translation_conditioning: float | None = None
     correspondences: np.ndarray | None = None
     superpoint_matches: np.ndarray | None = None
+    attempts: tuple[Attempt, ...] = ()
 
     def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
-        num_correspondences, estimator, refined, fitness, translation_conditioning, timings_ms;
+        num_correspondences, estimator, attempts (list of {estimator, confidence, ok, time_ms}),
+        refined, fitness, translation_conditioning, timings_ms;
         plus "correspondences" ((C, 6) nested lists) when asked and available."""
         result: dict[str, Any] = {
             "transform": np.asarray(self.transform, dtype=np.float64).tolist(),
@@ -51,6 +74,7 @@ class Registration:
             "inliers": int(self.inliers),
             "num_correspondences": int(self.num_correspondences),
             "estimator": self.estimator,
+            "attempts": [attempt.to_dict() for attempt in self.attempts],
             "refined": bool(self.refined),
             "fitness": float(self.fitness),
             "translation_conditioning": None

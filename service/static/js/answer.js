@@ -35,7 +35,10 @@ export function showAnswer(answer, truth) {
   ok.className = answer.ok ? "yes" : "no";
   $("answer-confidence").textContent = answer.confidence.toFixed(3);
   $("answer-inliers").textContent = `${answer.inliers} of ${answer.num_correspondences} correspondences`;
-  $("answer-estimator").textContent = answer.estimator;
+  // More than one attempt: the fallback chain answered; name every estimator it tried.
+  const tried = (answer.attempts || []).map((attempt) => attempt.estimator);
+  $("answer-estimator").textContent =
+    tried.length > 1 ? `${answer.estimator} (tried ${tried.join(", ")})` : answer.estimator;
   $("answer-model").textContent = `${answer.model.name} ${answer.model.version}`;
   $("answer-cache").textContent =
     `source ${answer.cache.source_hit ? "yes" : "no"}, target ${answer.cache.target_hit ? "yes" : "no"}`;

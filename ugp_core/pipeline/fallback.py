@@ -1,0 +1,81 @@
+"""The fallback chain: when the requested estimator's answer is not ok, try the others on the same
+correspondences and return the best verified candidate.
+
+Every candidate is estimated, refined and scored by the Registrar exactly as a single answer is
+(its own estimator's calibrated confidence model), so candidates compare by their calibrated
+confidence: an ok candidate ends the chain and wins; otherwise the highest confidence wins. The
+encodings and the coarse-to-fine matching are shared: only estimation, refinement and scoring
+are repeated.
+
+The chain's time is bounded by `budget_ms`: the first attempt always runs; a further one starts
+only while the time used so far plus the longest attempt so far fits in the budget (a Python
+estimator cannot be stopped midway, so the bound holds as far as one attempt predicts the next).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from ugp_core.config import ESTIMATORS
+from ugp_core.pipeline.registration import Attempt, Registration
+
+# After the requested estimator: RANSAC and SC2 are the most robust with the shipped model
+# (mRR 96.1 % each on the hdl64 test worlds, models/MODEL_CARD.md), LGR last (79.5 %).
+FALLBACK_ESTIMATORS = ("ransac", "sc2", "lgr")
+# One attempt (estimate + refine + score) on the bundled sample pair, 2-core box beside a training
+# run: RANSAC 230 ms, SC2 483 ms, LGR 266 ms. 1.5 s admits the whole chain there (~1 s) with room
+# for a slower box, and stops a pathological one.
+DEFAULT_BUDGET_MS = 1500.0
+
+
+@dataclass(frozen=True)
+class FallbackConfig:
+    """estimators: tried in this order after the requested one (which is always first);
+    budget_ms: bound on the chain's total time (see the module docstring)."""
+
+    estimators: tuple[str, ...] = FALLBACK_ESTIMATORS
+    budget_ms: float = DEFAULT_BUDGET_MS
+
+    def __post_init__(self) -> None:
+        unknown = [e for e in self.estimators if e not in ESTIMATORS]
+        if unknown:
+            raise ValueError(f"unknown fallback estimators {unknown}; allowed: {list(ESTIMATORS)}")
+        if not self.budget_ms > 0:
+            raise ValueError(f"fallback budget_ms must be > 0, got {self.budget_ms}")
+
+    def order(self, requested: str) -> tuple[str, ...]:
+        """The estimators to try: `requested` first, then the others in config order."""
+        return (requested,) + tuple(e for e in self.estimators if e != requested)
+
+
+DEFAULT_FALLBACK = FallbackConfig()
+
+
+def run_chain(
+    estimators: tuple[str, ...], attempt: Callable[[str], Registration], budget_ms: float
+) -> Registration:
+    """Call attempt(estimator) in order until one is ok or the budget is spent; returns the best
+    candidate (ok first, then the highest confidence) with `attempts` listing every try."""
+    start = time.perf_counter()
+    attempts: list[Attempt] = []
+    best: Registration | None = None
+    longest_ms = 0.0
+    for estimator in estimators:
+        used_ms = 1e3 * (time.perf_counter() - start)
+        if attempts and used_ms + longest_ms > budget_ms:
+            break
+        attempt_start = time.perf_counter()
+        candidate = attempt(estimator)
+        elapsed_ms = 1e3 * (time.perf_counter() - attempt_start)
+        longest_ms = max(longest_ms, elapsed_ms)
+        attempts.append(Attempt(estimator, candidate.confidence, candidate.ok, elapsed_ms))
+        if best is None or (candidate.ok, candidate.confidence) > (best.ok, best.confidence):
+            best = candidate
+        if candidate.ok:
+            break
+    if best is None:
+        raise ValueError("the fallback chain needs at least one estimator")
+    return dataclasses.replace(best, attempts=tuple(attempts))
