@@ -110,7 +110,7 @@ class Settings(BaseSettings):
         default=DEFAULT_BUDGET_MS,
         gt=0,
         description="Bound on the fallback chain's time per request in ms: a further estimator "
-        "is tried only while the time used plus the longest attempt so far fits.",
+        "is tried only while the time used plus its predicted time fits.",
     )
     cache_memory_mb: float = Field(
         default=512.0,

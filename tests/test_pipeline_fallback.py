@@ -91,6 +91,14 @@ def test_the_budget_stops_the_chain_before_an_attempt_that_would_not_fit():
     assert len(run_chain(ALL_ESTIMATORS, roomy, budget_ms=10_000.0).attempts) == 3
 
 
+def test_the_budget_counts_a_slower_estimator_at_its_relative_cost():
+    # RANSAC's 30 ms predict SC2 at ATTEMPT_COST["sc2"] x 30 = 75 ms: 30 + 75 > 80 ms, so SC2 is
+    # not started (the longest attempt alone, 30 ms, would have predicted 60 ms and started it).
+    script = Script({e: (0.1, False) for e in ALL_ESTIMATORS}, delay_s=0.03)
+    result = run_chain(ALL_ESTIMATORS, script, budget_ms=80.0)
+    assert script.calls == ["ransac"] and len(result.attempts) == 1
+
+
 def test_the_requested_estimator_comes_first_and_config_is_checked():
     config = FallbackConfig()
     assert config.order("lgr") == ("lgr", "ransac", "sc2")
@@ -113,7 +121,9 @@ def registrar():
         skip_outside_ci(f"needs the committed model {MODEL_PATH}")
     from ugp_core.pipeline import Registrar
 
-    return Registrar(num_threads=1)
+    # An ample budget: these tests are about the chain's choices (its budget is tested above), and
+    # a loaded machine must not cut the chain short.
+    return Registrar(num_threads=1, fallback=FallbackConfig(budget_ms=60_000.0))
 
 
 @pytest.fixture(scope="module")

@@ -8,8 +8,10 @@ encodings and the coarse-to-fine matching are shared: only estimation, refinemen
 are repeated.
 
 The chain's time is bounded by `budget_ms`: the first attempt always runs; a further one starts
-only while the time used so far plus the longest attempt so far fits in the budget (a Python
-estimator cannot be stopped midway, so the bound holds as far as one attempt predicts the next).
+only while the time used so far plus its predicted time fits in the budget. The prediction scales
+the attempts so far by ATTEMPT_COST (an estimator's attempt time relative to RANSAC's) and is never
+below the longest attempt so far. A Python estimator cannot be stopped midway, so the chain
+overruns the budget only by what an attempt takes beyond its prediction.
 """
 
 from __future__ import annotations
@@ -29,6 +31,10 @@ FALLBACK_ESTIMATORS = ("ransac", "sc2", "lgr")
 # run: RANSAC 230 ms, SC2 483 ms, LGR 266 ms. 1.5 s admits the whole chain there (~1 s) with room
 # for a slower box, and stops a pathological one.
 DEFAULT_BUDGET_MS = 1500.0
+# Attempt time relative to RANSAC's on the same pair: medians over the bundled sample pair and the
+# 5 non-overlapping pairs of bench/bench_fallback.py that ran all three (SC2 2.1-3.7x, LGR 0.7-3.1x
+# on a loaded 2-core box). Estimators not listed count as 1.
+ATTEMPT_COST = {"ransac": 1.0, "sc2": 2.5, "lgr": 1.2}
 
 
 @dataclass(frozen=True)
@@ -62,15 +68,17 @@ def run_chain(
     start = time.perf_counter()
     attempts: list[Attempt] = []
     best: Registration | None = None
-    longest_ms = 0.0
+    longest_ms = ransac_ms = 0.0  # ransac_ms: the largest attempt time in RANSAC units so far
     for estimator in estimators:
         used_ms = 1e3 * (time.perf_counter() - start)
-        if attempts and used_ms + longest_ms > budget_ms:
+        predicted_ms = max(longest_ms, ransac_ms * ATTEMPT_COST.get(estimator, 1.0))
+        if attempts and used_ms + predicted_ms > budget_ms:
             break
         attempt_start = time.perf_counter()
         candidate = attempt(estimator)
         elapsed_ms = 1e3 * (time.perf_counter() - attempt_start)
         longest_ms = max(longest_ms, elapsed_ms)
+        ransac_ms = max(ransac_ms, elapsed_ms / ATTEMPT_COST.get(estimator, 1.0))
         attempts.append(Attempt(estimator, candidate.confidence, candidate.ok, elapsed_ms))
         if best is None or (candidate.ok, candidate.confidence) > (best.ok, best.confidence):
             best = candidate
