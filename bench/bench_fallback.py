@@ -1,13 +1,14 @@
 """The fallback chain's effect on accuracy, on `ok`, and its worst-case time (bundled model).
 
 Run: .venv/bin/python -m bench.bench_fallback [--pairs 20] [--negatives 10] [--threads 1]
-     [--budget-ms 1500] [--out bench_fallback.json]
+     [--budget-ms 1500] [--distances 10 20 30 40] [--first-pair 0] [--out bench_fallback.json]
 
-Pairs are simulated on the fly at 10 / 20 / 30 / 40 m in turn, every sensor's real table (the
+Pairs are simulated on the fly at the --distances in turn, every sensor's real table (the
 training ones and the held-out hdl32) and the validation styles in turn, from world seeds
-BENCH_WORLD_SEEDS + k (5e7 + k): disjoint from training (1e7 + k), the training validation set
-(2e7 + k) and the confidence calibration's splits (3e7 + k, 4e7 + k). Negatives pair the source
-of pair k with the target of pair k + 1 (two different worlds: no overlap, never correct).
+BENCH_WORLD_SEEDS + k (5e7 + k, k from --first-pair): disjoint from training (1e7 + k), the
+training validation set (2e7 + k) and the confidence calibration's splits (3e7 + k, 4e7 + k).
+Negatives pair the source of pair k with the target of pair k + 1 (two different worlds: no
+overlap, never correct).
 
 Both clouds are encoded once; the same encodings are then matched with the chain off (the
 requested estimator alone, RANSAC) and on, so the two rows differ only by the chain. Reports,
@@ -32,7 +33,7 @@ BENCH_WORLD_SEEDS = 50_000_000
 DISTANCES = (10.0, 20.0, 30.0, 40.0)
 
 
-def simulated_pairs(count: int) -> list[Any]:
+def simulated_pairs(count: int, first: int, distances: tuple[float, ...]) -> list[Any]:
     """`count` RegistrationPairs: distances, sensors and styles in turn (see module docstring)."""
     from ugp_core.data.sensors import get_sensor
     from ugp_core.data.synthetic_pairs import (
@@ -44,8 +45,8 @@ def simulated_pairs(count: int) -> list[Any]:
 
     sensors = TRAIN_SENSORS + HELD_OUT_SENSORS
     pairs = []
-    for k in range(count):
-        distance = DISTANCES[k % len(DISTANCES)]
+    for k in range(first, first + count):
+        distance = distances[k % len(distances)]
         sensor = sensors[k % len(sensors)]
         style = VALIDATION_STYLES[k % len(VALIDATION_STYLES)]
         rng = np.random.default_rng([BENCH_WORLD_SEEDS, k])
@@ -80,14 +81,16 @@ def outcome(registration: Any, truth: np.ndarray | None, match_ms: float) -> dic
     }
 
 
-def summary(records: list[dict[str, Any]], negatives: list[dict[str, Any]]) -> dict[str, Any]:
+def summary(
+    records: list[dict[str, Any]], negatives: list[dict[str, Any]], distances: tuple[float, ...]
+) -> dict[str, Any]:
     correct = [r for r in records if r["correct"]]
     flagged = [r for r in records if r["ok"]]
     times = [r["match_ms"] for r in records + negatives]
     return {
         "rr_by_distance": {
             f"{d:g}": float(np.mean([r["correct"] for r in records if r["distance"] == d]))
-            for d in DISTANCES
+            for d in distances
             if any(r["distance"] == d for r in records)
         },
         "rr": float(np.mean([r["correct"] for r in records])),
@@ -114,7 +117,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         num_threads=args.threads, fallback=FallbackConfig(budget_ms=args.budget_ms)
     )
     start = time.perf_counter()
-    pairs = simulated_pairs(args.pairs)
+    distances = tuple(args.distances)
+    pairs = simulated_pairs(args.pairs, args.first_pair, distances)
     print(f"simulated {len(pairs)} pairs in {time.perf_counter() - start:.0f} s")
     encodings = [(registrar.encode(p.source), registrar.encode(p.target)) for p in pairs]
     jobs: list[tuple[tuple[Any, Any], np.ndarray | None, float | None, str]]
@@ -122,7 +126,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         name: {"pairs": [], "negatives": []} for name in ("chain off", "chain on")
     }
     jobs = [
-        (e, p.transform, DISTANCES[k % len(DISTANCES)], "pairs")
+        (e, p.transform, distances[(args.first_pair + k) % len(distances)], "pairs")
         for k, (e, p) in enumerate(zip(encodings, pairs, strict=True))
     ]
     for k in range(min(args.negatives, len(pairs) - 1)):
@@ -139,7 +143,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "budget_ms": args.budget_ms,
         "threads": args.threads,
         "world_seeds": f"{BENCH_WORLD_SEEDS} + k",
-        **{name: summary(row["pairs"], row["negatives"]) for name, row in rows.items()},
+        **{name: summary(row["pairs"], row["negatives"], distances) for name, row in rows.items()},
         "records": rows,
     }
 
@@ -150,6 +154,8 @@ def main() -> None:
     parser.add_argument("--negatives", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--budget-ms", type=float, default=1500.0)
+    parser.add_argument("--distances", type=float, nargs="+", default=list(DISTANCES))
+    parser.add_argument("--first-pair", type=int, default=0, help="k of the first world seed")
     parser.add_argument("--out", type=Path, default=None, help="also write everything as JSON")
     args = parser.parse_args()
     result = run(args)

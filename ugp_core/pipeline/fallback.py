@@ -31,10 +31,11 @@ FALLBACK_ESTIMATORS = ("ransac", "sc2", "lgr")
 # run: RANSAC 230 ms, SC2 483 ms, LGR 266 ms. 1.5 s admits the whole chain there (~1 s) with room
 # for a slower box, and stops a pathological one.
 DEFAULT_BUDGET_MS = 1500.0
-# Attempt time relative to RANSAC's on the same pair: medians over the bundled sample pair and the
-# 5 non-overlapping pairs of bench/bench_fallback.py that ran all three (SC2 2.1-3.7x, LGR 0.7-3.1x
-# on a loaded 2-core box). Estimators not listed count as 1.
-ATTEMPT_COST = {"ransac": 1.0, "sc2": 2.5, "lgr": 1.2}
+# Attempt time relative to RANSAC's on the same pair, on a loaded 2-core box: the bundled sample
+# pair and the 15 non-overlapping pairs of two bench/bench_fallback.py runs that ran all three: SC2
+# 1.6-3.7x (median 2.5) and LGR 0.5-4.9x (median 2.9; slow where nothing overlaps, 1.15x on the
+# sample pair). Estimators not listed count as 1.
+ATTEMPT_COST = {"ransac": 1.0, "sc2": 2.5, "lgr": 2.5}
 
 
 @dataclass(frozen=True)
