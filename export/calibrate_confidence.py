@@ -18,6 +18,9 @@ the split), labelled correct when RRE < 5 deg and RTE < 2 m; plus --num-negative
 pairs (scans of two different sequences = different simulated worlds), impossible by construction.
 Fitting uses ugp_core.pipeline.confidence (logistic model + threshold for 95 % recall of the
 correct ones) and reports the separation on the calibration pairs and by 5-fold cross-validation.
+Each feature set of FEATURE_SETS is fitted and cross-validated; the one whose held-out folds flag
+the fewest wrong / impossible registrations ok (then the most correct ones) is kept, unless
+--features names one.
 It writes {estimator: parameters} into <model stem>.confidence.json next to the model (read again
 by `ugp export` when the checkpoint sits there too) and into the ONNX metadata of --model.
 `--estimator ransac lgr sc2` calibrates (or evaluates) several on one encoding pass.
@@ -37,16 +40,19 @@ from export.export_model import confidence_path
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.pipeline import Registrar
 from ugp_core.pipeline.confidence import (
+    CORRESPONDENCE_FEATURES,
     FEATURE_NAMES,
     TARGET_RECALL,
     ConfidenceModel,
     choose_threshold,
+    feature_columns,
     fit_logistic,
 )
 from ugp_core.pipeline.model_metadata import KEY_CONFIDENCE, encode_metadata
 
 NUM_FOLDS = 5
 TARGET_REJECTION = 0.90  # share of wrong / impossible registrations that must come out not ok
+FEATURE_SETS = {"correspondences": CORRESPONDENCE_FEATURES, "verified": FEATURE_NAMES}
 
 
 def auc(scores: np.ndarray, labels: np.ndarray) -> float:
@@ -164,37 +170,69 @@ def evaluate(stored: ConfidenceModel, samples: Samples, counts: dict[str, int]) 
     return passed
 
 
-def calibrate(samples: Samples, counts: dict[str, int], source: str) -> ConfidenceModel:
-    """Fit the confidence model on the samples, printing in-sample and cross-validated rates;
-    source names the calibration data in the provenance."""
+def _cross_validated_rates(
+    features: np.ndarray, labels: np.ndarray, kinds: list[str], counts: dict[str, int]
+) -> dict[str, float]:
+    cv_ok = cross_validated_ok(features, labels)
+    kinds_array = np.array(kinds)
+    return {k: float(cv_ok[kinds_array == k].mean()) for k in counts if counts[k]}
+
+
+def _choose_feature_set(samples: Samples, counts: dict[str, int]) -> str:
+    """Name of the FEATURE_SETS entry with the lowest cross-validated ok share of the wrong and
+    impossible registrations (ties: the higher ok share of the correct ones, then fewer
+    features); printing each set's rates."""
     features, labels = np.array(samples.features), samples.labels
+    scores = {}
+    for name, names in FEATURE_SETS.items():
+        cv = _cross_validated_rates(
+            features[:, feature_columns(names)], labels, samples.kinds, counts
+        )
+        _print_rates(f"{NUM_FOLDS}-fold cross-validated, {name} features", cv, counts)
+        negatives = ("wrong", "impossible")
+        false_ok = sum(cv.get(k, 0.0) * counts[k] for k in negatives) / max(
+            sum(counts[k] for k in negatives), 1
+        )
+        scores[name] = (false_ok, -cv.get("correct", 0.0), len(names))
+    return min(scores, key=lambda name: scores[name])
+
+
+def calibrate(
+    samples: Samples, counts: dict[str, int], source: str, feature_set: str | None = None
+) -> ConfidenceModel:
+    """Fit the confidence model on the samples, printing in-sample and cross-validated rates;
+    source names the calibration data in the provenance; feature_set: a FEATURE_SETS key (None:
+    chosen by cross-validation when both classes have NUM_FOLDS samples, else all features)."""
+    labels = samples.labels
     if not (0 < labels.sum() < len(labels)):
         raise SystemExit("calibration needs both correct and wrong/impossible registrations")
+    can_cross_validate = min(labels.sum(), (~labels).sum()) >= NUM_FOLDS
+    if feature_set is None:
+        feature_set = _choose_feature_set(samples, counts) if can_cross_validate else "verified"
+    names = FEATURE_SETS[feature_set]
+    features = np.array(samples.features)[:, feature_columns(names)]
     intercept, weights, threshold = fit(features, labels)
-    model = ConfidenceModel(intercept, weights, threshold, calibrated=True, provenance="")
-    confidences = np.array([model.confidence(f) for f in features])
+    model = ConfidenceModel(intercept, weights, threshold, True, "", names)
+    confidences = np.array([model.confidence(f) for f in np.array(samples.features)])
     separation = auc(confidences, labels)
     in_sample = rates(confidences, samples.kinds, threshold)
     _print_rates(
-        f"fit: AUC {separation:.3f}, threshold {threshold:.3f}, in-sample", in_sample, counts
+        f"fit ({feature_set} features): AUC {separation:.3f}, threshold {threshold:.3f}, in-sample",
+        in_sample,
+        counts,
     )
-    if min(labels.sum(), (~labels).sum()) >= NUM_FOLDS:
-        kinds = np.array(samples.kinds)
-        cv_ok = cross_validated_ok(features, labels)
-        cv = {k: float(cv_ok[kinds == k].mean()) for k in counts if counts[k]}
-        _print_rates(f"{NUM_FOLDS}-fold cross-validated", cv, counts)
     print(
         "weights: "
-        + ", ".join(f"{n} {w:+.3f}" for n, w in zip(FEATURE_NAMES, weights, strict=True))
+        + ", ".join(f"{n} {w:+.3f}" for n, w in zip(names, weights, strict=True))
         + f", intercept {intercept:+.3f}"
     )
     provenance = (
         f"export/calibrate_confidence.py on {source}: "
         f"{counts['correct']} correct, {counts['wrong']} wrong, "
-        f"{counts['impossible']} non-overlapping; AUC {separation:.3f}; in-sample ok rates "
-        f"{json.dumps({k: round(v, 3) for k, v in in_sample.items()})}"
+        f"{counts['impossible']} non-overlapping; {feature_set} features; AUC {separation:.3f}; "
+        f"in-sample ok rates {json.dumps({k: round(v, 3) for k, v in in_sample.items()})}"
     )
-    return ConfidenceModel(intercept, weights, threshold, calibrated=True, provenance=provenance)
+    return ConfidenceModel(intercept, weights, threshold, True, provenance, names)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -227,6 +265,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=None, help="onnxruntime threads")
     parser.add_argument(
         "--evaluate", action="store_true", help="only evaluate the model's stored parameters"
+    )
+    parser.add_argument(
+        "--features",
+        choices=sorted(FEATURE_SETS),
+        default=None,
+        help="feature set to fit (default: the one that cross-validates best; "
+        f"{', '.join(f'{k} = {list(v)}' for k, v in FEATURE_SETS.items())})",
     )
     parser.add_argument(
         "--no-write-model",
@@ -262,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.evaluate:
             passed &= evaluate(registrar.confidence_model(estimator), samples, counts)
             continue
-        model = calibrate(samples, counts, source)
+        model = calibrate(samples, counts, source, args.features)
         json_path = write_parameters(model_path, estimator, model, not args.no_write_model)
         written = "" if args.no_write_model else f" and the metadata of {model_path}"
         print(f"wrote {json_path}{written}")

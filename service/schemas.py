@@ -200,10 +200,12 @@ class RegisterResponse(BaseModel):
         "under transform.",
         examples=[0.52],
     )
-    translation_conditioning: float | None = Field(
-        description="Smallest / largest translational eigenvalue of the refinement's normal "
-        "equations: near 0, one direction (e.g. along a straight road) is barely constrained. "
-        "null without refinement.",
+    translation_conditioning: float = Field(
+        ge=0.0,
+        le=1.0,
+        description="Smallest / largest translational eigenvalue of point-to-plane ICP's normal "
+        "equations under transform: near 0, one direction (e.g. along a straight road) is barely "
+        "constrained. Measured with refinement off too; part of the confidence.",
         examples=[0.31],
     )
     correspondences: list[Annotated[list[float], Field(min_length=6, max_length=6)]] | None = Field(

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from ugp_core.geometry import apply_transform, make_transform, random_rotation
 from ugp_core.pipeline.confidence import (
+    CORRESPONDENCE_FEATURES,
     FEATURE_NAMES,
     UNCALIBRATED_PRIOR,
     ConfidenceModel,
@@ -37,21 +38,36 @@ def test_superpoint_consistency_counts_matches_within_radius(seed):
 
 
 def test_confidence_features_order_and_zero_correspondences():
-    np.testing.assert_allclose(confidence_features(9, 30, 0.5), [np.log(10), 0.3, 0.5])
-    np.testing.assert_allclose(confidence_features(0, 0, 0.0), [0.0, 0.0, 0.0])
-    assert len(FEATURE_NAMES) == 3
+    np.testing.assert_allclose(
+        confidence_features(9, 30, 0.5, 0.4, 0.2), [np.log(10), 0.3, 0.5, 0.4, 0.2]
+    )
+    np.testing.assert_allclose(confidence_features(0, 0, 0.0, 0.0, 0.0), np.zeros(5))
+    assert FEATURE_NAMES[: len(CORRESPONDENCE_FEATURES)] == CORRESPONDENCE_FEATURES
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.floats(-1e4, 1e4), st.lists(st.floats(-1e3, 1e3), min_size=3, max_size=3), seeds)
+@given(st.floats(-1e4, 1e4), st.lists(st.floats(-1e3, 1e3), min_size=5, max_size=5), seeds)
 def test_confidence_is_a_probability_even_for_extreme_logits(intercept, weights, seed):
-    model = ConfidenceModel(intercept, tuple(weights), 0.5, True, "test")
-    features = np.random.default_rng(seed).uniform(0, 10, 3)
+    model = ConfidenceModel(intercept, tuple(weights), 0.5, True, "test", FEATURE_NAMES)
+    features = np.random.default_rng(seed).uniform(0, 10, 5)
     assert 0.0 <= model.confidence(features) <= 1.0
 
 
+def test_a_model_reads_only_its_own_features():
+    """A three-feature model (calibrated before verification existed) ignores the other two; a
+    model of the conditioning alone follows it."""
+    features = np.array([np.log1p(40), 0.3, 0.5, 0.6, 0.1])
+    changed = features.copy()
+    changed[3:] = [0.0, 0.9]
+    legacy = UNCALIBRATED_PRIOR
+    assert legacy.features == CORRESPONDENCE_FEATURES
+    assert legacy.confidence(features) == legacy.confidence(changed)
+    corridor = ConfidenceModel(-2.0, (10.0,), 0.5, True, "test", ("translation_conditioning",))
+    assert corridor.confidence(changed) > 0.5 > corridor.confidence(features)
+
+
 def test_prior_increases_with_every_feature():
-    base = np.array([np.log1p(30), 0.3, 0.3])
+    base = np.array([np.log1p(30), 0.3, 0.3, 0.5, 0.5])
     for i in range(3):
         higher = base.copy()
         higher[i] += 0.5
@@ -62,9 +78,15 @@ def test_prior_increases_with_every_feature():
 def test_confidence_model_round_trips_and_rejects_other_features():
     model = ConfidenceModel(-3.0, (1.0, 2.0, 3.0), 0.7, True, "fit on 70 pairs")
     assert ConfidenceModel.from_dict(model.to_dict()) == model
-    bad = model.to_dict() | {"features": ["inliers"]}
-    with pytest.raises(ValueError):
-        ConfidenceModel.from_dict(bad)
+    verified = ConfidenceModel(-3.0, (1.0, 2.0, 3.0, 4.0, 5.0), 0.7, True, "fit", FEATURE_NAMES)
+    assert ConfidenceModel.from_dict(verified.to_dict()) == verified
+    for bad in (
+        model.to_dict() | {"features": ["inliers"]},  # unknown feature
+        model.to_dict() | {"features": list(FEATURE_NAMES)},  # 3 weights for 5 features
+        model.to_dict() | {"features": []},
+    ):
+        with pytest.raises(ValueError):
+            ConfidenceModel.from_dict(bad)
 
 
 @settings(max_examples=15, deadline=None)

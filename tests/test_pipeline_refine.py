@@ -21,7 +21,7 @@ from ugp_core.geometry.se3 import (
     rotation_about_z,
 )
 from ugp_core.metrics import registration_errors
-from ugp_core.pipeline.refine import overlap_fitness, refine_transform
+from ugp_core.pipeline.refine import refine_transform
 
 TRUTH = make_transform(rotation_about_z(np.deg2rad(25.0)), np.array([6.0, -3.0, 0.1]))
 
@@ -39,6 +39,12 @@ def clouds():
     )
 
 
+def _overlap_fitness(source: np.ndarray, target: np.ndarray, transform: np.ndarray) -> float:
+    """Share of source points within the finest refinement radius of a target point."""
+    distances, _ = cKDTree(target.astype(np.float64)).query(apply_transform(source, transform))
+    return float(np.mean(distances < MatchingConfig().refine_radii[-1]))
+
+
 def _perturbed(yaw_deg: float, shift: tuple[float, float]) -> np.ndarray:
     offset = make_transform(rotation_about_z(np.deg2rad(yaw_deg)), np.array([*shift, 0.0]))
     return offset @ TRUTH
@@ -54,11 +60,12 @@ def test_refinement_never_lowers_the_overlap_fitness(clouds, yaw, dx, dy):
     source, target = clouds
     start = _perturbed(yaw, (dx, dy))
     result = refine_transform(source, target, start, MatchingConfig())
-    tree = cKDTree(target.fine_points.astype(np.float64))
-    radius = MatchingConfig().refine_radii[-1]
     assert result.fitness >= result.fitness_before
     assert result.fitness == pytest.approx(
-        overlap_fitness(source.fine_points, tree, result.transform, radius)
+        _overlap_fitness(source.fine_points, target.fine_points, result.transform)
+    )
+    assert result.fitness_before == pytest.approx(
+        _overlap_fitness(source.fine_points, target.fine_points, start)
     )
     if not result.applied:
         np.testing.assert_array_equal(result.transform, start)
@@ -74,10 +81,35 @@ def test_refinement_converges_from_a_near_start(clouds):
 
 
 def test_zero_iterations_only_verifies(clouds):
+    """Without refinement the start is still verified: fitness and conditioning of the start."""
     source, target = clouds
     start = _perturbed(1.5, (0.4, -0.3))
-    config = MatchingConfig(refine_iterations=0)
-    result = refine_transform(source, target, start, config)
-    assert not result.applied and result.translation_conditioning is None
-    assert result.fitness == result.fitness_before
-    np.testing.assert_array_equal(result.transform, start)
+    verified = refine_transform(source, target, start, MatchingConfig(refine_iterations=0))
+    assert not verified.applied and verified.fitness == verified.fitness_before
+    np.testing.assert_array_equal(verified.transform, start)
+    assert verified.fitness == pytest.approx(
+        _overlap_fitness(source.fine_points, target.fine_points, start)
+    )
+    refined = refine_transform(source, target, start, MatchingConfig())
+    assert 0.0 < verified.translation_conditioning <= 1.0
+    assert verified.translation_conditioning == pytest.approx(
+        refined.translation_conditioning, abs=0.1
+    )  # a 1.5 deg / 0.5 m offset barely changes which surfaces constrain the pose
+
+
+def test_a_corridor_is_poorly_conditioned():
+    """Two parallel walls and a floor constrain the translation along them only by the end
+    wall's few points: the conditioning drops far below an open scene's."""
+    rng = np.random.default_rng(0)
+    along = rng.uniform(-30, 30, 4000)
+    height = rng.uniform(0, 4, 4000)
+    walls = np.column_stack([along, np.where(rng.random(4000) < 0.5, -5.0, 5.0), height])
+    floor = np.column_stack([rng.uniform(-30, 30, 3000), rng.uniform(-5, 5, 3000), np.zeros(3000)])
+    corridor = np.vstack([walls, floor]).astype(np.float32)
+    box = np.vstack([corridor, corridor[:, [1, 0, 2]] * [6.0, 1 / 6.0, 1.0]]).astype(np.float32)
+    conditioning = {}
+    for name, points in (("corridor", corridor), ("box", box)):
+        cloud = SimpleNamespace(fine_points=points)
+        verified = refine_transform(cloud, cloud, np.eye(4), MatchingConfig(refine_iterations=0))
+        conditioning[name] = verified.translation_conditioning
+    assert conditioning["corridor"] < 0.05 < 0.3 < conditioning["box"]

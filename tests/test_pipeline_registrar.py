@@ -309,7 +309,7 @@ def test_refinement_is_kept_only_when_it_verifies(registrar, registration, pair)
     source, target = (registrar.encode(points) for points in pair)
     refined = registrar.match(source, target)
     assert 0.0 <= registration.fitness <= 1.0 and not registration.refined
-    assert registration.translation_conditioning is None
+    assert 0.0 <= registration.translation_conditioning <= 1.0  # measured unrefined too
     assert refined.fitness >= registration.fitness
     if refined.refined:
         assert 0.0 <= refined.translation_conditioning <= 1.0

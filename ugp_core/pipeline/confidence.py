@@ -1,6 +1,6 @@
 """What `Registration.confidence` and `Registration.ok` mean, and how they are calibrated.
 
-Three registration-quality features are computed after the transform is estimated:
+Five registration-quality features are computed after the transform is estimated and refined:
     log_inliers             log(1 + I): I = point correspondences within the acceptance radius
                             (0.6 m) under the final transform
     inlier_ratio            I / C, C = all point correspondences given to the estimator
@@ -8,8 +8,18 @@ Three registration-quality features are computed after the transform is estimate
                             whose superpoints land within one coarse voxel (4.8 m) of each other
                             under the final transform: a check independent of the fine matches
                             the estimator itself selected
+    overlap_fitness         share of the source's fine points within the finest refinement
+                            radius (0.6 m) of a target point: the clouds themselves, not the
+                            correspondences (ugp_core.pipeline.refine)
+    translation_conditioning  smallest / largest translational eigenvalue of point-to-plane ICP's
+                            normal equations at the transform: near 0 on a straight road, where
+                            the translation along it rests on a few poles (a corridor)
 A wrong transform can gather inliers by chance inside one patch, but it rarely makes the global
-coarse matches agree too; a non-overlapping pair has few of either.
+coarse matches agree too; a non-overlapping pair has few of either. A road matched onto itself
+one stretch further on agrees in all of those, but only along a weakly constrained direction.
+
+A model uses a subset of the features (`ConfidenceModel.features`): models calibrated before the
+last two existed keep their three, and calibration keeps the subset that cross-validates best.
 
 confidence = sigmoid(intercept + weights . features) is a logistic model of
 P(registration is correct | features), "correct" being RRE < 5 deg and RTE < 2 m (the RR
@@ -31,7 +41,14 @@ from typing import Any
 
 import numpy as np
 
-FEATURE_NAMES = ("log_inliers", "inlier_ratio", "superpoint_consistency")
+FEATURE_NAMES = (
+    "log_inliers",
+    "inlier_ratio",
+    "superpoint_consistency",
+    "overlap_fitness",
+    "translation_conditioning",
+)
+CORRESPONDENCE_FEATURES = FEATURE_NAMES[:3]  # what models calibrated before verification use
 TARGET_RECALL = 0.95  # share of correct registrations that must come out ok on calibration data
 _L2_PENALTY = 1e-2  # ridge on standardised weights: keeps the fit finite on separable data
 _NEWTON_STEPS = 50
@@ -50,30 +67,59 @@ def superpoint_consistency(
     return float(np.mean(distances < radius))
 
 
-def confidence_features(inliers: int, num_correspondences: int, consistency: float) -> np.ndarray:
-    """(3,) float64 feature vector in FEATURE_NAMES order."""
+def confidence_features(
+    inliers: int,
+    num_correspondences: int,
+    consistency: float,
+    fitness: float,
+    conditioning: float,
+) -> np.ndarray:
+    """(5,) float64 feature vector in FEATURE_NAMES order."""
     ratio = inliers / num_correspondences if num_correspondences > 0 else 0.0
-    return np.array([math.log1p(inliers), ratio, consistency], dtype=np.float64)
+    return np.array(
+        [math.log1p(inliers), ratio, consistency, fitness, conditioning], dtype=np.float64
+    )
+
+
+def feature_columns(names: tuple[str, ...]) -> np.ndarray:
+    """Indices of `names` in FEATURE_NAMES; ValueError naming the unknown ones."""
+    unknown = [n for n in names if n not in FEATURE_NAMES]
+    if unknown or not names:
+        raise ValueError(
+            f"confidence features {list(names)}: need a non-empty subset of {list(FEATURE_NAMES)}"
+        )
+    return np.array([FEATURE_NAMES.index(n) for n in names])
 
 
 @dataclass(frozen=True)
 class ConfidenceModel:
-    """confidence = sigmoid(intercept + weights . features); ok = confidence >= threshold."""
+    """confidence = sigmoid(intercept + weights . features[self.features]);
+    ok = confidence >= threshold."""
 
     intercept: float
-    weights: tuple[float, float, float]
+    weights: tuple[float, ...]  # one per entry of `features`
     threshold: float
     calibrated: bool
     provenance: str  # how the parameters were obtained (data set, pair counts, separation)
+    features: tuple[str, ...] = CORRESPONDENCE_FEATURES
+
+    def __post_init__(self) -> None:
+        feature_columns(self.features)
+        if len(self.weights) != len(self.features):
+            raise ValueError(
+                f"confidence weights {list(self.weights)}, expected one per feature "
+                f"{list(self.features)}"
+            )
 
     def confidence(self, features: np.ndarray) -> float:
-        """features (3,) float -> confidence in [0, 1]."""
-        logit = self.intercept + float(np.dot(self.weights, features))
+        """features (5,) float in FEATURE_NAMES order -> confidence in [0, 1]."""
+        used = np.asarray(features, np.float64)[feature_columns(self.features)]
+        logit = self.intercept + float(np.dot(self.weights, used))
         return float(0.5 * (1.0 + math.tanh(0.5 * logit)))  # sigmoid without exp overflow
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "features": list(FEATURE_NAMES),
+            "features": list(self.features),
             "intercept": self.intercept,
             "weights": list(self.weights),
             "threshold": self.threshold,
@@ -83,21 +129,14 @@ class ConfidenceModel:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ConfidenceModel:
-        if tuple(data.get("features", ())) != FEATURE_NAMES:
-            raise ValueError(
-                f"confidence features {data.get('features')}, expected {list(FEATURE_NAMES)}"
-            )
-        weights = [float(w) for w in data["weights"]]
-        if len(weights) != len(FEATURE_NAMES):
-            raise ValueError(
-                f"confidence weights {weights}, expected one per feature {list(FEATURE_NAMES)}"
-            )
+        """Inverse of to_dict; ValueError for unknown features or a weight count mismatch."""
         return cls(
             intercept=float(data["intercept"]),
-            weights=(weights[0], weights[1], weights[2]),
+            weights=tuple(float(w) for w in data["weights"]),
             threshold=float(data["threshold"]),
             calibrated=bool(data["calibrated"]),
             provenance=str(data["provenance"]),
+            features=tuple(str(n) for n in data.get("features", ())),
         )
 
 

@@ -16,8 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ugp_core.config import MatchingConfig
-from ugp_core.geometry.se3 import apply_transform
-from ugp_core.matching.refinement import point_to_plane_icp
+from ugp_core.matching.refinement import point_to_plane_icp, surface_normals
 from ugp_core.pipeline.encoding import Encoding
 
 
@@ -26,23 +25,14 @@ class Refinement:
     """transform: (4, 4) float64, the refined one if `applied`, else the global estimate;
     fitness_before / fitness: overlap fitness of the global estimate / of `transform`;
     translation_conditioning: smallest / largest translational eigenvalue of ICP's normal
-    equations in [0, 1] (small: a corridor or a plane, one direction barely constrained; None when
-    refinement is off)."""
+    equations at `transform`, in [0, 1] (small: a corridor or a plane, one direction barely
+    constrained); measured with refinement off too, as part of the verification."""
 
     transform: np.ndarray
     applied: bool
     fitness_before: float
     fitness: float
-    translation_conditioning: float | None
-
-
-def overlap_fitness(
-    source_points: np.ndarray, target_tree: cKDTree, transform: np.ndarray, radius: float
-) -> float:
-    """Share of source_points (N, 3) within `radius` of a target point under transform (4, 4)."""
-    moved = apply_transform(np.asarray(source_points, np.float64), transform)
-    distances, _ = target_tree.query(moved, distance_upper_bound=radius)
-    return float(np.isfinite(distances).mean()) if len(moved) else 0.0
+    translation_conditioning: float
 
 
 def refine_transform(
@@ -51,22 +41,30 @@ def refine_transform(
     """Refine `transform` (source -> target) with matching.refine_radii / refine_iterations
     (0 iterations: verification only)."""
     transform = np.asarray(transform, np.float64)
-    radius = matching.refine_radii[-1]
     target_points = np.asarray(target.fine_points, np.float64)
     tree = cKDTree(target_points)
-    before = overlap_fitness(source.fine_points, tree, transform, radius)
+    normals = surface_normals(target_points, tree)
+    # ICP with no steps is the verification of the start: its fitness and conditioning.
+    start = point_to_plane_icp(
+        source.fine_points, target_points, transform, matching.refine_radii[-1:], 0, tree, normals
+    )
     if matching.refine_iterations == 0:
-        return Refinement(transform, False, before, before, None)
+        return Refinement(
+            transform, False, start.fitness, start.fitness, start.translation_conditioning
+        )
     result = point_to_plane_icp(
         source.fine_points,
         target_points,
         transform,
         matching.refine_radii,
         matching.refine_iterations,
-        target_tree=tree,
+        tree,
+        normals,
     )
-    if result.fitness > 0.0 and result.fitness >= before:
+    if result.fitness > 0.0 and result.fitness >= start.fitness:
         return Refinement(
-            result.transform, True, before, result.fitness, result.translation_conditioning
+            result.transform, True, start.fitness, result.fitness, result.translation_conditioning
         )
-    return Refinement(transform, False, before, before, result.translation_conditioning)
+    return Refinement(
+        transform, False, start.fitness, start.fitness, start.translation_conditioning
+    )

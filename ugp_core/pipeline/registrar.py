@@ -198,7 +198,7 @@ class Registrar:
         timings: dict[str, float] | None = None,
         refine: bool = True,
     ) -> tuple[Registration, np.ndarray]:
-        """`match` by `estimator` alone (no fallback), plus the (3,) float64 confidence features
+        """`match` by `estimator` alone (no fallback), plus the (5,) float64 confidence features
         of the result (FEATURE_NAMES of ugp_core.pipeline.confidence) that
         export/calibrate_confidence.py fits on. `timings` is extended in place when given."""
         timings = {} if timings is None else timings
@@ -268,7 +268,13 @@ class Registrar:
                 transform,
                 self._coarse_voxel,
             )
-            features = confidence_features(inliers, len(correspondences), consistency)
+            features = confidence_features(
+                inliers,
+                len(correspondences),
+                consistency,
+                refinement.fitness,
+                refinement.translation_conditioning,
+            )
             confidence_model = self.confidence_model(estimator)
             confidence = confidence_model.confidence(features)
         pairs = superpoint_matches = None

@@ -40,8 +40,8 @@ class Registration:
     refined: ICP refinement was applied (it verified: the overlap fitness did not drop).
     fitness: share of the source's fine points within 0.6 m of a target point under `transform`.
     translation_conditioning: smallest / largest translational eigenvalue of the refinement's
-    normal equations (small: one direction, e.g. along a straight road, barely constrained);
-    None without refinement.
+    normal equations at `transform` (small: one direction, e.g. along a straight road, barely
+    constrained), measured with refinement off too.
     correspondences: (C, 6) float32 [source xyz, target xyz] when requested, else None.
     superpoint_matches: (P, 2) int64 [source, target] superpoint indices into the two encodings
     (the coarse matches the correspondences come from) when correspondences are requested, else
@@ -57,7 +57,7 @@ class Registration:
     estimator: str
     refined: bool = False
     fitness: float = 0.0
-    translation_conditioning: float | None = None
+    translation_conditioning: float = 0.0
     correspondences: np.ndarray | None = None
     superpoint_matches: np.ndarray | None = None
     attempts: tuple[Attempt, ...] = ()
@@ -77,9 +77,7 @@ class Registration:
             "attempts": [attempt.to_dict() for attempt in self.attempts],
             "refined": bool(self.refined),
             "fitness": float(self.fitness),
-            "translation_conditioning": None
-            if self.translation_conditioning is None
-            else float(self.translation_conditioning),
+            "translation_conditioning": float(self.translation_conditioning),
             "timings_ms": {stage: float(ms) for stage, ms in self.timings_ms.items()},
         }
         if include_correspondences and self.correspondences is not None:

@@ -1,0 +1,58 @@
+"""export/calibrate_confidence.py: the feature set is chosen by cross-validation, and the stored
+model reads the features it was fitted on."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from export.calibrate_confidence import calibrate
+from export.calibration_samples import Samples
+from ugp_core.pipeline.confidence import CORRESPONDENCE_FEATURES, FEATURE_NAMES, ConfidenceModel
+
+
+def _samples(conditioning_separates: bool, seed: int = 0) -> tuple[Samples, dict[str, int]]:
+    """60 correct, 30 wrong, 20 impossible registrations. The correspondence features separate the
+    impossible ones only; the wrong ones look correct there (a road matched onto itself) and
+    differ only in conditioning when `conditioning_separates`."""
+    rng = np.random.default_rng(seed)
+    kinds = ["correct"] * 60 + ["wrong"] * 30 + ["impossible"] * 20
+    rows = []
+    for kind in kinds:
+        convincing = kind != "impossible"
+        log_inliers = rng.normal(5.0 if convincing else 2.0, 0.4)
+        ratio = rng.normal(0.3 if convincing else 0.05, 0.05)
+        consistency = rng.normal(0.6 if convincing else 0.1, 0.08)
+        fitness = rng.normal(0.5 if convincing else 0.1, 0.05)
+        weak = kind == "wrong" and conditioning_separates
+        conditioning = rng.normal(0.08 if weak else 0.45, 0.04)
+        rows.append(np.array([log_inliers, ratio, consistency, fitness, conditioning]))
+    counts = {k: kinds.count(k) for k in ("correct", "wrong", "impossible")}
+    return Samples(rows, kinds, [0.0] * len(kinds)), counts
+
+
+def _ok_share(model: ConfidenceModel, samples: Samples, kind: str) -> float:
+    flags = [
+        model.confidence(f) >= model.threshold
+        for f, k in zip(samples.features, samples.kinds, strict=True)
+        if k == kind
+    ]
+    return float(np.mean(flags))
+
+
+def test_calibration_keeps_the_conditioning_when_it_separates_corridor_answers():
+    samples, counts = _samples(conditioning_separates=True)
+    model = calibrate(samples, counts, "test")
+    assert model.features == FEATURE_NAMES
+    assert _ok_share(model, samples, "wrong") <= 0.05
+    assert _ok_share(model, samples, "correct") >= 0.95
+    weights = dict(zip(model.features, model.weights, strict=True))
+    assert weights["translation_conditioning"] > 0  # better conditioned, more confident
+    assert ConfidenceModel.from_dict(model.to_dict()) == model
+
+
+def test_calibration_can_be_told_its_feature_set():
+    samples, counts = _samples(conditioning_separates=True)
+    model = calibrate(samples, counts, "test", feature_set="correspondences")
+    assert model.features == CORRESPONDENCE_FEATURES and len(model.weights) == 3
+    assert _ok_share(model, samples, "wrong") > 0.5  # blind to the corridor answers
+    assert "correspondences features" in model.provenance
