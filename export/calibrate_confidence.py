@@ -29,6 +29,7 @@ by `ugp export` when the checkpoint sits there too) and into the ONNX metadata o
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -44,6 +45,7 @@ from ugp_core.pipeline.confidence import (
     FEATURE_NAMES,
     TARGET_RECALL,
     ConfidenceModel,
+    choose_sharpness_gate,
     choose_threshold,
     feature_columns,
     fit_logistic,
@@ -75,14 +77,28 @@ def rates(confidences: np.ndarray, kinds: list[str], threshold: float) -> dict[s
     }
 
 
-def fit(features: np.ndarray, labels: np.ndarray) -> tuple[float, tuple[float, ...], float]:
-    intercept, weights = fit_logistic(features, labels)
-    logits = intercept + features @ np.array(weights)
-    confidences = 0.5 * (1.0 + np.tanh(0.5 * logits))
-    return intercept, weights, choose_threshold(confidences, labels)
+def fit(features: np.ndarray, labels: np.ndarray, names: tuple[str, ...]) -> ConfidenceModel:
+    """The model of feature set `names` fitted on features (P, 6) in FEATURE_NAMES order and
+    labels (P,) bool: the sharpness gate from the correct samples, then the logistic weights, then
+    the threshold for TARGET_RECALL of the correct samples that pass the gate (no provenance)."""
+    gate = choose_sharpness_gate(features[labels, FEATURE_NAMES.index("alignment_sharpness")])
+    intercept, weights = fit_logistic(features[:, feature_columns(names)], labels)
+    ungated = ConfidenceModel(intercept, weights, 0.5, True, "", names)
+    confidences = np.array([ungated.confidence(f) for f in features])
+    passing = np.ones(len(labels), bool)
+    if gate is not None:
+        passing = features[:, FEATURE_NAMES.index("alignment_sharpness")] >= gate
+    threshold = choose_threshold(confidences[passing], labels[passing])
+    return ConfidenceModel(intercept, weights, threshold, True, "", names, gate)
 
 
-def cross_validated_ok(features: np.ndarray, labels: np.ndarray, seed: int = 0) -> np.ndarray:
+def _ok(model: ConfidenceModel, features: np.ndarray) -> np.ndarray:
+    return np.array([model.confidence(f) >= model.threshold for f in features], bool)
+
+
+def cross_validated_ok(
+    features: np.ndarray, labels: np.ndarray, names: tuple[str, ...], seed: int = 0
+) -> np.ndarray:
     """ok flag of every sample from a model fitted without it (NUM_FOLDS folds, stratified)."""
     rng = np.random.default_rng(seed)
     folds = np.empty(len(labels), int)
@@ -92,9 +108,7 @@ def cross_validated_ok(features: np.ndarray, labels: np.ndarray, seed: int = 0) 
     ok = np.zeros(len(labels), bool)
     for fold in range(NUM_FOLDS):
         train = folds != fold
-        intercept, weights, threshold = fit(features[train], labels[train])
-        logits = intercept + features[~train] @ np.array(weights)
-        ok[~train] = 0.5 * (1.0 + np.tanh(0.5 * logits)) >= threshold
+        ok[~train] = _ok(fit(features[train], labels[train], names), features[~train])
     return ok
 
 
@@ -171,10 +185,10 @@ def evaluate(stored: ConfidenceModel, samples: Samples, counts: dict[str, int]) 
 
 
 def _cross_validated_rates(
-    features: np.ndarray, labels: np.ndarray, kinds: list[str], counts: dict[str, int]
+    samples: Samples, counts: dict[str, int], names: tuple[str, ...]
 ) -> dict[str, float]:
-    cv_ok = cross_validated_ok(features, labels)
-    kinds_array = np.array(kinds)
+    cv_ok = cross_validated_ok(np.array(samples.features), samples.labels, names)
+    kinds_array = np.array(samples.kinds)
     return {k: float(cv_ok[kinds_array == k].mean()) for k in counts if counts[k]}
 
 
@@ -182,12 +196,9 @@ def _choose_feature_set(samples: Samples, counts: dict[str, int]) -> str:
     """Name of the FEATURE_SETS entry with the lowest cross-validated ok share of the wrong and
     impossible registrations (ties: the higher ok share of the correct ones, then fewer
     features); printing each set's rates."""
-    features, labels = np.array(samples.features), samples.labels
     scores = {}
     for name, names in FEATURE_SETS.items():
-        cv = _cross_validated_rates(
-            features[:, feature_columns(names)], labels, samples.kinds, counts
-        )
+        cv = _cross_validated_rates(samples, counts, names)
         _print_rates(f"{NUM_FOLDS}-fold cross-validated, {name} features", cv, counts)
         negatives = ("wrong", "impossible")
         false_ok = sum(cv.get(k, 0.0) * counts[k] for k in negatives) / max(
@@ -210,29 +221,32 @@ def calibrate(
     if feature_set is None:
         feature_set = _choose_feature_set(samples, counts) if can_cross_validate else "verified"
     names = FEATURE_SETS[feature_set]
-    features = np.array(samples.features)[:, feature_columns(names)]
-    intercept, weights, threshold = fit(features, labels)
-    model = ConfidenceModel(intercept, weights, threshold, True, "", names)
-    confidences = np.array([model.confidence(f) for f in np.array(samples.features)])
+    features = np.array(samples.features)
+    model = fit(features, labels, names)
+    confidences = np.array([model.confidence(f) for f in features])
     separation = auc(confidences, labels)
-    in_sample = rates(confidences, samples.kinds, threshold)
+    in_sample = rates(confidences, samples.kinds, model.threshold)
+    gate = model.min_alignment_sharpness
+    gate_text = "no sharpness gate" if gate is None else f"sharpness gate {gate:.3f}"
     _print_rates(
-        f"fit ({feature_set} features): AUC {separation:.3f}, threshold {threshold:.3f}, in-sample",
+        f"fit ({feature_set} features, {gate_text}): AUC {separation:.3f}, "
+        f"threshold {model.threshold:.3f}, in-sample",
         in_sample,
         counts,
     )
     print(
         "weights: "
-        + ", ".join(f"{n} {w:+.3f}" for n, w in zip(names, weights, strict=True))
-        + f", intercept {intercept:+.3f}"
+        + ", ".join(f"{n} {w:+.3f}" for n, w in zip(names, model.weights, strict=True))
+        + f", intercept {model.intercept:+.3f}"
     )
     provenance = (
         f"export/calibrate_confidence.py on {source}: "
         f"{counts['correct']} correct, {counts['wrong']} wrong, "
-        f"{counts['impossible']} non-overlapping; {feature_set} features; AUC {separation:.3f}; "
+        f"{counts['impossible']} non-overlapping; {feature_set} features, {gate_text}; "
+        f"AUC {separation:.3f}; "
         f"in-sample ok rates {json.dumps({k: round(v, 3) for k, v in in_sample.items()})}"
     )
-    return ConfidenceModel(intercept, weights, threshold, True, provenance, names)
+    return dataclasses.replace(model, provenance=provenance)
 
 
 def main(argv: list[str] | None = None) -> int:

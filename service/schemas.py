@@ -208,6 +208,13 @@ class RegisterResponse(BaseModel):
         "constrained. Measured with refinement off too; part of the confidence.",
         examples=[0.31],
     )
+    alignment_sharpness: float = Field(
+        le=1.0,
+        description="Share of fitness lost when the aligned source is shifted 1 m along that "
+        "least constrained direction: near 0, the alignment is not locked along it (e.g. a "
+        "straight road matched onto itself one stretch further on). Part of the confidence.",
+        examples=[0.24],
+    )
     correspondences: list[Annotated[list[float], Field(min_length=6, max_length=6)]] | None = Field(
         default=None,
         description="Present when requested: rows [xs, ys, zs, xt, yt, zt].",

@@ -13,7 +13,8 @@ from ugp_core.pipeline.confidence import CORRESPONDENCE_FEATURES, FEATURE_NAMES,
 def _samples(conditioning_separates: bool, seed: int = 0) -> tuple[Samples, dict[str, int]]:
     """60 correct, 30 wrong, 20 impossible registrations. The correspondence features separate the
     impossible ones only; the wrong ones look correct there (a road matched onto itself) and
-    differ only in conditioning when `conditioning_separates`."""
+    differ only in conditioning when `conditioning_separates`. Sharpness never separates them
+    (correct ones in tree-lined streets are barely locked either), so no gate can help."""
     rng = np.random.default_rng(seed)
     kinds = ["correct"] * 60 + ["wrong"] * 30 + ["impossible"] * 20
     rows = []
@@ -25,7 +26,8 @@ def _samples(conditioning_separates: bool, seed: int = 0) -> tuple[Samples, dict
         fitness = rng.normal(0.5 if convincing else 0.1, 0.05)
         weak = kind == "wrong" and conditioning_separates
         conditioning = rng.normal(0.08 if weak else 0.45, 0.04)
-        rows.append(np.array([log_inliers, ratio, consistency, fitness, conditioning]))
+        sharpness = rng.uniform(-0.05, 0.3)
+        rows.append(np.array([log_inliers, ratio, consistency, fitness, conditioning, sharpness]))
     counts = {k: kinds.count(k) for k in ("correct", "wrong", "impossible")}
     return Samples(rows, kinds, [0.0] * len(kinds)), counts
 
@@ -48,6 +50,22 @@ def test_calibration_keeps_the_conditioning_when_it_separates_corridor_answers()
     weights = dict(zip(model.features, model.weights, strict=True))
     assert weights["translation_conditioning"] > 0  # better conditioned, more confident
     assert ConfidenceModel.from_dict(model.to_dict()) == model
+    assert model.min_alignment_sharpness is None  # correct ones below 0 too: no gate
+
+
+def test_the_sharpness_gate_refuses_unlocked_answers_however_convincing():
+    """Wrong answers identical to correct ones but for a sharpness near 0: the gate, set on the
+    correct ones, refuses them while keeping >= 98 % of the correct ones."""
+    samples, counts = _samples(conditioning_separates=False, seed=1)
+    rng = np.random.default_rng(1)
+    for row, kind in zip(samples.features, samples.kinds, strict=True):
+        row[5] = rng.uniform(0.0, 0.02) if kind == "wrong" else rng.uniform(0.1, 0.4)
+    model = calibrate(samples, counts, "test")
+    assert model.min_alignment_sharpness is not None
+    assert 0.02 < model.min_alignment_sharpness <= 0.4
+    assert _ok_share(model, samples, "wrong") == 0.0
+    assert _ok_share(model, samples, "correct") >= 0.93  # 98 % pass the gate, 95 % of those ok
+    assert "sharpness gate" in model.provenance
 
 
 def test_calibration_can_be_told_its_feature_set():

@@ -13,6 +13,7 @@ from ugp_core.pipeline.confidence import (
     FEATURE_NAMES,
     UNCALIBRATED_PRIOR,
     ConfidenceModel,
+    choose_sharpness_gate,
     choose_threshold,
     confidence_features,
     fit_logistic,
@@ -39,26 +40,49 @@ def test_superpoint_consistency_counts_matches_within_radius(seed):
 
 def test_confidence_features_order_and_zero_correspondences():
     np.testing.assert_allclose(
-        confidence_features(9, 30, 0.5, 0.4, 0.2), [np.log(10), 0.3, 0.5, 0.4, 0.2]
+        confidence_features(9, 30, 0.5, 0.4, 0.2, 0.1), [np.log(10), 0.3, 0.5, 0.4, 0.2, 0.1]
     )
-    np.testing.assert_allclose(confidence_features(0, 0, 0.0, 0.0, 0.0), np.zeros(5))
+    np.testing.assert_allclose(confidence_features(0, 0, 0.0, 0.0, 0.0, 0.0), np.zeros(6))
     assert FEATURE_NAMES[: len(CORRESPONDENCE_FEATURES)] == CORRESPONDENCE_FEATURES
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.floats(-1e4, 1e4), st.lists(st.floats(-1e3, 1e3), min_size=5, max_size=5), seeds)
+@given(st.floats(-1e4, 1e4), st.lists(st.floats(-1e3, 1e3), min_size=6, max_size=6), seeds)
 def test_confidence_is_a_probability_even_for_extreme_logits(intercept, weights, seed):
     model = ConfidenceModel(intercept, tuple(weights), 0.5, True, "test", FEATURE_NAMES)
-    features = np.random.default_rng(seed).uniform(0, 10, 5)
+    features = np.random.default_rng(seed).uniform(0, 10, 6)
     assert 0.0 <= model.confidence(features) <= 1.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-0.5, 1.0), st.floats(0.01, 0.5))
+def test_the_sharpness_gate_caps_confidence_below_the_threshold(sharpness, gate):
+    """Below the gate an answer is never ok and its confidence falls with its sharpness; at or
+    above it the logistic model alone decides."""
+    ungated = ConfidenceModel(8.0, (1.0,), 0.6, True, "test", ("log_inliers",))
+    gated = ConfidenceModel(8.0, (1.0,), 0.6, True, "test", ("log_inliers",), gate)
+    features = np.array([5.0, 0.3, 0.5, 0.5, 0.3, sharpness])
+    if sharpness >= gate:
+        assert gated.confidence(features) == ungated.confidence(features) > 0.99
+    else:
+        assert gated.confidence(features) < gated.threshold
+        assert gated.confidence(features) == pytest.approx(0.6 * max(sharpness, 0) / gate)
+
+
+def test_choose_sharpness_gate_refuses_at_most_the_allowed_share():
+    values = np.linspace(0.0, 0.5, 101)
+    gate = choose_sharpness_gate(values, max_refused=0.02)
+    assert np.mean(values < gate) <= 0.02 and gate == pytest.approx(0.01)
+    assert choose_sharpness_gate(np.zeros(50)) is None  # unlocked correct answers: no gate
+    assert choose_sharpness_gate(np.array([])) is None
 
 
 def test_a_model_reads_only_its_own_features():
     """A three-feature model (calibrated before verification existed) ignores the other two; a
     model of the conditioning alone follows it."""
-    features = np.array([np.log1p(40), 0.3, 0.5, 0.6, 0.1])
+    features = np.array([np.log1p(40), 0.3, 0.5, 0.6, 0.1, 0.2])
     changed = features.copy()
-    changed[3:] = [0.0, 0.9]
+    changed[3:] = [0.0, 0.9, 0.0]
     legacy = UNCALIBRATED_PRIOR
     assert legacy.features == CORRESPONDENCE_FEATURES
     assert legacy.confidence(features) == legacy.confidence(changed)
@@ -67,7 +91,7 @@ def test_a_model_reads_only_its_own_features():
 
 
 def test_prior_increases_with_every_feature():
-    base = np.array([np.log1p(30), 0.3, 0.3, 0.5, 0.5])
+    base = np.array([np.log1p(30), 0.3, 0.3, 0.5, 0.5, 0.2])
     for i in range(3):
         higher = base.copy()
         higher[i] += 0.5
@@ -78,12 +102,14 @@ def test_prior_increases_with_every_feature():
 def test_confidence_model_round_trips_and_rejects_other_features():
     model = ConfidenceModel(-3.0, (1.0, 2.0, 3.0), 0.7, True, "fit on 70 pairs")
     assert ConfidenceModel.from_dict(model.to_dict()) == model
-    verified = ConfidenceModel(-3.0, (1.0, 2.0, 3.0, 4.0, 5.0), 0.7, True, "fit", FEATURE_NAMES)
+    weights = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    verified = ConfidenceModel(-3.0, weights, 0.7, True, "fit", FEATURE_NAMES, 0.04)
     assert ConfidenceModel.from_dict(verified.to_dict()) == verified
     for bad in (
         model.to_dict() | {"features": ["inliers"]},  # unknown feature
         model.to_dict() | {"features": list(FEATURE_NAMES)},  # 3 weights for 5 features
         model.to_dict() | {"features": []},
+        model.to_dict() | {"min_alignment_sharpness": 0.0},  # a gate must lie in (0, 1)
     ):
         with pytest.raises(ValueError):
             ConfidenceModel.from_dict(bad)

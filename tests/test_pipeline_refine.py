@@ -113,3 +113,31 @@ def test_a_corridor_is_poorly_conditioned():
         verified = refine_transform(cloud, cloud, np.eye(4), MatchingConfig(refine_iterations=0))
         conditioning[name] = verified.translation_conditioning
     assert conditioning["corridor"] < 0.05 < 0.3 < conditioning["box"]
+
+
+def test_a_road_matched_onto_itself_is_not_sharp():
+    """A street of walls, a floor and poles every 7 m: the true alignment loses the poles when
+    shifted 1 m along the street (sharp), the alignment 10 m further on matches walls and floor
+    only and loses nothing (not sharp), though both are poorly conditioned along the street."""
+    rng = np.random.default_rng(0)
+    along = rng.uniform(-40, 40, 6000)
+    walls = np.column_stack(
+        [along, np.where(rng.random(6000) < 0.5, -6.0, 6.0), rng.uniform(0, 4, 6000)]
+    )
+    floor = np.column_stack([rng.uniform(-40, 40, 4000), rng.uniform(-6, 6, 4000), np.zeros(4000)])
+    poles = [
+        np.column_stack(
+            [np.full(60, x) + rng.normal(0, 0.05, 60), np.full(60, y), rng.uniform(0, 4, 60)]
+        )
+        for x in np.arange(-38.0, 40.0, 7.0)
+        for y in (-4.5, 4.5)
+    ]
+    street = grid_subsample(np.vstack([walls, floor, *poles]).astype(np.float32), 0.3)
+    cloud = SimpleNamespace(fine_points=street)
+    verify = MatchingConfig(refine_iterations=0)
+    true = refine_transform(cloud, cloud, np.eye(4), verify)
+    shifted = make_transform(np.eye(3), np.array([10.0, 0.0, 0.0]))
+    wrong = refine_transform(cloud, cloud, shifted, verify)
+    assert true.translation_conditioning < 0.2 and wrong.translation_conditioning < 0.2
+    # The poles are ~6 % of the points; the wrong alignment gains a little from the shift.
+    assert wrong.alignment_sharpness < 0.01 < 0.04 < true.alignment_sharpness

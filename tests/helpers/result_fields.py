@@ -12,5 +12,6 @@ RESULT_KEYS = {
     "refined",
     "fitness",
     "translation_conditioning",
+    "alignment_sharpness",
     "timings_ms",
 }

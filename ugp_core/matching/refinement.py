@@ -30,13 +30,15 @@ class IcpResult:
     """transform: (4, 4) float64; fitness: share of source points within the last radius of the
     target (0 when ICP lost the clouds); rmse: of those point-plane residuals (m); iterations:
     steps taken over all radii; translation_conditioning: smallest / largest eigenvalue of the
-    translation block of the final Hessian, in [0, 1] (0 when undetermined)."""
+    translation block of the final Hessian, in [0, 1] (0 when undetermined); weakest_direction:
+    (3,) unit eigenvector of that smallest eigenvalue, in the target frame (x when undetermined)."""
 
     transform: np.ndarray
     fitness: float
     rmse: float
     iterations: int
     translation_conditioning: float
+    weakest_direction: np.ndarray
 
 
 def surface_normals(points: np.ndarray, tree: cKDTree) -> np.ndarray:
@@ -68,9 +70,12 @@ def _as_transform(update: np.ndarray) -> np.ndarray:
     return make_transform(rotation, update[3:])
 
 
-def _conditioning(hessian: np.ndarray) -> float:
-    eigenvalues = np.linalg.eigvalsh(hessian[3:, 3:])
-    return float(max(eigenvalues[0], 0.0) / eigenvalues[-1]) if eigenvalues[-1] > 0 else 0.0
+def _conditioning(hessian: np.ndarray) -> tuple[float, np.ndarray]:
+    """(smallest / largest translational eigenvalue, (3,) unit eigenvector of the smallest)."""
+    eigenvalues, eigenvectors = np.linalg.eigh(hessian[3:, 3:])
+    if eigenvalues[-1] <= 0:
+        return 0.0, np.array([1.0, 0.0, 0.0])
+    return float(max(eigenvalues[0], 0.0) / eigenvalues[-1]), eigenvectors[:, 0]
 
 
 def point_to_plane_icp(
@@ -90,7 +95,7 @@ def point_to_plane_icp(
     tree = cKDTree(target) if target_tree is None else target_tree
     normals = surface_normals(target, tree) if target_normals is None else target_normals
     transform = np.asarray(initial, np.float64)
-    lost = IcpResult(transform, 0.0, 0.0, 0, 0.0)
+    lost = IcpResult(transform, 0.0, 0.0, 0, 0.0, np.array([1.0, 0.0, 0.0]))
     iterations = 0
     for radius in radii:
         for _ in range(max_iterations):
@@ -115,10 +120,12 @@ def point_to_plane_icp(
     _, residual, hessian = _plane_system(
         moved[close], target[nearest[close]], normals[nearest[close]]
     )
+    conditioning, weakest = _conditioning(hessian)
     return IcpResult(
         transform=transform,
         fitness=float(close.mean()),
         rmse=float(np.sqrt(np.mean(residual**2))),
         iterations=iterations,
-        translation_conditioning=_conditioning(hessian),
+        translation_conditioning=conditioning,
+        weakest_direction=weakest,
     )

@@ -1,6 +1,6 @@
 """What `Registration.confidence` and `Registration.ok` mean, and how they are calibrated.
 
-Five registration-quality features are computed after the transform is estimated and refined:
+Six registration-quality features are computed after the transform is estimated and refined:
     log_inliers             log(1 + I): I = point correspondences within the acceptance radius
                             (0.6 m) under the final transform
     inlier_ratio            I / C, C = all point correspondences given to the estimator
@@ -14,12 +14,22 @@ Five registration-quality features are computed after the transform is estimated
     translation_conditioning  smallest / largest translational eigenvalue of point-to-plane ICP's
                             normal equations at the transform: near 0 on a straight road, where
                             the translation along it rests on a few poles (a corridor)
+    alignment_sharpness     share of the overlap fitness lost by shifting the aligned source 1 m
+                            along that weakest direction: a locked alignment loses much, the road
+                            matched onto itself one stretch on barely any
 A wrong transform can gather inliers by chance inside one patch, but it rarely makes the global
 coarse matches agree too; a non-overlapping pair has few of either. A road matched onto itself
-one stretch further on agrees in all of those, but only along a weakly constrained direction.
+one stretch further on agrees in all of those but the last two.
+
+The alignment-sharpness gate: an answer whose sharpness is below `min_alignment_sharpness` has
+its confidence capped below the threshold (in proportion to its sharpness), so it is never ok,
+however convincing its correspondences. Calibration sets the gate where it refuses at most
+GATE_MAX_REFUSED of the correct calibration registrations; simulated correct ones in straight
+tree-lined streets reach down to a few per cent, so the gate cannot be set higher than that.
 
 A model uses a subset of the features (`ConfidenceModel.features`): models calibrated before the
-last two existed keep their three, and calibration keeps the subset that cross-validates best.
+verification features existed keep their three, and calibration keeps the subset that
+cross-validates best.
 
 confidence = sigmoid(intercept + weights . features) is a logistic model of
 P(registration is correct | features), "correct" being RRE < 5 deg and RTE < 2 m (the RR
@@ -47,9 +57,11 @@ FEATURE_NAMES = (
     "superpoint_consistency",
     "overlap_fitness",
     "translation_conditioning",
+    "alignment_sharpness",
 )
 CORRESPONDENCE_FEATURES = FEATURE_NAMES[:3]  # what models calibrated before verification use
 TARGET_RECALL = 0.95  # share of correct registrations that must come out ok on calibration data
+GATE_MAX_REFUSED = 0.02  # share of correct calibration registrations the sharpness gate may refuse
 _L2_PENALTY = 1e-2  # ridge on standardised weights: keeps the fit finite on separable data
 _NEWTON_STEPS = 50
 
@@ -73,11 +85,13 @@ def confidence_features(
     consistency: float,
     fitness: float,
     conditioning: float,
+    sharpness: float,
 ) -> np.ndarray:
-    """(5,) float64 feature vector in FEATURE_NAMES order."""
+    """(6,) float64 feature vector in FEATURE_NAMES order."""
     ratio = inliers / num_correspondences if num_correspondences > 0 else 0.0
     return np.array(
-        [math.log1p(inliers), ratio, consistency, fitness, conditioning], dtype=np.float64
+        [math.log1p(inliers), ratio, consistency, fitness, conditioning, sharpness],
+        dtype=np.float64,
     )
 
 
@@ -102,9 +116,14 @@ class ConfidenceModel:
     calibrated: bool
     provenance: str  # how the parameters were obtained (data set, pair counts, separation)
     features: tuple[str, ...] = CORRESPONDENCE_FEATURES
+    min_alignment_sharpness: float | None = None  # the gate (see the module); None: no gate
 
     def __post_init__(self) -> None:
         feature_columns(self.features)
+        if self.min_alignment_sharpness is not None and not 0 < self.min_alignment_sharpness < 1:
+            raise ValueError(
+                f"min_alignment_sharpness {self.min_alignment_sharpness}: must lie in (0, 1)"
+            )
         if len(self.weights) != len(self.features):
             raise ValueError(
                 f"confidence weights {list(self.weights)}, expected one per feature "
@@ -112,10 +131,19 @@ class ConfidenceModel:
             )
 
     def confidence(self, features: np.ndarray) -> float:
-        """features (5,) float in FEATURE_NAMES order -> confidence in [0, 1]."""
-        used = np.asarray(features, np.float64)[feature_columns(self.features)]
-        logit = self.intercept + float(np.dot(self.weights, used))
-        return float(0.5 * (1.0 + math.tanh(0.5 * logit)))  # sigmoid without exp overflow
+        """features (6,) float in FEATURE_NAMES order -> confidence in [0, 1]."""
+        features = np.asarray(features, np.float64)
+        logit = self.intercept + float(
+            np.dot(self.weights, features[feature_columns(self.features)])
+        )
+        probability = float(0.5 * (1.0 + math.tanh(0.5 * logit)))  # sigmoid without exp overflow
+        gate = self.min_alignment_sharpness
+        if gate is None:
+            return probability
+        sharpness = float(features[FEATURE_NAMES.index("alignment_sharpness")])
+        if sharpness >= gate:
+            return probability
+        return min(probability, self.threshold * max(sharpness, 0.0) / gate)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -125,6 +153,7 @@ class ConfidenceModel:
             "threshold": self.threshold,
             "calibrated": self.calibrated,
             "provenance": self.provenance,
+            "min_alignment_sharpness": self.min_alignment_sharpness,
         }
 
     @classmethod
@@ -137,6 +166,9 @@ class ConfidenceModel:
             calibrated=bool(data["calibrated"]),
             provenance=str(data["provenance"]),
             features=tuple(str(n) for n in data.get("features", ())),
+            min_alignment_sharpness=None
+            if data.get("min_alignment_sharpness") is None
+            else float(data["min_alignment_sharpness"]),
         )
 
 
@@ -194,3 +226,16 @@ def choose_threshold(
     threshold = positives[allowed_misses]
     below = confidences[~labels & (confidences < threshold)]
     return float((threshold + below.max()) / 2.0) if below.size else float(threshold)
+
+
+def choose_sharpness_gate(
+    sharpness: np.ndarray, max_refused: float = GATE_MAX_REFUSED, floor: float = 0.005
+) -> float | None:
+    """Largest gate refusing at most max_refused of `sharpness` (P,) (the correct registrations'
+    alignment_sharpness): the lowest value left after dropping that share; None when that is
+    below `floor` (some correct answers are not locked at all: no gate would help)."""
+    values = np.sort(np.asarray(sharpness, np.float64))
+    if not len(values):
+        return None
+    gate = float(values[int(math.floor(max_refused * len(values)))])
+    return gate if floor <= gate < 1.0 else None

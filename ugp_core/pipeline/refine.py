@@ -6,6 +6,12 @@ decimetres to hundredths. It is kept only when it verifies: the share of source 
 within the finest radius of a target point (overlap fitness, independent of the correspondences)
 must not drop. A wrong global estimate stays wrong (ICP only moves locally) and keeps its own
 fitness, so verification never turns a refused answer into an accepted one by itself.
+
+Verification also asks whether the alignment is locked where the scene constrains it least. On a
+straight road the weakest translational direction runs along it; a correct alignment loses much
+of its fitness when shifted SHARPNESS_SHIFT along that direction (poles, trees and facade edges
+stop matching), while the road matched onto itself one stretch further on, where only the
+surfaces parallel to the road agree, barely notices (`alignment_sharpness` near 0).
 """
 
 from __future__ import annotations
@@ -16,8 +22,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ugp_core.config import MatchingConfig
-from ugp_core.matching.refinement import point_to_plane_icp, surface_normals
+from ugp_core.geometry.se3 import apply_transform
+from ugp_core.matching.refinement import IcpResult, point_to_plane_icp, surface_normals
 from ugp_core.pipeline.encoding import Encoding
+
+# Beyond the 0.6 m verification radius, so that surfaces across the direction stop matching, and
+# well inside the 5-40 m between scans. Real OS1-64 keyframes (MulRan, 10 m apart): correct
+# alignments kept 0.75-0.83 of their fitness after this shift, the road matched onto itself
+# 0.95-1.05.
+SHARPNESS_SHIFT = 1.0
 
 
 @dataclass(frozen=True)
@@ -26,13 +39,32 @@ class Refinement:
     fitness_before / fitness: overlap fitness of the global estimate / of `transform`;
     translation_conditioning: smallest / largest translational eigenvalue of ICP's normal
     equations at `transform`, in [0, 1] (small: a corridor or a plane, one direction barely
-    constrained); measured with refinement off too, as part of the verification."""
+    constrained); alignment_sharpness: 1 - (the better fitness of `transform` shifted
+    +-SHARPNESS_SHIFT along the weakest direction) / fitness (0 when fitness is 0; near 0: not
+    locked along that direction). Measured with refinement off too, as the verification."""
 
     transform: np.ndarray
     applied: bool
     fitness_before: float
     fitness: float
     translation_conditioning: float
+    alignment_sharpness: float
+
+
+def alignment_sharpness(
+    source_points: np.ndarray, target_tree: cKDTree, icp: IcpResult, radius: float
+) -> float:
+    """Share of icp.fitness lost by the better of the two shifts of the aligned source
+    source_points (N, 3) by +-SHARPNESS_SHIFT along icp.weakest_direction (see the module)."""
+    if icp.fitness <= 0.0:
+        return 0.0
+    moved = apply_transform(np.asarray(source_points, np.float64), icp.transform)
+    shifted_fitness = 0.0
+    for sign in (1.0, -1.0):
+        offset = sign * SHARPNESS_SHIFT * icp.weakest_direction
+        distances, _ = target_tree.query(moved + offset, distance_upper_bound=radius)
+        shifted_fitness = max(shifted_fitness, float(np.isfinite(distances).mean()))
+    return 1.0 - shifted_fitness / icp.fitness
 
 
 def refine_transform(
@@ -44,27 +76,29 @@ def refine_transform(
     target_points = np.asarray(target.fine_points, np.float64)
     tree = cKDTree(target_points)
     normals = surface_normals(target_points, tree)
+    radius = matching.refine_radii[-1]
     # ICP with no steps is the verification of the start: its fitness and conditioning.
     start = point_to_plane_icp(
-        source.fine_points, target_points, transform, matching.refine_radii[-1:], 0, tree, normals
+        source.fine_points, target_points, transform, (radius,), 0, tree, normals
     )
-    if matching.refine_iterations == 0:
-        return Refinement(
-            transform, False, start.fitness, start.fitness, start.translation_conditioning
+    kept, applied = start, False
+    if matching.refine_iterations > 0:
+        result = point_to_plane_icp(
+            source.fine_points,
+            target_points,
+            transform,
+            matching.refine_radii,
+            matching.refine_iterations,
+            tree,
+            normals,
         )
-    result = point_to_plane_icp(
-        source.fine_points,
-        target_points,
-        transform,
-        matching.refine_radii,
-        matching.refine_iterations,
-        tree,
-        normals,
-    )
-    if result.fitness > 0.0 and result.fitness >= start.fitness:
-        return Refinement(
-            result.transform, True, start.fitness, result.fitness, result.translation_conditioning
-        )
+        if result.fitness > 0.0 and result.fitness >= start.fitness:
+            kept, applied = result, True
     return Refinement(
-        transform, False, start.fitness, start.fitness, start.translation_conditioning
+        transform=kept.transform if applied else transform,
+        applied=applied,
+        fitness_before=start.fitness,
+        fitness=kept.fitness,
+        translation_conditioning=kept.translation_conditioning,
+        alignment_sharpness=alignment_sharpness(source.fine_points, tree, kept, radius),
     )

@@ -198,7 +198,7 @@ class Registrar:
         timings: dict[str, float] | None = None,
         refine: bool = True,
     ) -> tuple[Registration, np.ndarray]:
-        """`match` by `estimator` alone (no fallback), plus the (5,) float64 confidence features
+        """`match` by `estimator` alone (no fallback), plus the (6,) float64 confidence features
         of the result (FEATURE_NAMES of ugp_core.pipeline.confidence) that
         export/calibrate_confidence.py fits on. `timings` is extended in place when given."""
         timings = {} if timings is None else timings
@@ -274,6 +274,7 @@ class Registrar:
                 consistency,
                 refinement.fitness,
                 refinement.translation_conditioning,
+                refinement.alignment_sharpness,
             )
             confidence_model = self.confidence_model(estimator)
             confidence = confidence_model.confidence(features)
@@ -296,6 +297,7 @@ class Registrar:
             refined=refinement.applied,
             fitness=refinement.fitness,
             translation_conditioning=refinement.translation_conditioning,
+            alignment_sharpness=refinement.alignment_sharpness,
             correspondences=pairs,
             superpoint_matches=superpoint_matches,
         )

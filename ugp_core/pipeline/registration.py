@@ -42,6 +42,9 @@ class Registration:
     translation_conditioning: smallest / largest translational eigenvalue of the refinement's
     normal equations at `transform` (small: one direction, e.g. along a straight road, barely
     constrained), measured with refinement off too.
+    alignment_sharpness: share of `fitness` lost when the aligned source is shifted 1 m along
+    that weakest direction (near 0: the alignment is not locked along it, e.g. a road matched
+    onto itself one stretch further on; can be slightly negative).
     correspondences: (C, 6) float32 [source xyz, target xyz] when requested, else None.
     superpoint_matches: (P, 2) int64 [source, target] superpoint indices into the two encodings
     (the coarse matches the correspondences come from) when correspondences are requested, else
@@ -58,6 +61,7 @@ class Registration:
     refined: bool = False
     fitness: float = 0.0
     translation_conditioning: float = 0.0
+    alignment_sharpness: float = 0.0
     correspondences: np.ndarray | None = None
     superpoint_matches: np.ndarray | None = None
     attempts: tuple[Attempt, ...] = ()
@@ -65,7 +69,7 @@ class Registration:
     def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
         num_correspondences, estimator, attempts (list of {estimator, confidence, ok, time_ms}),
-        refined, fitness, translation_conditioning, timings_ms;
+        refined, fitness, translation_conditioning, alignment_sharpness, timings_ms;
         plus "correspondences" ((C, 6) nested lists) when asked and available."""
         result: dict[str, Any] = {
             "transform": np.asarray(self.transform, dtype=np.float64).tolist(),
@@ -78,6 +82,7 @@ class Registration:
             "refined": bool(self.refined),
             "fitness": float(self.fitness),
             "translation_conditioning": float(self.translation_conditioning),
+            "alignment_sharpness": float(self.alignment_sharpness),
             "timings_ms": {stage: float(ms) for stage, ms in self.timings_ms.items()},
         }
         if include_correspondences and self.correspondences is not None:
