@@ -143,11 +143,17 @@ def write_parameters(
 def _report(split: str, distances: str, samples: Samples) -> dict[str, int]:
     features = np.array(samples.features)
     counts = {k: samples.kinds.count(k) for k in ("correct", "wrong", "impossible")}
-    num_overlapping = counts["correct"] + counts["wrong"]
+    own = [k for k, h in zip(samples.kinds, samples.hypotheses, strict=True) if h == 0]
+    num_overlapping = sum(k != "impossible" for k in own)
+    num_alternatives = len(own) and len(samples.kinds) - len(own)
+    alternatives_correct = sum(
+        k == "correct" for k, h in zip(samples.kinds, samples.hypotheses, strict=True) if h
+    )
     print(
         f"{split}: {num_overlapping} pairs at {distances}, "
-        f"RR {100 * counts['correct'] / num_overlapping:.1f} %; "
-        f"{counts['impossible']} non-overlapping pairs"
+        f"RR {100 * own.count('correct') / max(num_overlapping, 1):.1f} %; "
+        f"{counts['impossible']} non-overlapping pairs; {num_alternatives} alternative "
+        f"hypotheses ({alternatives_correct} correct)"
     )
     for kind in counts:
         rows = features[np.array(samples.kinds) == kind]

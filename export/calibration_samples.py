@@ -3,6 +3,12 @@
 One pass over the pairs serves every estimator asked for: each scan is simulated (or read) and
 encoded once, and every estimator matches the same encodings, so calibrating three estimators
 costs one encoding pass instead of three.
+
+Each overlapping pair gives, besides the estimator's answer, the fallback chain's alternative
+hypotheses (RANSAC on the correspondences outside the earlier answers' inliers), labelled by their
+own errors. They are the plausible wrong answers a confidence must refuse: alignments that a
+share of the network's correspondences support, such as a road matched onto itself. The
+simulated answers themselves are rarely wrong (about 1 in 10), far too few to fit on alone.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from ugp_core.data import PairDataset, split_sequences
 from ugp_core.data.pairs import evenly_spaced
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Encoding, Registrar
+from ugp_core.pipeline.fallback import DEFAULT_ALTERNATIVES
 
 
 @dataclass
@@ -24,6 +31,7 @@ class Samples:
     features: list[np.ndarray]
     kinds: list[str]  # "correct", "wrong" (overlapping pair, failed), "impossible" (no overlap)
     confidences: list[float]
+    hypotheses: list[int]  # 0: the estimator's own answer; k: the k-th alternative
 
     @property
     def labels(self) -> np.ndarray:
@@ -37,17 +45,20 @@ def _add(
     estimator: str,
     truth: np.ndarray | None = None,
 ) -> None:
-    """Register the pair of encodings with `estimator` and label it against the true transform
-    (4, 4) (None: a non-overlapping pair, impossible by construction)."""
-    result, features = registrar.match_with_features(*encodings, estimator)
-    if truth is None:
-        kind = "impossible"
-    else:
-        registered = is_registered(*registration_errors(result.transform, truth))
-        kind = "correct" if registered else "wrong"
-    samples.features.append(features)
-    samples.kinds.append(kind)
-    samples.confidences.append(result.confidence)
+    """Register the pair of encodings with `estimator` (and, for an overlapping pair, the chain's
+    alternatives) and label each answer against the true transform (4, 4) (None: a
+    non-overlapping pair, impossible by construction)."""
+    alternatives = DEFAULT_ALTERNATIVES if truth is not None else 0
+    for result, features in registrar.match_with_features(*encodings, estimator, alternatives):
+        if truth is None:
+            kind = "impossible"
+        else:
+            registered = is_registered(*registration_errors(result.transform, truth))
+            kind = "correct" if registered else "wrong"
+        samples.features.append(features)
+        samples.kinds.append(kind)
+        samples.confidences.append(result.confidence)
+        samples.hypotheses.append(result.hypothesis)
 
 
 def collect(
@@ -76,7 +87,7 @@ def collect(
             encodings[(s, frame)] = registrar.encode(sequences[s].read_scan(frame))
         return encodings[(s, frame)]
 
-    samples = {estimator: Samples([], [], []) for estimator in estimators}
+    samples = {estimator: Samples([], [], [], []) for estimator in estimators}
     jobs = [("pair", i) for i in evenly_spaced(len(dataset), num_pairs)]
     jobs += [("negative", i) for i in range(num_negative)]
     for kind, i in tqdm(jobs, desc=f"register {split} pairs", unit="pair"):
@@ -122,7 +133,7 @@ def collect_synthetic(
         base, sensors=base.sensors + HELD_OUT_SENSORS, world_seed_base=SYNTHETIC_WORLD_SEEDS[split]
     )
     stream = SyntheticPairs(config)
-    samples = {estimator: Samples([], [], []) for estimator in estimators}
+    samples = {estimator: Samples([], [], [], []) for estimator in estimators}
     count = max(num_pairs, num_negative + 1)
     encodings = []
     for k in tqdm(range(count), desc=f"register synthetic {split} pairs", unit="pair"):

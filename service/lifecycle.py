@@ -64,7 +64,9 @@ def load_registrar(settings: Settings) -> ServableRegistrar:
         num_threads=settings.num_threads,
         max_superpoints=settings.max_superpoints,
         max_encoder_memory_bytes=int(settings.max_encoder_memory_mb * 1024 * 1024),
-        fallback=FallbackConfig(budget_ms=settings.fallback_budget_ms)
+        fallback=FallbackConfig(
+            budget_ms=settings.fallback_budget_ms, alternatives=settings.fallback_alternatives
+        )
         if settings.fallback
         else None,
     )

@@ -120,6 +120,12 @@ class CacheInfo(BaseModel):
 
 class AttemptInfo(BaseModel):
     estimator: Estimator = Field(description="The estimator tried.", examples=["ransac"])
+    hypothesis: int = Field(
+        ge=0,
+        description="0: on all correspondences; k: the k-th alternative hypothesis, estimated on "
+        "the correspondences outside every earlier attempt's inliers.",
+        examples=[0],
+    )
     confidence: float = Field(
         ge=0.0,
         le=1.0,
@@ -177,14 +183,33 @@ class RegisterResponse(BaseModel):
         "chain's best verified candidate when the requested one's answer was not ok.",
         examples=["sc2"],
     )
+    hypothesis: int = Field(
+        ge=0,
+        description="0 when transform was estimated on all correspondences; k for the fallback "
+        "chain's k-th alternative hypothesis (see attempts).",
+        examples=[0],
+    )
     attempts: list[AttemptInfo] = Field(
-        description="The estimators tried, in order (the requested one first; one entry when its "
-        "answer was ok or the fallback chain is off, UGP_FALLBACK); ends at the first ok answer "
-        "or when UGP_FALLBACK_BUDGET_MS is spent.",
+        description="The candidates tried, in order: the requested estimator, the alternative "
+        "hypotheses, the other estimators (one entry when the first answer was ok or the "
+        "fallback chain is off, UGP_FALLBACK); ends at the first ok answer or when "
+        "UGP_FALLBACK_BUDGET_MS is spent.",
         examples=[
             [
-                {"estimator": "ransac", "confidence": 0.31, "ok": False, "time_ms": 61.4},
-                {"estimator": "sc2", "confidence": 0.97, "ok": True, "time_ms": 212.8},
+                {
+                    "estimator": "ransac",
+                    "hypothesis": 0,
+                    "confidence": 0.31,
+                    "ok": False,
+                    "time_ms": 61.4,
+                },
+                {
+                    "estimator": "ransac",
+                    "hypothesis": 1,
+                    "confidence": 0.93,
+                    "ok": True,
+                    "time_ms": 97.0,
+                },
             ]
         ],
     )

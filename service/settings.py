@@ -13,7 +13,7 @@ from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from ugp_core.pipeline.cache import MIB
-from ugp_core.pipeline.fallback import DEFAULT_BUDGET_MS
+from ugp_core.pipeline.fallback import DEFAULT_ALTERNATIVES, DEFAULT_BUDGET_MS
 
 
 class Settings(BaseSettings):
@@ -102,9 +102,16 @@ class Settings(BaseSettings):
     )
     fallback: bool = Field(
         default=True,
-        description="When the requested estimator's answer is not ok, try the other estimators "
-        "on the same matches and answer with the best verified one (response: estimator, "
-        "attempts).",
+        description="When the requested estimator's answer is not ok, try alternative "
+        "hypotheses and the other estimators on the same matches and answer with the best "
+        "verified one (response: estimator, hypothesis, attempts).",
+    )
+    fallback_alternatives: int = Field(
+        default=DEFAULT_ALTERNATIVES,
+        ge=0,
+        le=8,
+        description="RANSAC hypotheses the fallback chain tries right after the requested "
+        "estimator, each on the correspondences outside every earlier attempt's inliers.",
     )
     fallback_budget_ms: float = Field(
         default=DEFAULT_BUDGET_MS,

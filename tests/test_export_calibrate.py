@@ -29,7 +29,7 @@ def _samples(conditioning_separates: bool, seed: int = 0) -> tuple[Samples, dict
         sharpness = rng.uniform(-0.05, 0.3)
         rows.append(np.array([log_inliers, ratio, consistency, fitness, conditioning, sharpness]))
     counts = {k: kinds.count(k) for k in ("correct", "wrong", "impossible")}
-    return Samples(rows, kinds, [0.0] * len(kinds)), counts
+    return Samples(rows, kinds, [0.0] * len(kinds), [0] * len(kinds)), counts
 
 
 def _ok_share(model: ConfidenceModel, samples: Samples, kind: str) -> float:

@@ -19,13 +19,14 @@ from service.lifecycle import load_registrar
 from service.settings import Settings
 from ugp_core.assets import bundled_model_path, sample_pair
 from ugp_core.io import read_points
-from ugp_core.pipeline.fallback import FallbackConfig, run_chain
+from ugp_core.pipeline.fallback import ChainStep, FallbackConfig, run_chain
 from ugp_core.pipeline.registration import Registration
 
 ALL_ESTIMATORS = ("ransac", "sc2", "lgr")
+ALL_STEPS = tuple(ChainStep(e) for e in ALL_ESTIMATORS)
 
 
-def answer(estimator: str, confidence: float, ok: bool) -> Registration:
+def answer(step: ChainStep, confidence: float, ok: bool) -> Registration:
     return Registration(
         transform=np.eye(4),
         ok=ok,
@@ -33,27 +34,28 @@ def answer(estimator: str, confidence: float, ok: bool) -> Registration:
         inliers=0,
         num_correspondences=0,
         timings_ms={},
-        estimator=estimator,
+        estimator=step.estimator,
+        hypothesis=step.hypothesis,
     )
 
 
 class Script:
-    """attempt(estimator) -> the scripted answer of that estimator; records the calls."""
+    """attempt(step) -> the scripted answer of that estimator; records the estimators called."""
 
     def __init__(self, answers: dict[str, tuple[float, bool]], delay_s: float = 0.0) -> None:
         self.answers = answers
         self.delay_s = delay_s
         self.calls: list[str] = []
 
-    def __call__(self, estimator: str) -> Registration:
-        self.calls.append(estimator)
+    def __call__(self, step: ChainStep) -> Registration:
+        self.calls.append(step.estimator)
         time.sleep(self.delay_s)
-        return answer(estimator, *self.answers[estimator])
+        return answer(step, *self.answers[step.estimator])
 
 
 def test_an_ok_first_answer_ends_the_chain_with_one_attempt():
     script = Script({"ransac": (0.9, True), "sc2": (0.99, True), "lgr": (0.99, True)})
-    result = run_chain(ALL_ESTIMATORS, script, budget_ms=10_000.0)
+    result = run_chain(ALL_STEPS, script, budget_ms=10_000.0)
     assert script.calls == ["ransac"]
     assert result.estimator == "ransac" and result.ok
     assert [(a.estimator, a.confidence, a.ok) for a in result.attempts] == [("ransac", 0.9, True)]
@@ -61,7 +63,7 @@ def test_an_ok_first_answer_ends_the_chain_with_one_attempt():
 
 def test_a_not_ok_first_answer_tries_on_until_one_is_ok():
     script = Script({"ransac": (0.3, False), "sc2": (0.8, True), "lgr": (0.99, True)})
-    result = run_chain(ALL_ESTIMATORS, script, budget_ms=10_000.0)
+    result = run_chain(ALL_STEPS, script, budget_ms=10_000.0)
     assert script.calls == ["ransac", "sc2"]
     assert result.estimator == "sc2" and result.ok and result.confidence == 0.8
     assert [(a.estimator, a.ok) for a in result.attempts] == [("ransac", False), ("sc2", True)]
@@ -70,7 +72,7 @@ def test_a_not_ok_first_answer_tries_on_until_one_is_ok():
 
 def test_without_an_ok_answer_the_most_confident_one_is_returned():
     script = Script({"ransac": (0.3, False), "sc2": (0.45, False), "lgr": (0.2, False)})
-    result = run_chain(ALL_ESTIMATORS, script, budget_ms=10_000.0)
+    result = run_chain(ALL_STEPS, script, budget_ms=10_000.0)
     assert script.calls == list(ALL_ESTIMATORS)
     assert result.estimator == "sc2" and not result.ok and result.confidence == 0.45
     assert [a.estimator for a in result.attempts] == list(ALL_ESTIMATORS)
@@ -79,35 +81,64 @@ def test_without_an_ok_answer_the_most_confident_one_is_returned():
 def test_an_ok_answer_wins_over_a_more_confident_one_that_is_not():
     # Each estimator has its own calibrated threshold, so ok does not follow confidence alone.
     script = Script({"ransac": (0.6, False), "sc2": (0.55, True), "lgr": (0.99, True)})
-    result = run_chain(ALL_ESTIMATORS, script, budget_ms=10_000.0)
+    result = run_chain(ALL_STEPS, script, budget_ms=10_000.0)
     assert result.estimator == "sc2" and result.ok
+
+
+def test_an_ok_alternative_answers_with_its_hypothesis_number():
+    steps = FallbackConfig().order("ransac")
+    answers = {(0, "ransac"): (0.7, False), (1, "ransac"): (0.6, False), (2, "ransac"): (0.9, True)}
+    result = run_chain(
+        steps, lambda step: answer(step, *answers[step.hypothesis, step.estimator]), 1e4
+    )
+    assert result.ok and (result.estimator, result.hypothesis) == ("ransac", 2)
+    assert [a.hypothesis for a in result.attempts] == [0, 1, 2]
+    assert result.to_dict()["attempts"][2]["hypothesis"] == 2
 
 
 def test_the_budget_stops_the_chain_before_an_attempt_that_would_not_fit():
     slow = Script({e: (0.1, False) for e in ALL_ESTIMATORS}, delay_s=0.06)
-    result = run_chain(ALL_ESTIMATORS, slow, budget_ms=100.0)  # 60 ms used + 60 ms > 100 ms
+    result = run_chain(ALL_STEPS, slow, budget_ms=100.0)  # 60 ms used + 60 ms > 100 ms
     assert slow.calls == ["ransac"] and len(result.attempts) == 1
     roomy = Script({e: (0.1, False) for e in ALL_ESTIMATORS}, delay_s=0.06)
-    assert len(run_chain(ALL_ESTIMATORS, roomy, budget_ms=10_000.0).attempts) == 3
+    assert len(run_chain(ALL_STEPS, roomy, budget_ms=10_000.0).attempts) == 3
 
 
 def test_the_budget_counts_a_slower_estimator_at_its_relative_cost():
     # RANSAC's 30 ms predict SC2 at ATTEMPT_COST["sc2"] x 30 = 75 ms: 30 + 75 > 80 ms, so SC2 is
     # not started (the longest attempt alone, 30 ms, would have predicted 60 ms and started it).
     script = Script({e: (0.1, False) for e in ALL_ESTIMATORS}, delay_s=0.03)
-    result = run_chain(ALL_ESTIMATORS, script, budget_ms=80.0)
+    result = run_chain(ALL_STEPS, script, budget_ms=80.0)
     assert script.calls == ["ransac"] and len(result.attempts) == 1
 
 
-def test_the_requested_estimator_comes_first_and_config_is_checked():
+def test_the_requested_estimator_comes_first_then_alternatives_and_config_is_checked():
+    def names(steps):
+        return [(s.estimator, s.hypothesis) for s in steps]
+
     config = FallbackConfig()
-    assert config.order("lgr") == ("lgr", "ransac", "sc2")
-    assert config.order("ransac") == ("ransac", "sc2", "lgr")
-    assert FallbackConfig(estimators=("sc2",)).order("lgr") == ("lgr", "sc2")
+    assert names(config.order("lgr")) == [
+        ("lgr", 0),
+        ("ransac", 1),
+        ("ransac", 2),
+        ("ransac", 0),
+        ("sc2", 0),
+    ]
+    assert names(config.order("ransac")) == [
+        ("ransac", 0),
+        ("ransac", 1),
+        ("ransac", 2),
+        ("sc2", 0),
+        ("lgr", 0),
+    ]
+    only_sc2 = FallbackConfig(estimators=("sc2",), alternatives=0)
+    assert names(only_sc2.order("lgr")) == [("lgr", 0), ("sc2", 0)]
     with pytest.raises(ValueError, match="unknown fallback estimators"):
         FallbackConfig(estimators=("icp",))
     with pytest.raises(ValueError, match="budget_ms"):
         FallbackConfig(budget_ms=0.0)
+    with pytest.raises(ValueError, match="alternatives"):
+        FallbackConfig(alternatives=-1)
 
 
 # The real pipeline: bundled model, sample pair (two OS1-64 scans 10 m apart), one encode each.
@@ -155,16 +186,39 @@ def test_registrar_falls_back_when_the_first_answer_is_not_ok(
     registrar, encodings, ransac_never_ok
 ):
     result = registrar.match(*encodings)
-    assert [a.estimator for a in result.attempts][:2] == ["ransac", "sc2"]
-    assert not result.attempts[0].ok
-    assert result.ok and result.estimator == "sc2"
-    assert result.confidence == result.attempts[1].confidence
+    tried = [(a.estimator, a.hypothesis) for a in result.attempts]
+    assert tried == [("ransac", 0), ("ransac", 1), ("ransac", 2), ("sc2", 0)]
+    assert not any(a.ok for a in result.attempts[:3])
+    assert result.ok and result.estimator == "sc2" and result.hypothesis == 0
+    assert result.confidence == result.attempts[3].confidence
     truth = sample_pair().transform
     np.testing.assert_allclose(result.transform[:3, 3], truth[:3, 3], atol=0.5)
     body = result.to_dict()
     assert body["estimator"] == "sc2"
-    assert [a["estimator"] for a in body["attempts"]] == ["ransac", "sc2"]
-    assert set(body["attempts"][0]) == {"estimator", "confidence", "ok", "time_ms"}
+    assert [a["estimator"] for a in body["attempts"]] == ["ransac", "ransac", "ransac", "sc2"]
+    assert set(body["attempts"][0]) == {"estimator", "hypothesis", "confidence", "ok", "time_ms"}
+
+
+def test_alternatives_look_beyond_the_earlier_answers_inliers(registrar, encodings, monkeypatch):
+    """Each alternative is estimated on exactly the correspondences outside the inlier sets of
+    every earlier candidate, and reports its inliers among all of them."""
+    import ugp_core.pipeline.registrar as registrar_module
+
+    seen: list[int] = []
+    estimate = registrar_module.estimate_transform
+
+    def recording(correspondences, estimator, matching):
+        seen.append(len(correspondences))
+        return estimate(correspondences, estimator, matching)
+
+    monkeypatch.setattr(registrar_module, "estimate_transform", recording)
+    candidates = registrar.match_with_features(*encodings, "ransac", alternatives=2)
+    first, second, third = (registration for registration, _ in candidates)
+    total = first.num_correspondences
+    assert seen[0] == total and first.inliers > 0
+    assert seen[1] == total - first.inliers  # the first answer's inliers left out
+    assert seen[2] <= seen[1] - (second.inliers > 0)  # and the second's too
+    assert [r.hypothesis for r in (first, second, third)] == [0, 1, 2]
 
 
 def test_an_explicit_estimator_is_tried_first(registrar, encodings, ransac_never_ok):
@@ -178,8 +232,11 @@ def test_fallback_off_answers_with_the_requested_estimator_alone(
 ):
     result = registrar.match(*encodings, fallback=False)
     assert result.estimator == "ransac" and not result.ok and len(result.attempts) == 1
-    calibration, _ = registrar.match_with_features(*encodings, "ransac")  # never chains
-    assert calibration.estimator == "ransac" and not calibration.ok
+    ((calibration, features),) = registrar.match_with_features(*encodings, "ransac")  # no chain
+    assert calibration.estimator == "ransac" and not calibration.ok and features.shape == (6,)
+    alternatives = registrar.match_with_features(*encodings, "ransac", alternatives=2)
+    assert [r.hypothesis for r, _ in alternatives] == [0, 1, 2]
+    assert all(r.estimator == "ransac" for r, _ in alternatives)
     monkeypatch.setattr(registrar, "fallback", None)  # a registrar built without a chain
     assert [a.estimator for a in registrar.match(*encodings).attempts] == ["ransac"]
 
@@ -199,14 +256,16 @@ class ChainedFakeRegistrar(FakeRegistrar):
         refine: bool = True,
         fallback: bool = True,
     ) -> Registration:
-        def attempt(name: str) -> Registration:
+        def attempt(step: ChainStep) -> Registration:
             result = super(ChainedFakeRegistrar, self).match(
-                source, target, name, return_correspondences
+                source, target, step.estimator, return_correspondences
             )
-            return dataclasses.replace(result, ok=name != "ransac")
+            return dataclasses.replace(
+                result, ok=step.estimator != "ransac", hypothesis=step.hypothesis
+            )
 
-        order = FallbackConfig().order(estimator) if fallback else (estimator,)
-        return run_chain(order, attempt, budget_ms=10_000.0)
+        steps = FallbackConfig().order(estimator) if fallback else (ChainStep(estimator),)
+        return run_chain(steps, attempt, budget_ms=10_000.0)
 
 
 def test_service_json_says_which_estimator_answered_and_what_was_tried():
@@ -217,9 +276,11 @@ def test_service_json_says_which_estimator_answered_and_what_was_tried():
     assert response.status_code == 200
     body = response.json()
     assert body["estimator"] == "sc2" and body["ok"] is True
-    assert [(a["estimator"], a["ok"]) for a in body["attempts"]] == [
-        ("ransac", False),
-        ("sc2", True),
+    assert [(a["estimator"], a["hypothesis"], a["ok"]) for a in body["attempts"]] == [
+        ("ransac", 0, False),
+        ("ransac", 1, False),
+        ("ransac", 2, False),
+        ("sc2", 0, True),
     ]
     assert all(a["time_ms"] >= 0.0 and 0.0 <= a["confidence"] <= 1.0 for a in body["attempts"])
 
@@ -232,6 +293,13 @@ def test_service_settings_configure_the_registrars_chain(monkeypatch):
     monkeypatch.setenv("UGP_FALLBACK_BUDGET_MS", "250")
     load_registrar(Settings())
     assert built[-1]["fallback"] == FallbackConfig(budget_ms=250.0)
+    monkeypatch.setenv("UGP_FALLBACK_ALTERNATIVES", "0")
+    load_registrar(Settings())
+    assert built[-1]["fallback"] == FallbackConfig(budget_ms=250.0, alternatives=0)
+    monkeypatch.setenv("UGP_FALLBACK_ALTERNATIVES", "9")
+    with pytest.raises(ValueError, match="fallback_alternatives"):
+        Settings()
+    monkeypatch.delenv("UGP_FALLBACK_ALTERNATIVES")
     monkeypatch.setenv("UGP_FALLBACK", "false")
     load_registrar(Settings())
     assert built[-1]["fallback"] is None

@@ -8,6 +8,7 @@ RESULT_KEYS = {
     "inliers",
     "num_correspondences",
     "estimator",
+    "hypothesis",
     "attempts",
     "refined",
     "fitness",

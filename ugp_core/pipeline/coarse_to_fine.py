@@ -27,6 +27,7 @@ from ugp_core.matching import (
     sc2_registration,
     superpoint_correspondences,
 )
+from ugp_core.matching.inliers import squared_residuals
 from ugp_core.pipeline.encoding import Encoding
 
 RANSAC_SEED = 0  # fixed: the same request always gets the same answer
@@ -74,6 +75,25 @@ def match_encodings(
         mutual=matching.mutual,
     )
     return PairMatches(correspondences, src_nodes, tgt_nodes)
+
+
+def subset(correspondences: Correspondences, keep: np.ndarray) -> Correspondences:
+    """The correspondences where keep (C,) bool is True."""
+    return Correspondences(
+        correspondences.src_points[keep],
+        correspondences.tgt_points[keep],
+        correspondences.scores[keep],
+        correspondences.patch_index[keep],
+    )
+
+
+def inlier_mask(
+    correspondences: Correspondences, transform: np.ndarray, radius: float
+) -> np.ndarray:
+    """(C,) bool: ||T src_i - tgt_i|| < radius."""
+    return squared_residuals(transform, correspondences.src_points, correspondences.tgt_points) < (
+        radius * radius
+    )
 
 
 def estimate_transform(

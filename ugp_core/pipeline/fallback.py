@@ -1,8 +1,17 @@
-"""The fallback chain: when the requested estimator's answer is not ok, try the others on the same
-correspondences and return the best verified candidate.
+"""The fallback chain: when the requested estimator's answer is not ok, try other hypotheses on the
+same correspondences and return the best verified candidate.
+
+The steps, in order: the requested estimator on all correspondences; then `alternatives` RANSAC
+hypotheses, each on the correspondences outside the inlier sets of every earlier candidate; then
+the other estimators on all correspondences. The alternatives come first because the commonest
+confident failure on real roads is a road matched onto itself one stretch further on: the
+correspondences hold that self-similar alignment and, often beside it, a smaller set supporting
+the true one (real OS1-64 keyframes, MulRan, 10 m apart: in 2 of the 6 failures the true alignment
+was the second or third hypothesis), while another estimator on the same correspondences finds
+the same majority again.
 
 Every candidate is estimated, refined and scored by the Registrar exactly as a single answer is
-(its own estimator's calibrated confidence model), so candidates compare by their calibrated
+(its estimator's calibrated confidence model), so candidates compare by their calibrated
 confidence: an ok candidate ends the chain and wins; otherwise the highest confidence wins. The
 encodings and the coarse-to-fine matching are shared: only estimation, refinement and scoring
 are repeated.
@@ -27,6 +36,8 @@ from ugp_core.pipeline.registration import Attempt, Registration
 # After the requested estimator: RANSAC and SC2 are the most robust with the shipped model
 # (mRR 96.1 % each on the hdl64 test worlds, models/MODEL_CARD.md), LGR last (79.5 %).
 FALLBACK_ESTIMATORS = ("ransac", "sc2", "lgr")
+ALTERNATIVE_ESTIMATOR = "ransac"  # finds a consistent minority among many outliers
+DEFAULT_ALTERNATIVES = 2
 # One attempt (estimate + refine + score) on the bundled sample pair, 2-core box beside a training
 # run: RANSAC 230 ms, SC2 483 ms, LGR 266 ms. 1.5 s admits the whole chain there (~1 s) with room
 # for a slower box, and stops a pathological one.
@@ -39,12 +50,24 @@ ATTEMPT_COST = {"ransac": 1.0, "sc2": 2.5, "lgr": 2.5}
 
 
 @dataclass(frozen=True)
+class ChainStep:
+    """One candidate to try: `estimator` on all correspondences (hypothesis 0), or the
+    hypothesis-th alternative, on the correspondences outside every earlier candidate's inliers."""
+
+    estimator: str
+    hypothesis: int = 0
+
+
+@dataclass(frozen=True)
 class FallbackConfig:
-    """estimators: tried in this order after the requested one (which is always first);
-    budget_ms: bound on the chain's total time (see the module docstring)."""
+    """estimators: tried in this order after the requested one (which is always first) and its
+    alternatives; alternatives: RANSAC hypotheses on the correspondences left by the earlier
+    candidates' inliers, tried right after the requested estimator; budget_ms: bound on the
+    chain's total time (see the module docstring)."""
 
     estimators: tuple[str, ...] = FALLBACK_ESTIMATORS
     budget_ms: float = DEFAULT_BUDGET_MS
+    alternatives: int = DEFAULT_ALTERNATIVES
 
     def __post_init__(self) -> None:
         unknown = [e for e in self.estimators if e not in ESTIMATORS]
@@ -52,39 +75,48 @@ class FallbackConfig:
             raise ValueError(f"unknown fallback estimators {unknown}; allowed: {list(ESTIMATORS)}")
         if not self.budget_ms > 0:
             raise ValueError(f"fallback budget_ms must be > 0, got {self.budget_ms}")
+        if self.alternatives < 0:
+            raise ValueError(f"fallback alternatives must be >= 0, got {self.alternatives}")
 
-    def order(self, requested: str) -> tuple[str, ...]:
-        """The estimators to try: `requested` first, then the others in config order."""
-        return (requested,) + tuple(e for e in self.estimators if e != requested)
+    def order(self, requested: str) -> tuple[ChainStep, ...]:
+        """The steps to try: `requested`, the alternatives, then the other estimators."""
+        alternatives = tuple(
+            ChainStep(ALTERNATIVE_ESTIMATOR, k) for k in range(1, self.alternatives + 1)
+        )
+        others = tuple(ChainStep(e) for e in self.estimators if e != requested)
+        return (ChainStep(requested),) + alternatives + others
 
 
 DEFAULT_FALLBACK = FallbackConfig()
 
 
 def run_chain(
-    estimators: tuple[str, ...], attempt: Callable[[str], Registration], budget_ms: float
+    steps: tuple[ChainStep, ...], attempt: Callable[[ChainStep], Registration], budget_ms: float
 ) -> Registration:
-    """Call attempt(estimator) in order until one is ok or the budget is spent; returns the best
+    """Call attempt(step) in order until one is ok or the budget is spent; returns the best
     candidate (ok first, then the highest confidence) with `attempts` listing every try."""
     start = time.perf_counter()
     attempts: list[Attempt] = []
     best: Registration | None = None
     longest_ms = ransac_ms = 0.0  # ransac_ms: the largest attempt time in RANSAC units so far
-    for estimator in estimators:
+    for step in steps:
+        cost = ATTEMPT_COST.get(step.estimator, 1.0)
         used_ms = 1e3 * (time.perf_counter() - start)
-        predicted_ms = max(longest_ms, ransac_ms * ATTEMPT_COST.get(estimator, 1.0))
+        predicted_ms = max(longest_ms, ransac_ms * cost)
         if attempts and used_ms + predicted_ms > budget_ms:
             break
         attempt_start = time.perf_counter()
-        candidate = attempt(estimator)
+        candidate = attempt(step)
         elapsed_ms = 1e3 * (time.perf_counter() - attempt_start)
         longest_ms = max(longest_ms, elapsed_ms)
-        ransac_ms = max(ransac_ms, elapsed_ms / ATTEMPT_COST.get(estimator, 1.0))
-        attempts.append(Attempt(estimator, candidate.confidence, candidate.ok, elapsed_ms))
+        ransac_ms = max(ransac_ms, elapsed_ms / cost)
+        attempts.append(
+            Attempt(step.estimator, candidate.confidence, candidate.ok, elapsed_ms, step.hypothesis)
+        )
         if best is None or (candidate.ok, candidate.confidence) > (best.ok, best.confidence):
             best = candidate
         if candidate.ok:
             break
     if best is None:
-        raise ValueError("the fallback chain needs at least one estimator")
+        raise ValueError("the fallback chain needs at least one step")
     return dataclasses.replace(best, attempts=tuple(attempts))

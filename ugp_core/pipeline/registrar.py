@@ -27,7 +27,13 @@ import numpy as np
 from ugp_core.assets import bundled_model_path
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.io import read_points
-from ugp_core.pipeline.coarse_to_fine import PairMatches, estimate_transform, match_encodings
+from ugp_core.pipeline.coarse_to_fine import (
+    PairMatches,
+    estimate_transform,
+    inlier_mask,
+    match_encodings,
+    subset,
+)
 from ugp_core.pipeline.confidence import (
     ConfidenceModel,
     confidence_features,
@@ -35,7 +41,7 @@ from ugp_core.pipeline.confidence import (
 )
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
-from ugp_core.pipeline.fallback import DEFAULT_FALLBACK, FallbackConfig, run_chain
+from ugp_core.pipeline.fallback import DEFAULT_FALLBACK, ChainStep, FallbackConfig, run_chain
 from ugp_core.pipeline.onnx_encoder import (
     ENCODER_BYTES_PER_SUPERPOINT_PAIR,
     OnnxEncoder,
@@ -184,27 +190,38 @@ class Registrar:
         fallback: when `estimator`'s answer is not ok, run the registrar's fallback chain
         (ugp_core.pipeline.fallback; never when the registrar has none).
         timings_ms: match, estimate, refine (estimate and refine summed over the attempts)."""
-        registration, _ = self._match(
-            source, target, estimator, return_correspondences, {}, refine, fallback
-        )
-        return registration
+        return self._match(source, target, estimator, return_correspondences, {}, refine, fallback)
 
     def match_with_features(
         self,
         source: Encoding,
         target: Encoding,
         estimator: str = DEFAULT_ESTIMATOR,
-        return_correspondences: bool = False,
+        alternatives: int = 0,
         timings: dict[str, float] | None = None,
-        refine: bool = True,
-    ) -> tuple[Registration, np.ndarray]:
-        """`match` by `estimator` alone (no fallback), plus the (6,) float64 confidence features
-        of the result (FEATURE_NAMES of ugp_core.pipeline.confidence) that
-        export/calibrate_confidence.py fits on. `timings` is extended in place when given."""
+    ) -> list[tuple[Registration, np.ndarray]]:
+        """The candidates of `estimator` on all correspondences and of `alternatives` alternative
+        hypotheses after it (ugp_core.pipeline.fallback.ChainStep), each with the (6,) float64
+        confidence features (FEATURE_NAMES of ugp_core.pipeline.confidence) that
+        export/calibrate_confidence.py fits on; no fallback chain. `timings` is extended in place
+        when given."""
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")
         timings = {} if timings is None else timings
-        return self._match(
-            source, target, estimator, return_correspondences, timings, refine, fallback=False
-        )
+        with _timed(timings, "match"):
+            matches = match_encodings(
+                source, target, self.config.matching, self._model.dustbin_score
+            )
+        steps = FallbackConfig(alternatives=alternatives).order(estimator)[: 1 + alternatives]
+        excluded = np.zeros(len(matches.correspondences), bool)
+        candidates = []
+        for step in steps:
+            registration, features, inliers = self._candidate(
+                source, target, matches, step, excluded, False, timings, True
+            )
+            excluded |= inliers
+            candidates.append((registration, features))
+        return candidates
 
     def _match(
         self,
@@ -215,44 +232,49 @@ class Registrar:
         timings: dict[str, float],
         refine: bool,
         fallback: bool,
-    ) -> tuple[Registration, np.ndarray]:
-        """The registration (its attempts filled in) and the confidence features of the returned
-        candidate."""
+    ) -> Registration:
+        """The registration, its attempts filled in."""
         if estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")
         with _timed(timings, "match"):
             matches = match_encodings(
                 source, target, self.config.matching, self._model.dustbin_score
             )
-        features: dict[str, np.ndarray] = {}
+        excluded = np.zeros(len(matches.correspondences), bool)
 
-        def attempt(name: str) -> Registration:
-            registration, features[name] = self._candidate(
-                source, target, matches, name, return_correspondences, timings, refine
+        def attempt(step: ChainStep) -> Registration:
+            registration, _, inliers = self._candidate(
+                source, target, matches, step, excluded, return_correspondences, timings, refine
             )
+            excluded[inliers] = True  # later alternatives look beyond this candidate
             return registration
 
         chain = self.fallback if fallback else None
-        order = (estimator,) if chain is None else chain.order(estimator)
+        steps = (ChainStep(estimator),) if chain is None else chain.order(estimator)
         budget_ms = math.inf if chain is None else chain.budget_ms
-        registration = run_chain(order, attempt, budget_ms)
-        return registration, features[registration.estimator]
+        return run_chain(steps, attempt, budget_ms)
 
     def _candidate(
         self,
         source: Encoding,
         target: Encoding,
         matches: PairMatches,
-        estimator: str,
+        step: ChainStep,
+        excluded: np.ndarray,
         return_correspondences: bool,
         timings: dict[str, float],
         refine: bool,
-    ) -> tuple[Registration, np.ndarray]:
-        """One estimator's answer on the pair's matches: estimate, refine, score."""
+    ) -> tuple[Registration, np.ndarray, np.ndarray]:
+        """One step's answer on the pair's matches: estimate (an alternative on the
+        correspondences outside `excluded` (C,) bool), refine, score. Returns the registration,
+        its (6,) confidence features and the (C,) bool inliers of its global estimate among all
+        correspondences (what `inliers` counts)."""
         matching = self.config.matching
         correspondences = matches.correspondences
         with _timed(timings, "estimate"):
-            transform, inliers = estimate_transform(correspondences, estimator, matching)
+            usable = subset(correspondences, ~excluded) if step.hypothesis else correspondences
+            transform, _ = estimate_transform(usable, step.estimator, matching)
+            inliers = inlier_mask(correspondences, transform, matching.acceptance_radius)
         with _timed(timings, "refine"):
             refinement = refine_transform(
                 source,
@@ -269,14 +291,14 @@ class Registrar:
                 self._coarse_voxel,
             )
             features = confidence_features(
-                inliers,
+                int(inliers.sum()),
                 len(correspondences),
                 consistency,
                 refinement.fitness,
                 refinement.translation_conditioning,
                 refinement.alignment_sharpness,
             )
-            confidence_model = self.confidence_model(estimator)
+            confidence_model = self.confidence_model(step.estimator)
             confidence = confidence_model.confidence(features)
         pairs = superpoint_matches = None
         if return_correspondences:
@@ -290,10 +312,11 @@ class Registrar:
             transform=np.asarray(transform, dtype=np.float64),
             ok=confidence >= confidence_model.threshold,
             confidence=confidence,
-            inliers=int(inliers),
+            inliers=int(inliers.sum()),
             num_correspondences=len(correspondences),
             timings_ms=timings,
-            estimator=estimator,
+            estimator=step.estimator,
+            hypothesis=step.hypothesis,
             refined=refinement.applied,
             fitness=refinement.fitness,
             translation_conditioning=refinement.translation_conditioning,
@@ -301,7 +324,7 @@ class Registrar:
             correspondences=pairs,
             superpoint_matches=superpoint_matches,
         )
-        return registration, features
+        return registration, features, inliers
 
     def register(
         self,
@@ -341,7 +364,7 @@ class Registrar:
             for stage in ("read", "preprocess", "encode")
         }
         (source_encoding, _), (target_encoding, _) = prepared
-        registration, _ = self._match(
+        registration = self._match(
             source_encoding,
             target_encoding,
             estimator,

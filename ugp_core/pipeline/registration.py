@@ -11,16 +11,19 @@ import numpy as np
 @dataclass(frozen=True)
 class Attempt:
     """One candidate of the fallback chain (ugp_core.pipeline.fallback): its estimator, its own
-    calibrated confidence and ok, and the milliseconds it took (estimate + refine + score)."""
+    calibrated confidence and ok, the milliseconds it took (estimate + refine + score), and its
+    hypothesis (0: on all correspondences; k: the k-th alternative, see ChainStep)."""
 
     estimator: str
     confidence: float
     ok: bool
     time_ms: float
+    hypothesis: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "estimator": self.estimator,
+            "hypothesis": int(self.hypothesis),
             "confidence": float(self.confidence),
             "ok": bool(self.ok),
             "time_ms": float(self.time_ms),
@@ -35,7 +38,9 @@ class Registration:
     the global estimate (before refinement). num_correspondences: point correspondences fed to
     the estimator.
     timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr", "ransac" or "sc2", the
-    one whose answer this is. attempts: the candidates tried, in order (one when the first answer
+    one whose answer this is; hypothesis: 0 when it ran on all correspondences, k for the k-th
+    alternative of the fallback chain (on those outside the earlier candidates' inliers).
+    attempts: the candidates tried, in order (one when the first answer
     was ok or the fallback chain is off; the returned one is among them).
     refined: ICP refinement was applied (it verified: the overlap fitness did not drop).
     fitness: share of the source's fine points within 0.6 m of a target point under `transform`.
@@ -58,6 +63,7 @@ class Registration:
     num_correspondences: int
     timings_ms: dict[str, float]
     estimator: str
+    hypothesis: int = 0
     refined: bool = False
     fitness: float = 0.0
     translation_conditioning: float = 0.0
@@ -68,7 +74,8 @@ class Registration:
 
     def to_dict(self, include_correspondences: bool = False) -> dict[str, Any]:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
-        num_correspondences, estimator, attempts (list of {estimator, confidence, ok, time_ms}),
+        num_correspondences, estimator, hypothesis, attempts (list of {estimator, hypothesis,
+        confidence, ok, time_ms}),
         refined, fitness, translation_conditioning, alignment_sharpness, timings_ms;
         plus "correspondences" ((C, 6) nested lists) when asked and available."""
         result: dict[str, Any] = {
@@ -78,6 +85,7 @@ class Registration:
             "inliers": int(self.inliers),
             "num_correspondences": int(self.num_correspondences),
             "estimator": self.estimator,
+            "hypothesis": int(self.hypothesis),
             "attempts": [attempt.to_dict() for attempt in self.attempts],
             "refined": bool(self.refined),
             "fitness": float(self.fitness),
