@@ -50,6 +50,7 @@ from ugp_core.pipeline.confidence import (
     feature_columns,
     fit_logistic,
 )
+from ugp_core.pipeline.fallback import DEFAULT_ALTERNATIVES
 from ugp_core.pipeline.model_metadata import KEY_CONFIDENCE, encode_metadata
 
 NUM_FOLDS = 5
@@ -304,9 +305,12 @@ def main(argv: list[str] | None = None) -> int:
     registrar = Registrar(model_path, num_threads=args.threads)
     estimators = tuple(dict.fromkeys(args.estimator))
     synthetic = args.data == "synthetic"
+    # Fitting adds the chain's alternative hypotheses as further samples; evaluating scores the
+    # stored parameters on the estimators' own answers.
+    alternatives = 0 if args.evaluate else DEFAULT_ALTERNATIVES
     if synthetic:
         by_estimator = collect_synthetic(
-            registrar, args.split, args.num_pairs, args.num_negative, estimators
+            registrar, args.split, args.num_pairs, args.num_negative, estimators, alternatives
         )
     else:
         by_estimator = collect(
@@ -317,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
             args.num_pairs,
             args.num_negative,
             estimators,
+            alternatives,
         )
     distances = "5-40 m, every sensor" if synthetic else f"{args.distance:g} m"
     source = f"{Path(args.data).name}/{args.split} ({distances} pairs)"

@@ -43,12 +43,13 @@ def _add(
     registrar: Registrar,
     encodings: tuple[Encoding, Encoding],
     estimator: str,
-    truth: np.ndarray | None = None,
+    truth: np.ndarray | None,
+    alternatives: int,
 ) -> None:
     """Register the pair of encodings with `estimator` (and, for an overlapping pair, the chain's
-    alternatives) and label each answer against the true transform (4, 4) (None: a
-    non-overlapping pair, impossible by construction)."""
-    alternatives = DEFAULT_ALTERNATIVES if truth is not None else 0
+    first `alternatives` alternatives) and label each answer against the true transform (4, 4)
+    (None: a non-overlapping pair, impossible by construction)."""
+    alternatives = alternatives if truth is not None else 0
     for result, features in registrar.match_with_features(*encodings, estimator, alternatives):
         if truth is None:
             kind = "impossible"
@@ -69,9 +70,11 @@ def collect(
     num_pairs: int,
     num_negative: int,
     estimators: tuple[str, ...],
+    alternatives: int = DEFAULT_ALTERNATIVES,
 ) -> dict[str, Samples]:
     """Samples per estimator from a KITTI-layout root: num_pairs pairs `distance` m apart evenly
-    spaced over `split`, and num_negative pairs of scans from two different sequences."""
+    spaced over `split` (each with `alternatives` alternative hypotheses), and num_negative pairs
+    of scans from two different sequences."""
     sequences = split_sequences(root, split)
     dataset = PairDataset(sequences, distance)
     if len(dataset) == 0:
@@ -102,7 +105,7 @@ def collect(
             frame_b = int(np.linspace(0, sequences[b].num_frames - 1, num_negative)[-1 - i])
             pair, truth = (encode(a, frame_a), encode(b, frame_b)), None
         for estimator in estimators:
-            _add(samples[estimator], registrar, pair, estimator, truth)
+            _add(samples[estimator], registrar, pair, estimator, truth, alternatives)
     return samples
 
 
@@ -117,9 +120,11 @@ def collect_synthetic(
     num_pairs: int,
     num_negative: int,
     estimators: tuple[str, ...],
+    alternatives: int = DEFAULT_ALTERNATIVES,
 ) -> dict[str, Samples]:
     """Samples from simulated pairs of every sensor (the training ones and the held-out hdl32) at
-    5-40 m; a negative pairs the source of pair k with the target of pair k + 1 (other worlds)."""
+    5-40 m (each with `alternatives` alternative hypotheses); a negative pairs the source of pair
+    k with the target of pair k + 1 (other worlds)."""
     from dataclasses import replace
 
     from ugp_core.data.synthetic_pairs import HELD_OUT_SENSORS, SyntheticPairConfig, SyntheticPairs
@@ -143,8 +148,16 @@ def collect_synthetic(
             encodings.append((source, target))
         if k < num_pairs:
             for estimator in estimators:
-                _add(samples[estimator], registrar, (source, target), estimator, pair.transform)
+                _add(
+                    samples[estimator],
+                    registrar,
+                    (source, target),
+                    estimator,
+                    pair.transform,
+                    alternatives,
+                )
     for k in range(num_negative):
         for estimator in estimators:
-            _add(samples[estimator], registrar, (encodings[k][0], encodings[k + 1][1]), estimator)
+            negative = (encodings[k][0], encodings[k + 1][1])
+            _add(samples[estimator], registrar, negative, estimator, None, 0)
     return samples
