@@ -55,7 +55,7 @@ def test_calibration_keeps_the_conditioning_when_it_separates_corridor_answers()
 
 def test_the_sharpness_gate_refuses_unlocked_answers_however_convincing():
     """Wrong answers identical to correct ones but for a sharpness near 0: the gate, set on the
-    correct ones, refuses them while keeping >= 98 % of the correct ones."""
+    correct ones, refuses them while keeping about 90 % of the correct ones ok."""
     samples, counts = _samples(conditioning_separates=False, seed=1)
     rng = np.random.default_rng(1)
     for row, kind in zip(samples.features, samples.kinds, strict=True):
@@ -64,7 +64,7 @@ def test_the_sharpness_gate_refuses_unlocked_answers_however_convincing():
     assert model.min_alignment_sharpness is not None
     assert 0.02 < model.min_alignment_sharpness <= 0.4
     assert _ok_share(model, samples, "wrong") == 0.0
-    assert _ok_share(model, samples, "correct") >= 0.93  # 98 % pass the gate, 95 % of those ok
+    assert _ok_share(model, samples, "correct") >= 0.88  # 95 % pass the gate, 95 % of those ok
     assert "sharpness gate" in model.provenance
 
 

@@ -89,6 +89,7 @@ def evaluation_record(
         "target_index": int(pair.target_index),
         "pair_distance": float(pair.distance),
         "estimator": registration.estimator,
+        "hypothesis": int(getattr(registration, "hypothesis", 0)),
         "attempts": [attempt.to_dict() for attempt in getattr(registration, "attempts", ())],
         "transform": transform.tolist(),
         "gt_transform": np.asarray(pair.transform, np.float64).tolist(),
@@ -101,6 +102,7 @@ def evaluation_record(
         "confidence": float(registration.confidence),
         "inliers": int(registration.inliers),
         "num_correspondences": int(registration.num_correspondences),
+        "alignment_sharpness": float(getattr(registration, "alignment_sharpness", 0.0)),
         RUN_FIELD: {"timings_ms": dict(registration.timings_ms)},
     }
 

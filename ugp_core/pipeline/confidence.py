@@ -24,8 +24,8 @@ one stretch further on agrees in all of those but the last two.
 The alignment-sharpness gate: an answer whose sharpness is below `min_alignment_sharpness` has
 its confidence capped below the threshold (in proportion to its sharpness), so it is never ok,
 however convincing its correspondences. Calibration sets the gate where it refuses at most
-GATE_MAX_REFUSED of the correct calibration registrations; simulated correct ones in straight
-tree-lined streets reach down to a few per cent, so the gate cannot be set higher than that.
+GATE_MAX_REFUSED of the correct calibration registrations: simulated correct ones in straight
+tree-lined streets reach down to a few per cent, so the gate cannot be set much higher.
 
 A model uses a subset of the features (`ConfidenceModel.features`): models calibrated before the
 verification features existed keep their three, and calibration keeps the subset that
@@ -61,7 +61,11 @@ FEATURE_NAMES = (
 )
 CORRESPONDENCE_FEATURES = FEATURE_NAMES[:3]  # what models calibrated before verification use
 TARGET_RECALL = 0.95  # share of correct registrations that must come out ok on calibration data
-GATE_MAX_REFUSED = 0.02  # share of correct calibration registrations the sharpness gate may refuse
+# Share of the correct calibration registrations the sharpness gate may refuse. Simulated correct
+# answers in straight tree-lined streets reach sharpness 0.04-0.08 (about 1 in 6 of them below
+# 0.1), real road-onto-itself answers stay below 0.06: 5 % keeps the correct answers flagged ok
+# near 90 % overall (5 % refused by the gate, 95 % of the rest above the threshold).
+GATE_MAX_REFUSED = 0.05
 _L2_PENALTY = 1e-2  # ridge on standardised weights: keeps the fit finite on separable data
 _NEWTON_STEPS = 50
 
