@@ -150,14 +150,19 @@ class ConfidenceModel:
         return min(probability, self.threshold * max(sharpness, 0.0) / gate)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        """JSON-ready parameters; min_alignment_sharpness only when there is a gate."""
+        gate = (
+            {}
+            if self.min_alignment_sharpness is None
+            else {"min_alignment_sharpness": self.min_alignment_sharpness}
+        )
+        return gate | {
             "features": list(self.features),
             "intercept": self.intercept,
             "weights": list(self.weights),
             "threshold": self.threshold,
             "calibrated": self.calibrated,
             "provenance": self.provenance,
-            "min_alignment_sharpness": self.min_alignment_sharpness,
         }
 
     @classmethod
