@@ -128,14 +128,33 @@ class InferenceLimiter:
 
 
 def _run_releasing_frames(work: Callable[[], T]) -> T:
-    """work(), dropping the locals of the frames of an exception it raises: a refusal's traceback
-    would keep them (a refused 500k-point cloud's preprocessed pyramid, about 0.9 GB) alive as
-    long as anything holds the error; the work is over, so they can go now."""
+    """work(), dropping the locals of the frames of an exception it raises and of the exceptions
+    it was raised from or during: a refusal's tracebacks would keep them (a refused 500k-point
+    cloud's preprocessed pyramid, about 0.9 GB) alive as long as anything holds the error; the
+    work is over, so they can go now.
+
+    The chained ones matter: ApiError is raised `from None` while handling the encoder's
+    InvalidPointCloud, and that context's traceback reaches the frames holding the pyramid. Its
+    holders (the awaiting asyncio future, the cache's future) outlive the collection run after the
+    response, so without this the pyramid stayed until the next collection (+400 MB, measured).
+    """
     try:
         return work()
     except BaseException as error:
-        traceback.clear_frames(error.__traceback__)
+        _clear_chained_frames(error)
         raise
+
+
+def _clear_chained_frames(error: BaseException) -> None:
+    seen: set[int] = set()
+    pending: list[BaseException | None] = [error]
+    while pending:
+        current = pending.pop()
+        if current is None or id(current) in seen:
+            continue
+        seen.add(id(current))
+        traceback.clear_frames(current.__traceback__)
+        pending += [current.__cause__, current.__context__]
 
 
 def _call_soon_if_open(loop: asyncio.AbstractEventLoop, callback: Callable[[], object]) -> None:

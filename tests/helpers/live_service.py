@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -140,3 +143,41 @@ def live_server(
     finally:
         server.should_exit = True
         thread.join(timeout=10.0)
+
+
+@dataclass
+class ServedProcess:
+    process: subprocess.Popen
+    client: httpx.Client = field(repr=False)
+
+
+@contextlib.contextmanager
+def served_process(
+    env: dict[str, str] | None = None, timeout_s: float = 60.0
+) -> Iterator[ServedProcess]:
+    """`ugp serve` (the real model) in its own process on 127.0.0.1 at a free port, once ready.
+
+    The service's settings are the defaults plus `env`: UGP_* variables of the test's own
+    environment are not passed on. For what only a separate process shows (its RSS)."""
+    port = free_port()
+    clean = {key: value for key, value in os.environ.items() if not key.startswith("UGP_")}
+    command = [sys.executable, "-m", "ugp_core.cli", "serve", "--host", "127.0.0.1"]
+    process = subprocess.Popen(
+        [*command, "--port", str(port), "--log-level", "warning"],
+        env={**clean, **(env or {})},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=timeout_s) as client:
+            deadline = time.monotonic() + timeout_s
+            while process.poll() is None and time.monotonic() < deadline:
+                with contextlib.suppress(httpx.TransportError):
+                    if client.get("/readyz").status_code == 200:
+                        yield ServedProcess(process, client)
+                        return
+                time.sleep(0.1)
+            raise AssertionError(f"ugp serve did not become ready (exit code {process.poll()})")
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
