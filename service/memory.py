@@ -18,29 +18,26 @@ from collections.abc import Callable
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 
-def _collect_and_trim() -> Callable[[], None]:
-    """gc.collect() then malloc_trim(0) of the C library (only the collection where there is
-    no malloc_trim: musl, macOS)."""
+def _heap_trim() -> Callable[[], None]:
+    """malloc_trim(0) of the C library; a no-op where there is none (musl, macOS). ctypes drops
+    the GIL for the call, so a trim on a pool thread does not hold up the event loop."""
     name = ctypes.util.find_library("c")
     try:
         trim = ctypes.CDLL(name).malloc_trim if name else None
     except (OSError, AttributeError):
         trim = None
     if trim is None:
-
-        def collect() -> None:
-            gc.collect()
-
-        return collect
-
-    def collect_and_trim() -> None:
-        gc.collect()
-        trim(0)
-
-    return collect_and_trim
+        return lambda: None
+    return lambda: trim(0)
 
 
-release_freed_memory = _collect_and_trim()
+trim_heap = _heap_trim()
+
+
+def release_freed_memory() -> None:
+    """gc.collect() then trim_heap()."""
+    gc.collect()
+    trim_heap()
 
 
 # Smaller bodies leave too little behind to pay for a collection, which holds the GIL (and so the

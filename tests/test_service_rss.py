@@ -1,10 +1,11 @@
-"""Memory a refused request leaves behind (issue 15): its arrays go when the refusal is answered.
+"""Memory the heaviest JSON requests leave behind (issue 15): RSS returns near idle after each.
 
-The slow test runs a real `ugp serve` process (bundled model, default settings) and sends it a JSON
-pair of UGP_MAX_POINTS points per cloud spread so widely that the encoder's memory estimate refuses
-it, after both clouds were decoded and preprocessed: the most memory a JSON request can make the
-service allocate and then give up. Its RSS must come back to within 300 MB of idle (the issue's
-bar); it is skipped outside CI when the bundled model ugp_core/assets/ugp_compact.onnx is absent.
+The slow tests run a real `ugp serve` process (bundled model, default settings) and send it one
+request of REQUESTS: a pair of UGP_MAX_POINTS points per cloud that the encoder's memory estimate
+refuses after both clouds were decoded and preprocessed, and a pair under 1 MiB that the encoder
+runs at its bound. RSS must come back to within 300 MB of idle (the issue's bar); they are skipped
+outside CI when the bundled model ugp_core/assets/ugp_compact.onnx is absent. The fast test checks
+the mechanism behind the first: a refusal's chained traceback holds none of the encoder's arrays.
 """
 
 from __future__ import annotations
@@ -32,12 +33,27 @@ AFTER_BAR_BYTES = 300 * MB  # the issue's bar: RSS after a request within 300 MB
 SETTLE_S = 10.0  # the release runs after the answer is sent; give it time on a loaded box
 
 
-def _widest_json_pair(num_points: int) -> bytes:
-    """A JSON body of two num_points clouds filling a 100 x 100 x 8 m box: ~920 superpoints
-    each, beyond the default encoder memory bound (refused only after preprocessing)."""
+def _uniform_json_pair(num_points: int, half_width_m: float) -> bytes:
+    """A JSON body of two num_points clouds filling a (2 half_width_m)^2 x 8 m box."""
     rng = np.random.default_rng(5)
-    cloud = np.round(rng.uniform((-50, -50, 0), (50, 50, 8), size=(num_points, 3)), 2)
+    low, high = (-half_width_m, -half_width_m, 0.0), (half_width_m, half_width_m, 8.0)
+    cloud = np.round(rng.uniform(low, high, size=(num_points, 3)), 2)
     return json.dumps(json_body(cloud, cloud + 0.5)).encode()
+
+
+# Request -> (body, status, a phrase of the answer).
+REQUESTS = {
+    # UGP_MAX_POINTS per cloud over 100 x 100 m: ~920 superpoints each, beyond the default encoder
+    # memory bound, so refused only after both clouds were decoded and preprocessed.
+    "refused_at_max_points": (
+        lambda: _uniform_json_pair(Settings().max_points, 50.0),
+        422,
+        "encoder memory",
+    ),
+    # 20k points over 84 x 84 m: ~650 superpoints each, encoded in full, from a 0.85 MB body
+    # (under the 1 MiB after which the middleware collects and trims).
+    "encoded_from_a_small_body": (lambda: _uniform_json_pair(20_000, 42.0), 200, "transform"),
+}
 
 
 def _settled_rss(process: psutil.Process, most: int) -> int:
@@ -75,11 +91,13 @@ def test_a_refusal_raised_from_the_encoders_error_holds_none_of_its_arrays():
     assert arrays[0]() is None, "the encoder's array outlived its frames"
 
 
-@pytest.mark.slow  # one request preprocessing two 500k-point clouds: about 25 s on 2 shared cores
-def test_refused_json_pair_at_max_points_leaves_rss_near_idle():
+@pytest.mark.slow  # the first decodes and preprocesses two 500k-point clouds: ~25 s on 2 cores
+@pytest.mark.parametrize("request_name", sorted(REQUESTS))
+def test_rss_returns_near_idle_after_the_heaviest_json_requests(request_name):
     if not bundled_model_path().exists():
         skip_outside_ci(f"needs the committed model {bundled_model_path()}")
-    body = _widest_json_pair(Settings().max_points)
+    make_body, status, phrase = REQUESTS[request_name]
+    body = make_body()
     with served_process() as served:
         process = psutil.Process(served.process.pid)
         idle = process.memory_info().rss
@@ -87,6 +105,6 @@ def test_refused_json_pair_at_max_points_leaves_rss_near_idle():
             "/register", content=body, headers={"content-type": "application/json"}
         )
         after = _settled_rss(process, idle + AFTER_BAR_BYTES)
-    assert answer.status_code == 422, answer.text
-    assert "encoder memory" in answer.json()["error"]["problem"]
+    assert answer.status_code == status, answer.text
+    assert phrase in answer.text
     assert after - idle < AFTER_BAR_BYTES, (idle / MB, after / MB)
