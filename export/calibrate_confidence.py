@@ -36,16 +36,22 @@ from pathlib import Path
 
 import numpy as np
 
-from export.calibration_samples import Samples, collect, collect_synthetic
+from export.calibration_samples import (
+    Samples,
+    collect,
+    collect_synthetic,
+    load_samples,
+    save_samples,
+)
 from export.export_model import confidence_path
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.pipeline import Registrar
 from ugp_core.pipeline.confidence import (
     CORRESPONDENCE_FEATURES,
     FEATURE_NAMES,
+    MIN_ALIGNMENT_SHARPNESS,
     TARGET_RECALL,
     ConfidenceModel,
-    choose_sharpness_gate,
     choose_threshold,
     feature_columns,
     fit_logistic,
@@ -78,17 +84,21 @@ def rates(confidences: np.ndarray, kinds: list[str], threshold: float) -> dict[s
     }
 
 
-def fit(features: np.ndarray, labels: np.ndarray, names: tuple[str, ...]) -> ConfidenceModel:
+def fit(
+    features: np.ndarray,
+    labels: np.ndarray,
+    names: tuple[str, ...],
+    gate: float = MIN_ALIGNMENT_SHARPNESS,
+) -> ConfidenceModel:
     """The model of feature set `names` fitted on features (P, 6) in FEATURE_NAMES order and
-    labels (P,) bool: the sharpness gate from the correct samples, then the logistic weights, then
-    the threshold for TARGET_RECALL of the correct samples that pass the gate (no provenance)."""
-    gate = choose_sharpness_gate(features[labels, FEATURE_NAMES.index("alignment_sharpness")])
+    labels (P,) bool: the logistic weights, then the threshold for TARGET_RECALL of the correct
+    samples that pass the sharpness gate `gate` (no provenance)."""
     intercept, weights = fit_logistic(features[:, feature_columns(names)], labels)
     ungated = ConfidenceModel(intercept, weights, 0.5, True, "", names)
     confidences = np.array([ungated.confidence(f) for f in features])
-    passing = np.ones(len(labels), bool)
-    if gate is not None:
-        passing = features[:, FEATURE_NAMES.index("alignment_sharpness")] >= gate
+    passing = features[:, FEATURE_NAMES.index("alignment_sharpness")] >= gate
+    if not passing[labels].any():
+        raise SystemExit(f"no correct calibration registration reaches the sharpness gate {gate}")
     threshold = choose_threshold(confidences[passing], labels[passing])
     return ConfidenceModel(intercept, weights, threshold, True, "", names, gate)
 
@@ -233,8 +243,11 @@ def calibrate(
     confidences = np.array([model.confidence(f) for f in features])
     separation = auc(confidences, labels)
     in_sample = rates(confidences, samples.kinds, model.threshold)
-    gate = model.min_alignment_sharpness
-    gate_text = "no sharpness gate" if gate is None else f"sharpness gate {gate:.3f}"
+    sharpness = features[:, FEATURE_NAMES.index("alignment_sharpness")]
+    refused = float(np.mean(sharpness[labels] < MIN_ALIGNMENT_SHARPNESS))
+    gate_text = (
+        f"sharpness gate {MIN_ALIGNMENT_SHARPNESS:g} (refuses {100 * refused:.1f} % of the correct)"
+    )
     _print_rates(
         f"fit ({feature_set} features, {gate_text}): AUC {separation:.3f}, "
         f"threshold {model.threshold:.3f}, in-sample",
@@ -254,6 +267,28 @@ def calibrate(
         f"in-sample ok rates {json.dumps({k: round(v, 3) for k, v in in_sample.items()})}"
     )
     return dataclasses.replace(model, provenance=provenance)
+
+
+def _register_samples(
+    registrar: Registrar, args: argparse.Namespace, estimators: tuple[str, ...], synthetic: bool
+) -> dict[str, Samples]:
+    # Fitting adds the chain's alternative hypotheses as further samples; evaluating scores the
+    # stored parameters on the estimators' own answers.
+    alternatives = 0 if args.evaluate else DEFAULT_ALTERNATIVES
+    if synthetic:
+        return collect_synthetic(
+            registrar, args.split, args.num_pairs, args.num_negative, estimators, alternatives
+        )
+    return collect(
+        registrar,
+        Path(args.data),
+        args.split,
+        args.distance,
+        args.num_pairs,
+        args.num_negative,
+        estimators,
+        alternatives,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -295,6 +330,14 @@ def main(argv: list[str] | None = None) -> int:
         f"{', '.join(f'{k} = {list(v)}' for k, v in FEATURE_SETS.items())})",
     )
     parser.add_argument(
+        "--save-samples", type=Path, help="also write the registered samples to this .npz"
+    )
+    parser.add_argument(
+        "--load-samples",
+        type=Path,
+        help="fit on the samples of an earlier --save-samples (same model) instead of registering",
+    )
+    parser.add_argument(
         "--no-write-model",
         action="store_true",
         help="write only the JSON, leave the ONNX file as is",
@@ -302,27 +345,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     model_path = Path(args.model)
-    registrar = Registrar(model_path, num_threads=args.threads)
     estimators = tuple(dict.fromkeys(args.estimator))
     synthetic = args.data == "synthetic"
-    # Fitting adds the chain's alternative hypotheses as further samples; evaluating scores the
-    # stored parameters on the estimators' own answers.
-    alternatives = 0 if args.evaluate else DEFAULT_ALTERNATIVES
-    if synthetic:
-        by_estimator = collect_synthetic(
-            registrar, args.split, args.num_pairs, args.num_negative, estimators, alternatives
-        )
+    registrar = Registrar(model_path, num_threads=args.threads)
+    if args.load_samples:
+        by_estimator = load_samples(args.load_samples, estimators)
     else:
-        by_estimator = collect(
-            registrar,
-            Path(args.data),
-            args.split,
-            args.distance,
-            args.num_pairs,
-            args.num_negative,
-            estimators,
-            alternatives,
-        )
+        by_estimator = _register_samples(registrar, args, estimators, synthetic)
+    if args.save_samples:
+        save_samples(args.save_samples, by_estimator)
     distances = "5-40 m, every sensor" if synthetic else f"{args.distance:g} m"
     source = f"{Path(args.data).name}/{args.split} ({distances} pairs)"
     passed = True

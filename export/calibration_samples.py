@@ -161,3 +161,31 @@ def collect_synthetic(
             negative = (encodings[k][0], encodings[k + 1][1])
             _add(samples[estimator], registrar, negative, estimator, None, 0)
     return samples
+
+
+def save_samples(path: Path, by_estimator: dict[str, Samples]) -> None:
+    """Write the samples of every estimator to one .npz (refit later without registering)."""
+    arrays = {}
+    for estimator, samples in by_estimator.items():
+        arrays[f"{estimator}.features"] = np.array(samples.features, np.float64).reshape(-1, 6)
+        arrays[f"{estimator}.kinds"] = np.array(samples.kinds, dtype=str)
+        arrays[f"{estimator}.confidences"] = np.array(samples.confidences, np.float64)
+        arrays[f"{estimator}.hypotheses"] = np.array(samples.hypotheses, np.int64)
+    np.savez(path, **arrays)
+
+
+def load_samples(path: Path, estimators: tuple[str, ...]) -> dict[str, Samples]:
+    """The samples save_samples wrote for `estimators`; SystemExit naming a missing one."""
+    with np.load(path) as arrays:
+        missing = [e for e in estimators if f"{e}.features" not in arrays]
+        if missing:
+            raise SystemExit(f"{path}: no samples for {missing}")
+        return {
+            e: Samples(
+                list(arrays[f"{e}.features"]),
+                [str(k) for k in arrays[f"{e}.kinds"]],
+                [float(c) for c in arrays[f"{e}.confidences"]],
+                [int(h) for h in arrays[f"{e}.hypotheses"]],
+            )
+            for e in estimators
+        }

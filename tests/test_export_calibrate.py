@@ -4,17 +4,24 @@ model reads the features it was fitted on."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from export.calibrate_confidence import calibrate
-from export.calibration_samples import Samples
-from ugp_core.pipeline.confidence import CORRESPONDENCE_FEATURES, FEATURE_NAMES, ConfidenceModel
+from export.calibration_samples import Samples, load_samples, save_samples
+from ugp_core.pipeline.confidence import (
+    CORRESPONDENCE_FEATURES,
+    FEATURE_NAMES,
+    MIN_ALIGNMENT_SHARPNESS,
+    TARGET_RECALL,
+    ConfidenceModel,
+)
 
 
 def _samples(conditioning_separates: bool, seed: int = 0) -> tuple[Samples, dict[str, int]]:
     """60 correct, 30 wrong, 20 impossible registrations. The correspondence features separate the
     impossible ones only; the wrong ones look correct there (a road matched onto itself) and
     differ only in conditioning when `conditioning_separates`. Sharpness never separates them
-    (correct ones in tree-lined streets are barely locked either), so no gate can help."""
+    (every kind passes the gate)."""
     rng = np.random.default_rng(seed)
     kinds = ["correct"] * 60 + ["wrong"] * 30 + ["impossible"] * 20
     rows = []
@@ -26,7 +33,7 @@ def _samples(conditioning_separates: bool, seed: int = 0) -> tuple[Samples, dict
         fitness = rng.normal(0.5 if convincing else 0.1, 0.05)
         weak = kind == "wrong" and conditioning_separates
         conditioning = rng.normal(0.08 if weak else 0.45, 0.04)
-        sharpness = rng.uniform(-0.05, 0.3)
+        sharpness = rng.uniform(0.06, 0.3)  # above the gate for every kind
         rows.append(np.array([log_inliers, ratio, consistency, fitness, conditioning, sharpness]))
     counts = {k: kinds.count(k) for k in ("correct", "wrong", "impossible")}
     return Samples(rows, kinds, [0.0] * len(kinds), [0] * len(kinds)), counts
@@ -50,22 +57,20 @@ def test_calibration_keeps_the_conditioning_when_it_separates_corridor_answers()
     weights = dict(zip(model.features, model.weights, strict=True))
     assert weights["translation_conditioning"] > 0  # better conditioned, more confident
     assert ConfidenceModel.from_dict(model.to_dict()) == model
-    assert model.min_alignment_sharpness is None  # correct ones below 0 too: no gate
+    assert model.min_alignment_sharpness == MIN_ALIGNMENT_SHARPNESS
 
 
 def test_the_sharpness_gate_refuses_unlocked_answers_however_convincing():
-    """Wrong answers identical to correct ones but for a sharpness near 0: the gate, set on the
-    correct ones, refuses them while keeping about 90 % of the correct ones ok."""
+    """Wrong answers identical to correct ones but for a sharpness near 0: the gate refuses them,
+    and the threshold still keeps TARGET_RECALL of the correct ones that pass it."""
     samples, counts = _samples(conditioning_separates=False, seed=1)
     rng = np.random.default_rng(1)
     for row, kind in zip(samples.features, samples.kinds, strict=True):
         row[5] = rng.uniform(0.0, 0.02) if kind == "wrong" else rng.uniform(0.1, 0.4)
     model = calibrate(samples, counts, "test")
-    assert model.min_alignment_sharpness is not None
-    assert 0.02 < model.min_alignment_sharpness <= 0.4
     assert _ok_share(model, samples, "wrong") == 0.0
-    assert _ok_share(model, samples, "correct") >= 0.88  # 95 % pass the gate, 95 % of those ok
-    assert "sharpness gate" in model.provenance
+    assert _ok_share(model, samples, "correct") >= TARGET_RECALL  # all pass the gate
+    assert "sharpness gate 0.05 (refuses 0.0 % of the correct)" in model.provenance
 
 
 def test_calibration_can_be_told_its_feature_set():
@@ -74,3 +79,14 @@ def test_calibration_can_be_told_its_feature_set():
     assert model.features == CORRESPONDENCE_FEATURES and len(model.weights) == 3
     assert _ok_share(model, samples, "wrong") > 0.5  # blind to the corridor answers
     assert "correspondences features" in model.provenance
+
+
+def test_samples_round_trip_through_an_npz(tmp_path):
+    samples, _ = _samples(conditioning_separates=True)
+    samples.hypotheses[:5] = [1, 2, 1, 2, 1]
+    save_samples(tmp_path / "samples.npz", {"ransac": samples})
+    (loaded,) = load_samples(tmp_path / "samples.npz", ("ransac",)).values()
+    np.testing.assert_array_equal(np.array(loaded.features), np.array(samples.features))
+    assert (loaded.kinds, loaded.hypotheses) == (samples.kinds, samples.hypotheses)
+    with pytest.raises(SystemExit, match="no samples for"):
+        load_samples(tmp_path / "samples.npz", ("lgr",))

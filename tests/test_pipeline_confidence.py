@@ -13,7 +13,6 @@ from ugp_core.pipeline.confidence import (
     FEATURE_NAMES,
     UNCALIBRATED_PRIOR,
     ConfidenceModel,
-    choose_sharpness_gate,
     choose_threshold,
     confidence_features,
     fit_logistic,
@@ -67,14 +66,6 @@ def test_the_sharpness_gate_caps_confidence_below_the_threshold(sharpness, gate)
     else:
         assert gated.confidence(features) < gated.threshold
         assert gated.confidence(features) == pytest.approx(0.6 * max(sharpness, 0) / gate)
-
-
-def test_choose_sharpness_gate_refuses_at_most_the_allowed_share():
-    values = np.linspace(0.0, 0.5, 101)
-    gate = choose_sharpness_gate(values, max_refused=0.02)
-    assert np.mean(values < gate) <= 0.02 and gate == pytest.approx(0.01)
-    assert choose_sharpness_gate(np.zeros(50)) is None  # unlocked correct answers: no gate
-    assert choose_sharpness_gate(np.array([])) is None
 
 
 def test_a_model_reads_only_its_own_features():

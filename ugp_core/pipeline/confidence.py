@@ -23,9 +23,11 @@ one stretch further on agrees in all of those but the last two.
 
 The alignment-sharpness gate: an answer whose sharpness is below `min_alignment_sharpness` has
 its confidence capped below the threshold (in proportion to its sharpness), so it is never ok,
-however convincing its correspondences. Calibration sets the gate where it refuses at most
-GATE_MAX_REFUSED of the correct calibration registrations: simulated correct ones in straight
-tree-lined streets reach down to a few per cent, so the gate cannot be set much higher.
+however convincing its correspondences. Sharpness is about the share of the matched points on
+surfaces facing the least constrained direction, the ones that pin the alignment along it; the
+gate MIN_ALIGNMENT_SHARPNESS asks for 5 % of them. It is a requirement, not a fit: simulated
+correct answers in straight tree-lined streets reach 0.03-0.08 (their network features are
+distinct where real ones are not), so a gate fitted there would sit below the real failures.
 
 A model uses a subset of the features (`ConfidenceModel.features`): models calibrated before the
 verification features existed keep their three, and calibration keeps the subset that
@@ -61,11 +63,10 @@ FEATURE_NAMES = (
 )
 CORRESPONDENCE_FEATURES = FEATURE_NAMES[:3]  # what models calibrated before verification use
 TARGET_RECALL = 0.95  # share of correct registrations that must come out ok on calibration data
-# Share of the correct calibration registrations the sharpness gate may refuse. Simulated correct
-# answers in straight tree-lined streets reach sharpness 0.04-0.08 (about 1 in 6 of them below
-# 0.1), real road-onto-itself answers stay below 0.06: 5 % keeps the correct answers flagged ok
-# near 90 % overall (5 % refused by the gate, 95 % of the rest above the threshold).
-GATE_MAX_REFUSED = 0.05
+# Real OS1-64 keyframes (MulRan Riverside02, the validation drive; 24 pairs at 10 / 20 m): the 17
+# answers that matched the road onto itself had sharpness -0.05..0.053, the 8 correct ones
+# 0.167-0.271. The synthetic calibration mix's correct answers fall below 0.05 in about 1 of 10.
+MIN_ALIGNMENT_SHARPNESS = 0.05
 _L2_PENALTY = 1e-2  # ridge on standardised weights: keeps the fit finite on separable data
 _NEWTON_STEPS = 50
 
@@ -235,16 +236,3 @@ def choose_threshold(
     threshold = positives[allowed_misses]
     below = confidences[~labels & (confidences < threshold)]
     return float((threshold + below.max()) / 2.0) if below.size else float(threshold)
-
-
-def choose_sharpness_gate(
-    sharpness: np.ndarray, max_refused: float = GATE_MAX_REFUSED, floor: float = 0.005
-) -> float | None:
-    """Largest gate refusing at most max_refused of `sharpness` (P,) (the correct registrations'
-    alignment_sharpness): the lowest value left after dropping that share; None when that is
-    below `floor` (some correct answers are not locked at all: no gate would help)."""
-    values = np.sort(np.asarray(sharpness, np.float64))
-    if not len(values):
-        return None
-    gate = float(values[int(math.floor(max_refused * len(values)))])
-    return gate if floor <= gate < 1.0 else None
