@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import random
 import socket
@@ -33,7 +32,7 @@ from ugp_core.io import encode_points, read_points
 SAMPLE = Path(__file__).resolve().parents[1] / "ugp_core" / "assets" / "sample"
 MIB = 1024 * 1024
 CLIENTS = 8
-DEFAULT_ENCODER_MEMORY_MB = 640  # service.settings default
+DEFAULT_ENCODER_MEMORY_MB = 768  # service.settings default
 LAS_LEGACY_COUNT_OFFSET = 107
 
 
@@ -130,15 +129,15 @@ def _largest_accepted_pair() -> tuple[np.ndarray, np.ndarray]:
     """Two lattice clouds each forming as many superpoints as the default encoder memory
     estimate admits (both are encoded at once: the worst request that reaches the encoder)."""
     from ugp_core.pipeline import Registrar
-    from ugp_core.pipeline.onnx_encoder import ENCODER_BYTES_PER_SUPERPOINT_PAIR
+    from ugp_core.pipeline.onnx_encoder import encoder_memory_estimate
     from ugp_core.preprocess import preprocess_cloud
 
     config = Registrar(num_threads=1).config.preprocess
-    most = math.isqrt(DEFAULT_ENCODER_MEMORY_MB * MIB // ENCODER_BYTES_PER_SUPERPOINT_PAIR)
-    for cells in ((8, 9, 9), (8, 8, 9), (8, 8, 8), (7, 8, 8), (7, 7, 8), (7, 7, 7), (6, 7, 7)):
+    for cells in ((9, 9, 10), (9, 9, 9), (8, 9, 9), (8, 8, 9), (8, 8, 8), (7, 8, 8), (7, 7, 8)):
         pair = (_lattice(cells, 40, 1), _lattice(cells, 40, 2))
-        counts = [preprocess_cloud(cloud, config).superpoints.shape[0] for cloud in pair]
-        if max(counts) <= most:
+        inputs = [preprocess_cloud(cloud, config) for cloud in pair]
+        if max(encoder_memory_estimate(i) for i in inputs) <= DEFAULT_ENCODER_MEMORY_MB * MIB:
+            counts = [i.superpoints.shape[0] for i in inputs]
             print(f"largest accepted clouds: cells {cells}, superpoints {counts}", flush=True)
             return pair
     raise RuntimeError("no lattice under the encoder memory bound")

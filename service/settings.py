@@ -78,12 +78,15 @@ class Settings(BaseSettings):
         "inference pool); others wait for a parse slot inside their admission.",
     )
     max_encoder_memory_mb: float = Field(
-        # Both clouds of a request encode at once: 2 x 640 MiB plus the idle process stays under
-        # 2 GB. 640 MiB admits about 700 superpoints; LiDAR scans form 150-600.
-        default=640.0,
+        # Both clouds of a request may encode at once: 2 x 768 MiB plus the idle process stays
+        # under 2 GB (the estimate bounds the measured peak). Scans estimate 110-680 MiB (the
+        # sample pair, MulRan OS1-64, simulated 64/128-beam); 768 MiB admits about 800
+        # superpoints, or 5.9M neighbour entries in one pyramid stage.
+        default=768.0,
         gt=0,
         description="Most MiB the encoder may be estimated to need for one cloud (grows with the "
-        "square of its superpoints); checked before the encoder runs (422 beyond).",
+        "square of its superpoints and with the neighbour entries of its widest pyramid stage); "
+        "checked before the encoder runs (422 beyond).",
     )
     max_concurrent_inferences: int = Field(
         default=1,

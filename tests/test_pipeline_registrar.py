@@ -23,6 +23,7 @@ from helpers.result_fields import RESULT_KEYS
 from ugp_core.geometry import apply_transform, inverse_transform, make_transform, rotation_about_z
 from ugp_core.model import register_pair_torch_detailed
 from ugp_core.pipeline import Encoding, InvalidPointCloud, Registrar, Registration
+from ugp_core.preprocess import preprocess_cloud
 
 pytestmark = pytest.mark.torch
 
@@ -324,15 +325,58 @@ def test_encoder_memory_estimate_is_checked_before_the_encoder(model_path, monke
     calls = []
     monkeypatch.setattr(registrar._encoder, "run", lambda inputs: calls.append(inputs))
     with pytest.raises(InvalidPointCloud) as info:
-        registrar.encode(_lattice(7), field="target")  # 343 superpoints: about 157 MiB
+        registrar.encode(_lattice(7), field="target")  # 343 superpoints: about 170 MiB
     assert info.value.field == "target" and "343 superpoints" in info.value.problem
-    assert "at most 64 MiB" in info.value.allowed and calls == []
-    assert registrar.max_encodable_superpoints() == 218  # isqrt(64 MiB / 1400 bytes)
+    assert "at most 64 MiB (about 172 superpoints)" in info.value.allowed and calls == []
+    assert registrar.max_encodable_superpoints() == 172  # isqrt((64 - 30) MiB / 1200 bytes)
+
+
+def _dense_volume(num_points: int) -> np.ndarray:
+    """num_points uniform over 84 x 84 x 8 m: ~650 superpoints however many points."""
+    rng = np.random.default_rng(5)
+    return rng.uniform((-42.0, -42.0, 0.0), (42.0, 42.0, 8.0), (num_points, 3)).astype(np.float32)
+
+
+def test_encoder_memory_estimate_grows_with_the_pyramids_neighbours_not_only_superpoints(
+    registrar,
+):
+    """Denser volumes of the same extent form the same superpoints yet estimate more (their
+    stage-0 influences dominate, as measured: 568 / 963 / 1374 MiB for 20k / 50k / 100k points,
+    bench/bench_encoder_memory.py); the sample scans stay under the default bound."""
+    from service.settings import Settings
+    from ugp_core.assets import sample_pair
+    from ugp_core.io import read_points
+    from ugp_core.pipeline.onnx_encoder import encoder_memory_estimate
+
+    config = registrar.config.preprocess
+    dense = [preprocess_cloud(_dense_volume(n), config) for n in (20_000, 50_000, 100_000)]
+    assert len({inputs.superpoints.shape[0] for inputs in dense}) == 1
+    estimates = [encoder_memory_estimate(inputs) for inputs in dense]
+    assert estimates == sorted(estimates) and estimates[2] > 2 * estimates[0]
+    default_bytes = Settings().max_encoder_memory_mb * 2**20
+    pair = sample_pair()
+    for path in (pair.source, pair.target):
+        scan = preprocess_cloud(read_points(path), config)
+        assert encoder_memory_estimate(scan) < 0.7 * default_bytes
+    assert estimates[2] > default_bytes
+
+
+def test_a_dense_volume_is_refused_naming_its_points_and_how_to_thin_it(model_path, monkeypatch):
+    """100k points over 84 x 84 x 8 m form only ~650 superpoints, under every superpoint bound,
+    but their stage-0 neighbours alone need over a GB: refused before the encoder, and the
+    answer says which stage and what helps."""
+    registrar = Registrar(model_path, num_threads=1, max_encoder_memory_bytes=768 * 2**20)
+    monkeypatch.setattr(registrar._encoder, "run", lambda inputs: pytest.fail("encoder ran"))
+    with pytest.raises(InvalidPointCloud) as info:
+        registrar.encode(_dense_volume(100_000), field="source")
+    assert info.value.field == "source"
+    assert "stage-0 points" in info.value.problem and "MiB of encoder memory" in info.value.problem
+    allowed = "at most 768 MiB (voxelise the cloud coarser than 0.3 m, or crop it)"
+    assert info.value.allowed == allowed
 
 
 def test_encoder_runs_take_turns_and_time_the_run_not_the_wait(model_path, registrar, pair):
     from ugp_core.pipeline.onnx_encoder import OnnxEncoder, available_cpus
-    from ugp_core.preprocess import preprocess_cloud
 
     assert OnnxEncoder(model_path, num_threads=available_cpus()).max_concurrent_runs == 1
     encoder = OnnxEncoder(model_path, num_threads=1)

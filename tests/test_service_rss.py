@@ -1,9 +1,12 @@
-"""Memory the heaviest JSON requests leave behind (issue 15): RSS returns near idle after each.
+"""Memory of the heaviest JSON requests (issue 15): peak RSS stays under 2 GB and RSS returns
+near idle after each.
 
 The slow tests run a real `ugp serve` process (bundled model, default settings) and send it one
-request of REQUESTS: a pair of UGP_MAX_POINTS points per cloud that the encoder's memory estimate
-refuses after both clouds were decoded and preprocessed, and a pair under 1 MiB that the encoder
-runs at its bound. RSS must come back to within 300 MB of idle (the issue's bar); they are skipped
+request of REQUESTS: pairs of UGP_MAX_POINTS points per cloud that the encoder's memory estimate
+refuses after both clouds were decoded and preprocessed (one spread so wide it forms ~920
+superpoints, one a dense volume of only ~650 superpoints whose pyramid stages are the cost), and
+a pair under 1 MiB that the encoder runs. Peak RSS must stay under 2 GB and RSS come back to
+within 300 MB of idle (the issue's bars); they are skipped
 outside CI when the bundled model ugp_core/assets/ugp_compact.onnx is absent. The fast test checks
 the mechanism behind the first: a refusal's chained traceback holds none of the encoder's arrays.
 """
@@ -11,8 +14,11 @@ the mechanism behind the first: a refusal's chained traceback holds none of the 
 from __future__ import annotations
 
 import json
+import threading
 import time
 import weakref
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 import psutil
@@ -30,6 +36,8 @@ from ugp_core.pipeline.errors import InvalidPointCloud
 
 MB = 1_000_000
 AFTER_BAR_BYTES = 300 * MB  # the issue's bar: RSS after a request within 300 MB of idle
+PEAK_BAR_BYTES = 2000 * MB  # the issue's bar: peak RSS under the worst request of each kind
+ANSWER_BAR_S = 120.0  # a refusal comes after decoding and preprocessing; ~30 s on 2 loaded cores
 SETTLE_S = 10.0  # the release runs after the answer is sent; give it time on a loaded box
 
 
@@ -50,10 +58,38 @@ REQUESTS = {
         422,
         "encoder memory",
     ),
+    # UGP_MAX_POINTS per cloud over 84 x 84 x 8 m: ~650 superpoints each, under every superpoint
+    # bound, but 445k stage-0 points x 52 neighbours each (4.2 GB measured for one encoder run):
+    # refused by the estimate's neighbour term.
+    "dense_volume_at_max_points": (
+        lambda: _uniform_json_pair(Settings().max_points, 42.0),
+        422,
+        "coarser than 0.3 m",
+    ),
     # 20k points over 84 x 84 m: ~650 superpoints each, encoded in full, from a 0.85 MB body
     # (under the 1 MiB after which the middleware collects and trims).
     "encoded_from_a_small_body": (lambda: _uniform_json_pair(20_000, 42.0), 200, "transform"),
 }
+
+
+@contextmanager
+def _peak_rss(process: psutil.Process) -> Iterator[list[int]]:
+    """Yield a one-element list that holds the process's highest RSS sampled (every 20 ms)
+    while the block ran, once it has."""
+    peak = [process.memory_info().rss]
+    done = threading.Event()
+
+    def sample() -> None:
+        while not done.wait(0.02):
+            peak[0] = max(peak[0], process.memory_info().rss)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    try:
+        yield peak
+    finally:
+        done.set()
+        sampler.join()
 
 
 def _settled_rss(process: psutil.Process, most: int) -> int:
@@ -91,9 +127,11 @@ def test_a_refusal_raised_from_the_encoders_error_holds_none_of_its_arrays():
     assert arrays[0]() is None, "the encoder's array outlived its frames"
 
 
-@pytest.mark.slow  # the first decodes and preprocesses two 500k-point clouds: ~25 s on 2 cores
+@pytest.mark.slow  # two decode and preprocess two 500k-point clouds each: ~30 s on 2 cores
 @pytest.mark.parametrize("request_name", sorted(REQUESTS))
-def test_rss_returns_near_idle_after_the_heaviest_json_requests(request_name):
+def test_rss_peaks_under_2_gb_and_returns_near_idle_after_the_heaviest_json_requests(
+    request_name,
+):
     if not bundled_model_path().exists():
         skip_outside_ci(f"needs the committed model {bundled_model_path()}")
     make_body, status, phrase = REQUESTS[request_name]
@@ -101,10 +139,15 @@ def test_rss_returns_near_idle_after_the_heaviest_json_requests(request_name):
     with served_process() as served:
         process = psutil.Process(served.process.pid)
         idle = process.memory_info().rss
-        answer = served.client.post(
-            "/register", content=body, headers={"content-type": "application/json"}
-        )
+        with _peak_rss(process) as peak:
+            start = time.monotonic()
+            answer = served.client.post(
+                "/register", content=body, headers={"content-type": "application/json"}
+            )
+            seconds = time.monotonic() - start
         after = _settled_rss(process, idle + AFTER_BAR_BYTES)
     assert answer.status_code == status, answer.text
     assert phrase in answer.text
+    assert peak[0] < PEAK_BAR_BYTES, (idle / MB, peak[0] / MB)
+    assert seconds < ANSWER_BAR_S
     assert after - idle < AFTER_BAR_BYTES, (idle / MB, after / MB)

@@ -23,16 +23,44 @@ GRAPH_OPTIMIZATION_LEVELS = {
 }
 GRAPH_OPTIMIZATION_ENV = "UGP_ORT_GRAPH_OPTIMIZATION"
 THREADS_ENV = "UGP_ORT_THREADS"  # intra-op threads of sessions whose caller sets none
-# Peak memory of one encoder run grows with the square of the superpoints M (the attention's
-# M x M x 64 geometric embedding and its scores). Measured with the bundled model, 8 points per
-# 5 m lattice cell, arena off: M=339 +147 MB, M=726 +650 MB peak RSS (1290-1340 bytes per M^2);
-# rounded up so the estimate bounds the measurement.
-ENCODER_BYTES_PER_SUPERPOINT_PAIR = 1400
+# Peak memory of one encoder run has two parts. The attention's M x M x 64 geometric embedding and
+# scores grow with the square of the superpoints M. The KPConv influences of a pyramid stage s are
+# (N_s x K_s + N_{s+1} x K_s) x 15 floats (its neighbour and subsampling sets, both at its radius)
+# with their gathered neighbours and intermediates; stages run one after another, so the widest
+# stage counts, not their sum. A dense volume of points (500k spread over 84 x 84 x 8 m) keeps
+# 445k stage-0 points x 52 neighbours while forming only 648 superpoints: the second part
+# dominates (4.2 GB).
+# Measured: VmHWM increment of one run, bundled model, 1 thread, arena off, 24 clouds (lattices
+# M=353-1442, uniform boxes of 20k-500k points with M=72-648, the sample pair, analytic 64- and
+# 128-beam scans): `python -m bench.bench_encoder_memory` (figures in its docstring). These are the
+# smallest round constants whose estimate bounds every measured cloud within 3 %; it exceeds the
+# measurement by up to 1.3x for dense boxes and lattices and 1.7x for the 128-beam scans.
+ENCODER_BYTES_PER_SUPERPOINT_PAIR = 1200
+ENCODER_BYTES_PER_NEIGHBOR_ENTRY = 124
+ENCODER_BASE_BYTES = 30 * 2**20
 
 
-def encoder_memory_estimate(num_superpoints: int) -> int:
-    """Bytes one encoder run is estimated to need for a cloud of ``num_superpoints``."""
-    return ENCODER_BYTES_PER_SUPERPOINT_PAIR * num_superpoints * num_superpoints
+def widest_stage_neighbors(inputs: CloudInputs) -> tuple[int, int]:
+    """(stage s, neighbour entries N_s x K_s + N_{s+1} x K_s) of the pyramid stage with the
+    most entries (the last stage has no subsampling set)."""
+    pyramid = inputs.pyramid
+    entries = [
+        neighbors.size + (pyramid.subsampling[s].size if s < len(pyramid.subsampling) else 0)
+        for s, neighbors in enumerate(pyramid.neighbors)
+    ]
+    widest = int(np.argmax(entries))
+    return widest, int(entries[widest])
+
+
+def encoder_memory_estimate(inputs: CloudInputs) -> int:
+    """Bytes one encoder run is estimated to need for the preprocessed cloud `inputs`."""
+    num_superpoints = inputs.superpoints.shape[0]
+    _, entries = widest_stage_neighbors(inputs)
+    return (
+        ENCODER_BASE_BYTES
+        + ENCODER_BYTES_PER_SUPERPOINT_PAIR * num_superpoints * num_superpoints
+        + ENCODER_BYTES_PER_NEIGHBOR_ENTRY * entries
+    )
 
 
 def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLevel | None:

@@ -43,14 +43,17 @@ from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.fallback import DEFAULT_FALLBACK, ChainStep, FallbackConfig, run_chain
 from ugp_core.pipeline.onnx_encoder import (
+    ENCODER_BASE_BYTES,
+    ENCODER_BYTES_PER_NEIGHBOR_ENTRY,
     ENCODER_BYTES_PER_SUPERPOINT_PAIR,
     OnnxEncoder,
     encoder_memory_estimate,
+    widest_stage_neighbors,
 )
 from ugp_core.pipeline.refine import refine_transform
 from ugp_core.pipeline.registration import Registration
 from ugp_core.pipeline.validation import validate_points
-from ugp_core.preprocess import preprocess_cloud
+from ugp_core.preprocess import CloudInputs, preprocess_cloud
 
 DEFAULT_MODEL_PATH = bundled_model_path()
 
@@ -123,10 +126,12 @@ class Registrar:
         self._cloud_pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ugp-cloud")
 
     def max_encodable_superpoints(self) -> int:
-        """Most superpoints a cloud may form under both superpoint bounds."""
+        """Most superpoints a cloud may form under both superpoint bounds (the memory bound's
+        share of superpoints, as if the cloud's pyramid stages cost nothing)."""
         if self.max_encoder_memory_bytes is None:
             return self.max_superpoints
-        by_memory = math.isqrt(self.max_encoder_memory_bytes // ENCODER_BYTES_PER_SUPERPOINT_PAIR)
+        spare = max(0, self.max_encoder_memory_bytes - ENCODER_BASE_BYTES)
+        by_memory = math.isqrt(spare // ENCODER_BYTES_PER_SUPERPOINT_PAIR)
         return min(self.max_superpoints, by_memory)
 
     @property
@@ -164,17 +169,36 @@ class Registrar:
                 f"{self._coarse_voxel:g} m)",
                 f"at most {self.max_superpoints} superpoints (a LiDAR scan forms 150-600)",
             )
-        estimate = encoder_memory_estimate(num_superpoints)
-        if self.max_encoder_memory_bytes is not None and estimate > self.max_encoder_memory_bytes:
-            raise InvalidPointCloud.build(
-                field,
-                f"the cloud's {num_superpoints} superpoints need an estimated "
-                f"{estimate / MIB:.0f} MiB of encoder memory",
-                f"at most {self.max_encoder_memory_bytes / MIB:.0f} MiB "
-                f"(about {self.max_encodable_superpoints()} superpoints)",
-            )
+        if self.max_encoder_memory_bytes is not None:
+            self._check_encoder_memory(inputs, field, self.max_encoder_memory_bytes)
         superpoint_features, fine_features = self._encoder.run(inputs, timings)
         return Encoding.from_cloud_inputs(inputs, superpoint_features, fine_features)
+
+    def _check_encoder_memory(self, inputs: CloudInputs, field: str, most_bytes: int) -> None:
+        """Raise InvalidPointCloud naming `field` when the encoder memory estimate of `inputs`
+        exceeds most_bytes, naming the part that dominates it."""
+        estimate = encoder_memory_estimate(inputs)
+        if estimate <= most_bytes:
+            return
+        num_superpoints = inputs.superpoints.shape[0]
+        stage, entries = widest_stage_neighbors(inputs)
+        num_points = inputs.pyramid.points[stage].shape[0]
+        limit = f"at most {most_bytes / MIB:.0f} MiB"
+        by_superpoints = ENCODER_BYTES_PER_SUPERPOINT_PAIR * num_superpoints**2
+        if ENCODER_BYTES_PER_NEIGHBOR_ENTRY * entries > by_superpoints:
+            # Stage voxels already thin the points, so only a volume filled with points (not
+            # the surfaces a LiDAR samples) keeps this many: coarser voxels or a crop help.
+            voxel = self.config.preprocess.pyramid.voxel(0)
+            allowed = f"{limit} (voxelise the cloud coarser than {voxel:g} m, or crop it)"
+        else:
+            allowed = f"{limit} (about {self.max_encodable_superpoints()} superpoints)"
+        raise InvalidPointCloud.build(
+            field,
+            f"the cloud's {num_superpoints} superpoints and {num_points} stage-{stage} points "
+            f"({entries} neighbour entries) need an estimated {estimate / MIB:.0f} MiB of "
+            "encoder memory",
+            allowed,
+        )
 
     def match(
         self,
