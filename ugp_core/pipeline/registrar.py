@@ -216,6 +216,16 @@ class Registrar:
         timings_ms: match, estimate, refine (estimate and refine summed over the attempts)."""
         return self._match(source, target, estimator, return_correspondences, {}, refine, fallback)
 
+    def _pair_matches(
+        self, source: Encoding, target: Encoding, estimator: str, timings: dict[str, float]
+    ) -> PairMatches:
+        """The coarse-to-fine matches every candidate of a pair shares (timed as "match"), once
+        `estimator` is known to exist."""
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")
+        with _timed(timings, "match"):
+            return match_encodings(source, target, self.config.matching, self._model.dustbin_score)
+
     def match_with_features(
         self,
         source: Encoding,
@@ -229,13 +239,8 @@ class Registrar:
         confidence features (FEATURE_NAMES of ugp_core.pipeline.confidence) that
         export/calibrate_confidence.py fits on; no fallback chain. `timings` is extended in place
         when given."""
-        if estimator not in ESTIMATORS:
-            raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")
         timings = {} if timings is None else timings
-        with _timed(timings, "match"):
-            matches = match_encodings(
-                source, target, self.config.matching, self._model.dustbin_score
-            )
+        matches = self._pair_matches(source, target, estimator, timings)
         steps = FallbackConfig(alternatives=alternatives).order(estimator)[: 1 + alternatives]
         excluded = np.zeros(len(matches.correspondences), bool)
         candidates = []
@@ -258,12 +263,7 @@ class Registrar:
         fallback: bool,
     ) -> Registration:
         """The registration, its attempts filled in."""
-        if estimator not in ESTIMATORS:
-            raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")
-        with _timed(timings, "match"):
-            matches = match_encodings(
-                source, target, self.config.matching, self._model.dustbin_score
-            )
+        matches = self._pair_matches(source, target, estimator, timings)
         excluded = np.zeros(len(matches.correspondences), bool)
 
         def attempt(step: ChainStep) -> Registration:
