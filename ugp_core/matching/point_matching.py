@@ -48,6 +48,41 @@ def _ranks_in_groups(groups: np.ndarray, scores: np.ndarray) -> np.ndarray:
     return ranks
 
 
+def select_point_pairs(
+    matching_scores: np.ndarray,
+    src_knn_masks: np.ndarray,
+    tgt_knn_masks: np.ndarray,
+    k: int = 2,
+    threshold: float = 0.05,
+    mutual: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The selection of extract_point_correspondences, as indices: (patch, source point, target
+    point) (C,) int64 each, ordered by (patch, source point, target point), and their (C,)
+    float32 scores. matching_scores: (B, K, L); src_knn_masks: (B, K) bool, tgt_knn_masks:
+    (B, L) bool."""
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    src_knn_masks = np.asarray(src_knn_masks, dtype=bool)
+    tgt_knn_masks = np.asarray(tgt_knn_masks, dtype=bool)
+    scores = np.asarray(matching_scores, dtype=np.float32)
+    _, num_src, num_tgt = scores.shape
+    # Whatever outranks a pair above the threshold is above it too, so ranks among the entries
+    # above the threshold are ranks in the whole row / column: a few per row (Sinkhorn rows sum
+    # to 1) instead of k passes over the (B, K, L) scores per direction.
+    above = (scores > threshold) & src_knn_masks[:, :, None] & tgt_knn_masks[:, None, :]
+    patch, src_idx, tgt_idx = np.nonzero(above)
+    candidate_scores = scores[patch, src_idx, tgt_idx]
+    in_row = _ranks_in_groups(patch * num_src + src_idx, candidate_scores) < k
+    in_col = _ranks_in_groups(patch * num_tgt + tgt_idx, candidate_scores) < k
+    keep = (in_row & in_col) if mutual else (in_row | in_col)
+    return (
+        patch[keep].astype(np.int64),
+        src_idx[keep].astype(np.int64),
+        tgt_idx[keep].astype(np.int64),
+        candidate_scores[keep],
+    )
+
+
 def extract_point_correspondences(
     src_knn_points: np.ndarray,
     tgt_knn_points: np.ndarray,
@@ -69,25 +104,12 @@ def extract_point_correspondences(
     higher; padding never counts.
     Returns Correspondences ordered by (patch, source point, target point); patch_index is b.
     """
-    if k < 1:
-        raise ValueError(f"k must be >= 1, got {k}")
-    src_knn_masks = np.asarray(src_knn_masks, dtype=bool)
-    tgt_knn_masks = np.asarray(tgt_knn_masks, dtype=bool)
-    scores = np.asarray(matching_scores, dtype=np.float32)
-    _, num_src, num_tgt = scores.shape
-    # Whatever outranks a pair above the threshold is above it too, so ranks among the entries
-    # above the threshold are ranks in the whole row / column: a few per row (Sinkhorn rows sum
-    # to 1) instead of k passes over the (B, K, L) scores per direction.
-    above = (scores > threshold) & src_knn_masks[:, :, None] & tgt_knn_masks[:, None, :]
-    patch, src_idx, tgt_idx = np.nonzero(above)
-    candidate_scores = scores[patch, src_idx, tgt_idx]
-    in_row = _ranks_in_groups(patch * num_src + src_idx, candidate_scores) < k
-    in_col = _ranks_in_groups(patch * num_tgt + tgt_idx, candidate_scores) < k
-    keep = (in_row & in_col) if mutual else (in_row | in_col)
-    patch, src_idx, tgt_idx = patch[keep], src_idx[keep], tgt_idx[keep]
+    patch, src_idx, tgt_idx, scores = select_point_pairs(
+        matching_scores, src_knn_masks, tgt_knn_masks, k, threshold, mutual
+    )
     return Correspondences(
         src_points=np.asarray(src_knn_points, dtype=np.float32)[patch, src_idx],
         tgt_points=np.asarray(tgt_knn_points, dtype=np.float32)[patch, tgt_idx],
-        scores=candidate_scores[keep],
-        patch_index=patch.astype(np.int64),
+        scores=scores,
+        patch_index=patch,
     )

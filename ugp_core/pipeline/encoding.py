@@ -74,16 +74,23 @@ class Encoding:
             knn_masks=np.ascontiguousarray(partition.knn_masks, dtype=bool),
         )
 
-    def patches(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The patches of superpoints `nodes` (P,) int64: (P, K, 3) float32 points, (P, K, df)
-        float32 features, (P, K) bool masks; padding entries read an appended zero row."""
-        indices = self.knn_indices[nodes]
-        points = np.concatenate([self.fine_points, np.zeros((1, 3), np.float32)])[indices]
-        feature_dim = self.fine_features.shape[1]
-        features = np.concatenate([self.fine_features, np.zeros((1, feature_dim), np.float32)])[
-            indices
-        ]
-        return points, features, self.knn_masks[nodes]
+    def patches(
+        self, nodes: np.ndarray, width: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The patches of superpoints `nodes` (P,) int64, cut to their first `width` entries
+        (None: all K; patches are front-packed, so a width of at least the largest patch of
+        `nodes` loses nothing): (P, W, 3) float32 points, (P, W, df) float32 features, (P, W)
+        bool masks; padding entries are zeros."""
+        indices = self.knn_indices[nodes, :width]
+        masks = self.knn_masks[nodes, :width]
+        # Padding indices are N1; clip them to a real row, then zero them (no padded copy of
+        # the (N1, df) features per call).
+        gather = np.minimum(indices, self.fine_points.shape[0] - 1)
+        points = self.fine_points[gather]
+        features = self.fine_features[gather]
+        points[~masks] = 0.0
+        features[~masks] = 0.0
+        return points, features, masks
 
     @property
     def nbytes(self) -> int:
