@@ -20,6 +20,7 @@ from ugp_core.geometry.se3 import (
     make_transform,
     rotation_about_z,
 )
+from ugp_core.matching.refinement import TargetIndex
 from ugp_core.metrics import registration_errors
 from ugp_core.pipeline.refine import refine_transform
 
@@ -28,15 +29,20 @@ TRUTH = make_transform(rotation_about_z(np.deg2rad(25.0)), np.array([6.0, -3.0, 
 
 @pytest.fixture(scope="module")
 def clouds():
-    """Encoding stand-ins (refinement reads fine_points only): one scene at 0.6 m voxels, the
+    """Encoding stand-ins (see _stand_in): one scene at 0.6 m voxels, the
     source moved so that target ~= TRUTH @ source."""
     scene = analytic_scan(5, ScanConfig(num_azimuths=900, max_range=40.0))
     target = grid_subsample(scene, 0.6)
     source = apply_transform(grid_subsample(scene[::2], 0.6), inverse_transform(TRUTH))
     return (
-        SimpleNamespace(fine_points=source.astype(np.float32)),
-        SimpleNamespace(fine_points=target.astype(np.float32)),
+        _stand_in(source.astype(np.float32)),
+        _stand_in(target.astype(np.float32)),
     )
+
+
+def _stand_in(points: np.ndarray) -> SimpleNamespace:
+    """An Encoding stand-in with what refinement reads: fine_points and target_index."""
+    return SimpleNamespace(fine_points=points, target_index=TargetIndex.build(points))
 
 
 def _overlap_fitness(source: np.ndarray, target: np.ndarray, transform: np.ndarray) -> float:
@@ -109,7 +115,7 @@ def test_a_corridor_is_poorly_conditioned():
     box = np.vstack([corridor, corridor[:, [1, 0, 2]] * [6.0, 1 / 6.0, 1.0]]).astype(np.float32)
     conditioning = {}
     for name, points in (("corridor", corridor), ("box", box)):
-        cloud = SimpleNamespace(fine_points=points)
+        cloud = _stand_in(points)
         verified = refine_transform(cloud, cloud, np.eye(4), MatchingConfig(refine_iterations=0))
         conditioning[name] = verified.translation_conditioning
     assert conditioning["corridor"] < 0.05 < 0.3 < conditioning["box"]
@@ -133,7 +139,7 @@ def test_a_road_matched_onto_itself_is_not_sharp():
         for y in (-4.5, 4.5)
     ]
     street = grid_subsample(np.vstack([walls, floor, *poles]).astype(np.float32), 0.3)
-    cloud = SimpleNamespace(fine_points=street)
+    cloud = _stand_in(street)
     verify = MatchingConfig(refine_iterations=0)
     true = refine_transform(cloud, cloud, np.eye(4), verify)
     shifted = make_transform(np.eye(3), np.array([10.0, 0.0, 0.0]))

@@ -23,6 +23,7 @@ from helpers.result_fields import RESULT_KEYS
 from ugp_core.geometry import apply_transform, inverse_transform, make_transform, rotation_about_z
 from ugp_core.model import register_pair_torch_detailed
 from ugp_core.pipeline import Encoding, InvalidPointCloud, Registrar, Registration
+from ugp_core.pipeline.encoding import TARGET_INDEX_BYTES_PER_POINT
 from ugp_core.preprocess import preprocess_cloud
 
 pytestmark = pytest.mark.torch
@@ -148,12 +149,10 @@ def test_encoding_round_trip_and_size(registrar, pair):
         original, copy = getattr(encoding, name), getattr(restored, name)
         assert copy.dtype == original.dtype
         np.testing.assert_array_equal(copy, original)
-    assert (
-        restored.nbytes
-        == encoding.nbytes
-        == sum(getattr(encoding, n).nbytes for n in Encoding.__dataclass_fields__)
-    )
-    assert len(encoding.to_bytes()) < 1.01 * encoding.nbytes + 4096  # uncompressed npz + headers
+    arrays = sum(getattr(encoding, n).nbytes for n in Encoding.__dataclass_fields__)
+    index_bound = TARGET_INDEX_BYTES_PER_POINT * len(encoding.fine_points)
+    assert restored.nbytes == encoding.nbytes == arrays + index_bound
+    assert len(encoding.to_bytes()) < 1.01 * arrays + 4096  # uncompressed npz + headers
 
 
 def test_encoding_from_bytes_rejects_foreign_data(registrar, pair):

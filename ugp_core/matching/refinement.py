@@ -23,6 +23,10 @@ from ugp_core.geometry.se3 import apply_transform, make_transform, rotation_from
 NORMAL_NEIGHBOURS = 10
 MIN_MATCHES = 6  # the 6-dof step needs at least this many point-plane pairs
 STEP_TOLERANCE = 1e-4  # rad and m: a smaller step ends the radius
+# NearestTargets queries this far beyond ICP's largest radius, so that source points with no
+# target nearby need no new query until they have drifted this far (bench pair: ~40 % of the
+# source lies outside the overlap).
+TRACKING_MARGIN = 0.3
 
 
 @dataclass(frozen=True)
@@ -39,6 +43,22 @@ class IcpResult:
     iterations: int
     translation_conditioning: float
     weakest_direction: np.ndarray
+
+
+@dataclass(frozen=True)
+class TargetIndex:
+    """What ICP needs of a target cloud, built once: tree (cKDTree of its (M, 3) float64 points,
+    tree.data) and normals (M, 3) float64 unit surface normals."""
+
+    tree: cKDTree
+    normals: np.ndarray
+
+    @classmethod
+    def build(cls, points: np.ndarray) -> TargetIndex:
+        """The index of points (M, 3) (any real dtype)."""
+        tree = cKDTree(np.asarray(points, np.float64))
+        # A copy: the normals are a view into eigh's (M, 3, 3) eigenvectors, 3x their size.
+        return cls(tree, np.ascontiguousarray(surface_normals(tree.data, tree)))
 
 
 def surface_normals(points: np.ndarray, tree: cKDTree) -> np.ndarray:
@@ -78,6 +98,58 @@ def _conditioning(hessian: np.ndarray) -> tuple[float, np.ndarray]:
     return float(max(eigenvalues[0], 0.0) / eigenvalues[-1]), eigenvectors[:, 0]
 
 
+class NearestTargets:
+    """Nearest target point of each source point as ICP moves the source, re-queried only where
+    the move could have changed it (exact, not an approximation).
+
+    A query keeps each point's two nearest target distances d1 <= d2 within `bound` and its
+    position then. A point that has since drifted by less than (d2 - d1) / 2 still has the same
+    nearest target (triangle inequality); one with no target within `bound` still has none
+    within r while it has drifted by at most bound - r. ICP's steps shrink fast, so after the
+    first few only a handful of points are asked again. One instance belongs to one source cloud
+    and one target tree."""
+
+    def __init__(self, tree: cKDTree, bound: float):
+        self.tree, self.bound = tree, float(bound)
+        self._anchor: np.ndarray | None = None  # (N, 3) positions at each point's last query
+        self._first = np.zeros(0)  # (N,) d1 (inf: no target within bound)
+        self._gap = np.zeros(0)  # (N,) d2 - d1 (d2 capped at bound)
+        self._nearest = np.zeros(0, np.int64)  # (N,) index of d1's target point
+
+    def _query(self, moved: np.ndarray, which: np.ndarray | slice) -> None:
+        distances, nearest = self.tree.query(moved[which], k=2, distance_upper_bound=self.bound)
+        second = np.minimum(distances[:, 1], self.bound)
+        assert self._anchor is not None
+        self._anchor[which] = moved[which]
+        self._first[which] = distances[:, 0]
+        self._gap[which] = second - distances[:, 0]
+        self._nearest[which] = nearest[:, 0]
+
+    def query(self, moved: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """moved (N, 3) float64 (the same source points, moved), radius <= bound ->
+        (close (N,) bool: the nearest target is within `radius`, nearest (N,) int64 index of it
+        where close)."""
+        if radius > self.bound:
+            raise ValueError(f"radius {radius} beyond the tracker's bound {self.bound}")
+        if self._anchor is None or len(self._anchor) != len(moved):
+            count = len(moved)
+            self._anchor = np.empty((count, 3))
+            self._first, self._gap = np.empty(count), np.empty(count)
+            self._nearest = np.empty(count, np.int64)
+            self._query(moved, slice(None))
+        else:
+            drift = np.linalg.norm(moved - self._anchor, axis=1)
+            found = np.isfinite(self._first)
+            stale = np.where(found, 2.0 * drift >= self._gap, drift > self.bound - radius)
+            if stale.any():
+                self._query(moved, np.flatnonzero(stale))
+        found = np.isfinite(self._first)
+        nearest = np.where(found, self._nearest, 0)
+        offset = moved - self.tree.data[nearest]
+        close = found & (np.einsum("ij,ij->i", offset, offset) < radius * radius)
+        return close, nearest
+
+
 def point_to_plane_icp(
     source: np.ndarray,
     target: np.ndarray,
@@ -86,22 +158,28 @@ def point_to_plane_icp(
     max_iterations: int,
     target_tree: cKDTree | None = None,
     target_normals: np.ndarray | None = None,
+    nearest_targets: NearestTargets | None = None,
 ) -> IcpResult:
     """ICP of source (N, 3) onto target (M, 3) from initial (4, 4), coarse to fine over `radii`
     (m), at most `max_iterations` steps per radius. target_tree / target_normals: reuse them when
-    several sources meet one target."""
+    several sources meet one target; nearest_targets: reuse one (of this source and target tree,
+    bound >= max(radii)) across several ICP runs of the same source."""
     source = np.asarray(source, np.float64)
     target = np.asarray(target, np.float64)
     tree = cKDTree(target) if target_tree is None else target_tree
     normals = surface_normals(target, tree) if target_normals is None else target_normals
+    tracker = (
+        NearestTargets(tree, max(radii) + TRACKING_MARGIN)
+        if nearest_targets is None
+        else nearest_targets
+    )
     transform = np.asarray(initial, np.float64)
     lost = IcpResult(transform, 0.0, 0.0, 0, 0.0, np.array([1.0, 0.0, 0.0]))
     iterations = 0
     for radius in radii:
         for _ in range(max_iterations):
             moved = apply_transform(source, transform)
-            distances, nearest = tree.query(moved, distance_upper_bound=radius)
-            close = np.isfinite(distances)
+            close, nearest = tracker.query(moved, radius)
             if close.sum() < MIN_MATCHES:
                 return lost
             jacobian, residual, hessian = _plane_system(
@@ -113,8 +191,7 @@ def point_to_plane_icp(
             if np.abs(update).max() < STEP_TOLERANCE:
                 break
     moved = apply_transform(source, transform)
-    distances, nearest = tree.query(moved, distance_upper_bound=radii[-1])
-    close = np.isfinite(distances)
+    close, nearest = tracker.query(moved, radii[-1])
     if close.sum() < MIN_MATCHES:
         return lost
     _, residual, hessian = _plane_system(

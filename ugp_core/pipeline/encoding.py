@@ -9,13 +9,21 @@ from __future__ import annotations
 
 import io
 from dataclasses import dataclass, fields
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ugp_core.preprocess import CloudInputs
 
+if TYPE_CHECKING:
+    from ugp_core.matching.refinement import TargetIndex
+
 ENCODING_FORMAT = "ugp-encoding-v1"
 _FORMAT_KEY = "format"
+# Bytes per fine point of the lazily built `target_index` (cKDTree: float64 points, int64
+# indices, nodes; float64 normals), measured with tracemalloc on the bench pair: 69.
+TARGET_INDEX_BYTES_PER_POINT = 80
 
 
 @dataclass(frozen=True)
@@ -92,10 +100,22 @@ class Encoding:
         features[~masks] = 0.0
         return points, features, masks
 
+    @cached_property
+    def target_index(self) -> TargetIndex:
+        """KD-tree and surface normals of the fine points, for refinement when this scan is the
+        target: built on first use and kept with this object (not serialised, so an encoding
+        read from a store builds its own), so matching one target against many sources builds
+        it once."""
+        from ugp_core.matching.refinement import TargetIndex
+
+        return TargetIndex.build(self.fine_points)
+
     @property
     def nbytes(self) -> int:
-        """Memory held by the arrays (what an encoding cache accounts for)."""
-        return int(sum(getattr(self, f.name).nbytes for f in fields(self)))
+        """Memory held by the arrays plus a bound on target_index, built or not, so that the
+        figure an encoding cache accounts for never changes while the entry is stored."""
+        arrays = sum(getattr(self, f.name).nbytes for f in fields(self))
+        return int(arrays + TARGET_INDEX_BYTES_PER_POINT * self.fine_points.shape[0])
 
     def to_bytes(self) -> bytes:
         """Uncompressed .npz bytes (feature arrays are float noise to a compressor)."""

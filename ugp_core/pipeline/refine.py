@@ -23,7 +23,12 @@ from scipy.spatial import cKDTree
 
 from ugp_core.config import MatchingConfig
 from ugp_core.geometry.se3 import apply_transform
-from ugp_core.matching.refinement import IcpResult, point_to_plane_icp, surface_normals
+from ugp_core.matching.refinement import (
+    TRACKING_MARGIN,
+    IcpResult,
+    NearestTargets,
+    point_to_plane_icp,
+)
 from ugp_core.pipeline.encoding import Encoding
 
 # Beyond the 0.6 m verification radius, so that surfaces across the direction stop matching, and
@@ -71,26 +76,30 @@ def refine_transform(
     source: Encoding, target: Encoding, transform: np.ndarray, matching: MatchingConfig
 ) -> Refinement:
     """Refine `transform` (source -> target) with matching.refine_radii / refine_iterations
-    (0 iterations: verification only)."""
+    (0 iterations: verification only). Uses (and on first use builds) target.target_index."""
     transform = np.asarray(transform, np.float64)
-    target_points = np.asarray(target.fine_points, np.float64)
-    tree = cKDTree(target_points)
-    normals = surface_normals(target_points, tree)
+    index = target.target_index
+    tree, target_points = index.tree, index.tree.data
+    source_points = np.asarray(source.fine_points, np.float64)
     radius = matching.refine_radii[-1]
+    # One tracker for both runs: the refinement starts where the verification of the start
+    # queried, so its first step needs no query.
+    nearest = NearestTargets(tree, max(matching.refine_radii) + TRACKING_MARGIN)
     # ICP with no steps is the verification of the start: its fitness and conditioning.
     start = point_to_plane_icp(
-        source.fine_points, target_points, transform, (radius,), 0, tree, normals
+        source_points, target_points, transform, (radius,), 0, tree, index.normals, nearest
     )
     kept, applied = start, False
     if matching.refine_iterations > 0:
         result = point_to_plane_icp(
-            source.fine_points,
+            source_points,
             target_points,
             transform,
             matching.refine_radii,
             matching.refine_iterations,
             tree,
-            normals,
+            index.normals,
+            nearest,
         )
         if result.fitness > 0.0 and result.fitness >= start.fitness:
             kept, applied = result, True
@@ -100,5 +109,5 @@ def refine_transform(
         fitness_before=start.fitness,
         fitness=kept.fitness,
         translation_conditioning=kept.translation_conditioning,
-        alignment_sharpness=alignment_sharpness(source.fine_points, tree, kept, radius),
+        alignment_sharpness=alignment_sharpness(source_points, tree, kept, radius),
     )
