@@ -12,7 +12,8 @@ depend on the weights). Measures, in this order:
      threads at once and encodes as the encoder admits runs, match, estimate) and of the total;
      and, as the baseline in the same process, the same work one cloud after the other (read,
      encode, read, encode, match)
-  2. match() on two cached encodings
+  2. match() on two cached encodings (matched before: the target's KD-tree is built), and its
+     match / estimate / refine split
   3. peak RSS of the process so far (resource.getrusage): the pipeline alone, torch not imported
   4. onnxruntime vs torch encode time on the same preprocessed cloud, same thread count (this
      imports torch; the torch model is an untrained one of the ONNX model's config)
@@ -40,7 +41,8 @@ from pathlib import Path
 import numpy as np
 
 TARGET_END_TO_END_MS = 1000.0
-TARGET_CACHED_MATCH_MS = 150.0
+TARGET_CACHED_MATCH_MS = 50.0  # issue 17; bench/bench_match.py compares with a baseline
+TARGET_ESTIMATE_REFINE_MS = 80.0  # issue 16: estimation + refinement + verification
 TARGET_PEAK_RSS_MB = 1536.0
 PAIR_DISTANCE_M = 10.0
 DEFAULT_DATA = Path("data/sim/hdl64")
@@ -212,6 +214,11 @@ def main(argv: list[str] | None = None) -> int:
 
         sequential_ms = _median_ms(one_after_the_other, args.repeats)
         encodings = [registrar.encode(p) for p in points]
+        cached = [registrar.match(*encodings).timings_ms for _ in range(max(args.repeats, 10) + 1)]
+        cached_split = {
+            stage: statistics.median(t[stage] for t in cached[1:])
+            for stage in ("match", "estimate", "refine")
+        }
         cached_match_ms = _median_ms(lambda: registrar.match(*encodings), max(args.repeats, 10))
         pipeline_rss_mb = _peak_rss_mb()
         onnx_ms, torch_ms = _torch_vs_onnx(registrar, points[0], args.threads, args.repeats)
@@ -240,6 +247,13 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"cached match (two stored encodings): {cached_match_ms:.1f} ms (target <= "
         f"{TARGET_CACHED_MATCH_MS:.0f}): {verdict(cached_match_ms, TARGET_CACHED_MATCH_MS)}"
+    )
+    estimate_refine = cached_split["estimate"] + cached_split["refine"]
+    print(
+        f"  of which match {cached_split['match']:.1f}, estimate {cached_split['estimate']:.1f}, "
+        f"refine {cached_split['refine']:.1f} ms; estimate + refine {estimate_refine:.1f} ms "
+        f"(target <= {TARGET_ESTIMATE_REFINE_MS:.0f}): "
+        f"{verdict(estimate_refine, TARGET_ESTIMATE_REFINE_MS)}"
     )
     print(
         f"peak RSS, pipeline only: {pipeline_rss_mb:.0f} MB (target <= {TARGET_PEAK_RSS_MB:.0f}): "
