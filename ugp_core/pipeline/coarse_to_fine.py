@@ -4,9 +4,11 @@ point correspondences, then the rigid estimate (LGR or RANSAC).
 Same steps and parameters as ugp_core.model.register (the torch reference path):
     superpoint_correspondences (Gaussian correlation, dual normalisation, top-k)
     patch scores f_i . f_j / sqrt(df) on the fine features of each matched patch pair
+        (pairs of similar patch size batched together, each group cut to its largest patch)
     log_optimal_transport with the model's learned dustbin (each patch pair stopped at
         matching.sinkhorn_tolerance), exp, dustbin row/column dropped
-    extract_point_correspondences (mutual top-k above the confidence threshold)
+    select_point_pairs, as extract_point_correspondences (mutual top-k above the confidence
+        threshold)
     local_to_global_registration, or ransac_registration on the same correspondences
 """
 
