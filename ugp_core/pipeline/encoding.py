@@ -9,13 +9,21 @@ from __future__ import annotations
 
 import io
 from dataclasses import dataclass, fields
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ugp_core.preprocess import CloudInputs
 
+if TYPE_CHECKING:
+    from ugp_core.matching.refinement import TargetIndex
+
 ENCODING_FORMAT = "ugp-encoding-v1"
 _FORMAT_KEY = "format"
+# Bytes per fine point of the lazily built `target_index` (cKDTree: float64 points, int64
+# indices, nodes; float64 normals), measured with tracemalloc on the bench pair: 69.
+TARGET_INDEX_BYTES_PER_POINT = 80
 
 
 @dataclass(frozen=True)
@@ -78,21 +86,40 @@ class Encoding:
             knn_masks=np.ascontiguousarray(partition.knn_masks, dtype=bool),
         )
 
-    def patches(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The patches of superpoints `nodes` (P,) int64: (P, K, 3) float32 points, (P, K, df)
-        float32 features, (P, K) bool masks; padding entries read an appended zero row."""
-        indices = self.knn_indices[nodes]
-        points = np.concatenate([self.fine_points, np.zeros((1, 3), np.float32)])[indices]
-        feature_dim = self.fine_features.shape[1]
-        features = np.concatenate([self.fine_features, np.zeros((1, feature_dim), np.float32)])[
-            indices
-        ]
-        return points, features, self.knn_masks[nodes]
+    def patches(
+        self, nodes: np.ndarray, width: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The patches of superpoints `nodes` (P,) int64, cut to their first `width` entries
+        (None: all K; patches are front-packed, so a width of at least the largest patch of
+        `nodes` loses nothing): (P, W, 3) float32 points, (P, W, df) float32 features, (P, W)
+        bool masks; padding entries are zeros."""
+        indices = self.knn_indices[nodes, :width]
+        masks = self.knn_masks[nodes, :width]
+        # Padding indices are N1; clip them to a real row, then zero them (no padded copy of
+        # the (N1, df) features per call).
+        gather = np.minimum(indices, self.fine_points.shape[0] - 1)
+        points = self.fine_points[gather]
+        features = self.fine_features[gather]
+        points[~masks] = 0.0
+        features[~masks] = 0.0
+        return points, features, masks
+
+    @cached_property
+    def target_index(self) -> TargetIndex:
+        """KD-tree and surface normals of the fine points, for refinement when this scan is the
+        target: built on first use and kept with this object (not serialised, so an encoding
+        read from a store builds its own), so matching one target against many sources builds
+        it once."""
+        from ugp_core.matching.refinement import TargetIndex
+
+        return TargetIndex.build(self.fine_points)
 
     @property
     def nbytes(self) -> int:
-        """Memory held by the arrays (what an encoding cache accounts for)."""
-        return int(sum(getattr(self, f.name).nbytes for f in fields(self)))
+        """Memory held by the arrays plus a bound on target_index, built or not, so that the
+        figure an encoding cache accounts for never changes while the entry is stored."""
+        arrays = sum(getattr(self, f.name).nbytes for f in fields(self))
+        return int(arrays + TARGET_INDEX_BYTES_PER_POINT * self.fine_points.shape[0])
 
     def to_bytes(self) -> bytes:
         """Uncompressed .npz bytes (feature arrays are float noise to a compressor)."""
