@@ -59,10 +59,6 @@ class PreprocessConfig:
     # Horizontal crop radius (m) around the cloud's x/y median (~ the sensor of a LiDAR scan, in any
     # frame); None keeps everything. Far returns are few points but many sparse superpoints.
     max_range: float | None = None
-    # Rotate the cloud so that its ground plane is horizontal before the network sees it
-    # (ugp_core.geometry.levelling). Models exported before the option existed get it too: it
-    # was measured to help them (a tilted mount or body frame otherwise breaks real scans).
-    level_ground: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return _to_plain(self)
@@ -75,7 +71,6 @@ class PreprocessConfig:
             bev=_from_plain(BEVConfig, data["bev"]),
             max_points_per_node=int(data["max_points_per_node"]),
             max_range=data.get("max_range"),
-            level_ground=bool(data.get("level_ground", True)),
         )
 
 

@@ -3,9 +3,7 @@
 Training (ugp_core.model / ugp_core.train), the torch registration helper and the onnxruntime
 pipeline all call `preprocess_cloud`, so there is exactly one implementation of preprocessing.
 
-Per cloud (after an optional horizontal range crop, PreprocessConfig.max_range, and levelling,
-PreprocessConfig.level_ground: every array below is in the levelled frame, `levelling` @ raw):
-    levelling             (3, 3) float32 rotation raw -> levelled (ugp_core.geometry.levelling)
+Per cloud (after an optional horizontal range crop, PreprocessConfig.max_range):
     pyramid               5-stage voxel pyramid (ugp_core.geometry.build_pyramid)
     bev_grid, bev_image   (H, W) float32 binary occupancy of the stage-0 points (fixed metric grid)
     superpoint_bev_index  (M, 2) int64 (u, v) BEV patch of each superpoint (pixel >> beta)
@@ -27,7 +25,6 @@ from ugp_core.geometry import (
     bev_grid,
     bev_patch_index,
     build_pyramid,
-    levelling_rotation,
     point_to_node_partition,
     rasterize_bev,
 )
@@ -53,7 +50,6 @@ class CloudInputs:
     bev_image: np.ndarray  # (H, W) float32 in {0, 1}
     superpoint_bev_index: np.ndarray  # (M, 2) int64 (u, v) into the BEV CNN output map
     partition: NodePartition  # fine points -> superpoint patches
-    levelling: np.ndarray  # (3, 3) float32 rotation: pyramid points = raw points @ levelling.T
 
     @property
     def superpoints(self) -> np.ndarray:
@@ -82,11 +78,6 @@ def crop_to_range(points: np.ndarray, max_range: float | None) -> np.ndarray:
 def preprocess_cloud(points: np.ndarray, config: PreprocessConfig) -> CloudInputs:
     """points (N, 3) float32 raw cloud (N >= 1) -> CloudInputs (see module docstring)."""
     points = crop_to_range(np.ascontiguousarray(points, dtype=np.float32), config.max_range)
-    levelling = np.eye(3, dtype=np.float32)
-    if config.level_ground:
-        levelling = levelling_rotation(points).astype(np.float32)
-    if not np.array_equal(levelling, np.eye(3)):  # most scans are level: no copy for them
-        points = np.ascontiguousarray(points @ levelling.T)
     pyramid = build_pyramid(points, config.pyramid)
     grid = bev_grid(pyramid.points[0], config.bev)
     superpoints = pyramid.points[-1]
@@ -98,18 +89,7 @@ def preprocess_cloud(points: np.ndarray, config: PreprocessConfig) -> CloudInput
         partition=point_to_node_partition(
             pyramid.points[FINE_STAGE], superpoints, config.max_points_per_node
         ),
-        levelling=levelling,
     )
-
-
-def levelled_transform(
-    transform: np.ndarray, source: CloudInputs, target: CloudInputs
-) -> np.ndarray:
-    """(4, 4) float64: `transform` between two raw clouds, expressed between their levelled
-    frames (what the pyramids of `source` and `target` are in)."""
-    src, tgt = np.eye(4), np.eye(4)
-    src[:3, :3], tgt[:3, :3] = source.levelling, target.levelling
-    return tgt @ np.asarray(transform, dtype=np.float64) @ src.T
 
 
 def encoder_arrays(inputs: CloudInputs) -> tuple[np.ndarray, ...]:

@@ -9,7 +9,6 @@ Per cloud (N raw points, float32):
 """
 
 from .bev import BEVConfig, BEVGrid, bev_grid, bev_patch_index, bev_pixel_index, rasterize_bev
-from .levelling import levelling_rotation
 from .neighbors import (
     build_kdtree,
     nearest_neighbor,
@@ -58,7 +57,6 @@ __all__ = [
     "grid_subsample",
     "inverse_transform",
     "is_rotation",
-    "levelling_rotation",
     "make_transform",
     "nearest_neighbor",
     "nearest_neighbor_in_tree",

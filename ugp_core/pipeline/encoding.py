@@ -70,16 +70,12 @@ class Encoding:
     def from_cloud_inputs(
         cls, inputs: CloudInputs, superpoint_features: np.ndarray, fine_features: np.ndarray
     ) -> Encoding:
-        """Encoding of a preprocessed cloud and its encoder outputs ((M, d), (N1, df) float32).
-
-        The points go back to the cloud's raw frame (the network saw them levelled, see
-        ugp_core.preprocess), so matching, estimation and refinement need no frame bookkeeping."""
+        """Encoding of a preprocessed cloud and its encoder outputs ((M, d), (N1, df) float32)."""
         partition = inputs.partition
-        unlevel = inputs.levelling.astype(np.float32)  # raw = levelled @ levelling (a rotation)
         return cls(
-            superpoints=np.ascontiguousarray(inputs.superpoints @ unlevel, dtype=np.float32),
+            superpoints=np.ascontiguousarray(inputs.superpoints, dtype=np.float32),
             superpoint_features=np.ascontiguousarray(superpoint_features, dtype=np.float32),
-            fine_points=np.ascontiguousarray(inputs.fine_points @ unlevel, dtype=np.float32),
+            fine_points=np.ascontiguousarray(inputs.fine_points, dtype=np.float32),
             fine_features=np.ascontiguousarray(fine_features, dtype=np.float32),
             node_masks=np.ascontiguousarray(partition.node_masks, dtype=bool),
             knn_indices=np.ascontiguousarray(partition.knn_indices, dtype=np.int64),

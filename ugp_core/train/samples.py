@@ -21,7 +21,7 @@ from ugp_core.config import UGPConfig
 from ugp_core.data import AugmentConfig, RegistrationPair, augment_pair
 from ugp_core.model import PairBatch, make_pair_batch
 from ugp_core.model.supervision import build_pair_supervision
-from ugp_core.preprocess import levelled_transform, preprocess_cloud
+from ugp_core.preprocess import preprocess_cloud
 
 from .pair_order import IterationSampler, augmentation_rng, pair_index_at
 
@@ -67,9 +67,8 @@ class TrainingSteps(Dataset):
             pair = augment_pair(pair, rng, self.augmentation)
         src = preprocess_cloud(pair.source, self.config.preprocess)
         tgt = preprocess_cloud(pair.target, self.config.preprocess)
-        transform = levelled_transform(pair.transform, src, tgt)  # the pyramids' frames
-        supervision = build_pair_supervision(src, tgt, transform, self.config.loss, rng)
-        batch = make_pair_batch(src, tgt, transform, supervision)
+        supervision = build_pair_supervision(src, tgt, pair.transform, self.config.loss, rng)
+        batch = make_pair_batch(src, tgt, pair.transform, supervision)
         return TrainingStep(iteration, pair_index, batch)
 
 

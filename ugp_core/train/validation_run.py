@@ -24,7 +24,7 @@ from ugp_core.metrics import (
     summarize_registrations,
 )
 from ugp_core.model import UGP, register_pair_torch_detailed
-from ugp_core.preprocess import CloudInputs, levelled_transform
+from ugp_core.preprocess import CloudInputs
 
 
 class PairSubset(Sequence):
@@ -57,13 +57,11 @@ def pair_metrics(model: UGP, pair: RegistrationPair) -> dict[str, float]:
     src_patches = _patch_points(result.src_inputs, result.superpoint_pairs[:, 0])
     tgt_patches = _patch_points(result.tgt_inputs, result.superpoint_pairs[:, 1])
     corr = result.correspondences
-    # The patches are in the levelled frames the network saw; the correspondences in raw ones.
-    levelled = levelled_transform(pair.transform, result.src_inputs, result.tgt_inputs)
     return {
         "RRE": float(rre),
         "RTE": float(rte),
         "PIR": patch_inlier_ratio(
-            src_patches[0], tgt_patches[0], src_patches[1], tgt_patches[1], levelled
+            src_patches[0], tgt_patches[0], src_patches[1], tgt_patches[1], pair.transform
         ),
         "IR": inlier_ratio(corr.src_points, corr.tgt_points, pair.transform),
         "num_correspondences": int(len(corr.src_points)),
