@@ -114,6 +114,37 @@ def test_variants_block_a_sector_some_of_the_time():
     assert all(low <= width <= high for _, width in blocked)
 
 
+def test_variants_thin_the_far_field_and_filter_like_keyframes_some_of_the_time():
+    variation = SensorVariation()
+    base = SENSORS["os1-64"]
+    variants = [randomized_sensor(base, np.random.default_rng(k)) for k in range(80)]
+    falloffs = [v.range_falloff for v in variants if v.range_falloff]
+    assert 0.45 < len(falloffs) / len(variants) < 0.75  # p = 0.6
+    for start, scale in falloffs:
+        assert variation.range_falloff_start[0] <= start <= variation.range_falloff_start[1]
+        assert variation.range_falloff_scale[0] <= scale <= variation.range_falloff_scale[1]
+    keyframes = [v for v in variants if v.min_range > base.min_range]
+    assert 0.1 < len(keyframes) / len(variants) < 0.4  # p = 0.25
+    # A keyframe keeps 20-50 % of the returns: dropout >= 0.5, and none within 1 m.
+    assert all(v.dropout >= 0.5 and v.min_range >= 1.0 for v in keyframes)
+    assert all(v.dropout <= variation.dropout[1] for v in variants if v not in keyframes)
+
+
+def test_range_falloff_thins_the_far_field_only():
+    base = SENSORS["os1-64"]
+    steep = type(base)(**{**base.__dict__, "range_falloff": (8.0, 10.0)})
+    np.testing.assert_allclose(steep.falloff_loss(np.array([0.0, 8.0, 18.0])), [0, 0, 1 - np.e**-1])
+
+    def returns_by_range(sensor):
+        scan = SimulatedDrive(SimulationSpec("urban", "os1-64", 2, 5), sensor=sensor).scan(0)
+        ranges = np.linalg.norm(scan.points[:, :2], axis=1)
+        return (ranges < 6.0).sum(), (ranges > 30.0).sum()
+
+    (near, far), (steep_near, steep_far) = returns_by_range(base), returns_by_range(steep)
+    assert far > 1000 and steep_far < 0.02 * far  # 1 - exp(-4.8) of them lost, at least
+    assert abs(steep_near - near) < 0.05 * near  # the near field is untouched
+
+
 def test_validation_worlds_keep_their_styles_when_training_gains_one():
     assert set(VALIDATION_STYLES) < set(STYLES) and "boulevard" not in VALIDATION_STYLES
 
@@ -130,6 +161,8 @@ def test_range_quantisation_and_dead_beams_reach_the_scan():
             fov_shift_deg=(0.0, 0.0),
             range_resolutions=(0.05,),
             weak_beam_share=(0.0, 0.0),
+            range_falloff_probability=0.0,
+            keyframe_probability=0.0,
         ),
     )
     sensor = type(sensor)(**{**sensor.__dict__, "beam_dropout": dead, "mount_tilt_deg": (0.0, 0.0)})

@@ -133,6 +133,7 @@ class LidarSimulator:
             sensor.dropout
             + MATERIAL_DROPOUT[materials]
             + sensor.far_dropout * relative_range**2
+            + sensor.falloff_loss(np.where(np.isfinite(ranges), ranges, 0.0))
             + GRAZING_DROPOUT * (1.0 - cosine) ** 20
             + self._beam_loss[beams]
         )

@@ -16,7 +16,8 @@
   sparse above and below; 0.2 deg steps.
 
 Realism common to all: range noise, range quantisation, a base dropout plus per-beam dropout
-(weak or dead lasers), loss growing with range (sparse far field), and the ego vehicle's body,
+(weak or dead lasers), loss growing with range (sparse far field; optionally a much steeper
+falloff, as real scans have), and the ego vehicle's body,
 which hides what lies under the roof line (its returns are cropped, as every driver does), and
 optionally an azimuth sector hidden by whatever is mounted beside the sensor.
 `ugp_core.data.sensor_variants` draws randomised sensors around these tables for training.
@@ -52,6 +53,12 @@ class SensorModel:
     # (centre, width) in deg of an azimuth sector that returns nothing (another sensor or a rack
     # in front of this one; MulRan's radar hides ~60 deg ahead of its OS1-64); () = none.
     blocked_sector_deg: tuple[float, ...] = ()
+    # (start, scale) in m: beyond `start`, a return is also lost with probability
+    # 1 - exp(-((r - start) / scale)^2). Real scans lose far more of their far field than a clean
+    # table predicts (dark, wet or grazing surfaces, vegetation, open space behind a kerb):
+    # MulRan's keyframes keep 5-15 % of a simulated OS1-64's returns between 20 and 40 m.
+    # () = none.
+    range_falloff: tuple[float, ...] = ()
 
     @property
     def num_beams(self) -> int:
@@ -87,6 +94,14 @@ class SensorModel:
         azimuth = np.degrees(np.arctan2(directions[:, 1], directions[:, 0]))
         off_centre = (azimuth - centre + 180.0) % 360.0 - 180.0
         return np.abs(off_centre) < width / 2
+
+    def falloff_loss(self, ranges: np.ndarray) -> np.ndarray:
+        """(R,) float64 extra loss probability of returns at `ranges` (R,) m."""
+        if not self.range_falloff:
+            return np.zeros(len(ranges))
+        start, scale = self.range_falloff
+        beyond = np.clip(np.asarray(ranges, np.float64) - start, 0.0, None) / scale
+        return 1.0 - np.exp(-(beyond**2))
 
     def beam_loss(self) -> np.ndarray:
         """(B,) float64 extra loss probability of each beam (zeros without a beam_dropout table)."""
