@@ -78,7 +78,9 @@ def run(args: argparse.Namespace) -> int:
     from ugp_core.pipeline import InvalidPointCloud, Registrar
 
     try:
-        registrar = Registrar(args.model, num_threads=args.threads)
+        # One-shot runs on scans: there the encoder's arena is faster and peaks lower
+        # (ugp_core.pipeline.onnx_encoder.OnnxEncoder); the service keeps it off.
+        registrar = Registrar(args.model, num_threads=args.threads, memory_arena=True)
         result = registrar.register(
             args.source, args.target, estimator=args.estimator, fallback=not args.no_fallback
         )

@@ -77,6 +77,16 @@ def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLe
     return GRAPH_OPTIMIZATION_LEVELS[name]
 
 
+def _arena_shrinkage() -> ort.RunOptions:
+    """Run options that free the CPU arena's unused regions when a run ends."""
+    options = ort.RunOptions()
+    options.add_run_config_entry("memory.enable_memory_arena_shrinkage", "cpu:0")
+    return options
+
+
+ARENA_SHRINKAGE = _arena_shrinkage()
+
+
 def available_cpus() -> int:
     """CPUs this process may run on (its affinity mask, which containers narrow)."""
     try:
@@ -86,7 +96,10 @@ def available_cpus() -> int:
 
 
 def _session(
-    path: str | os.PathLike, level: ort.GraphOptimizationLevel, num_threads: int | None
+    path: str | os.PathLike,
+    level: ort.GraphOptimizationLevel,
+    num_threads: int | None,
+    memory_arena: bool,
 ) -> ort.InferenceSession:
     options = ort.SessionOptions()
     options.graph_optimization_level = level
@@ -99,10 +112,16 @@ def _session(
     # and from concurrent requests on a 2-core host (measured on a shared 2-core machine:
     # 2 threads 784 ms spinning vs 515 ms not spinning for one 13k-point scan).
     options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    # The arena keeps the peak of the largest request for the life of the process (7-16 GB
-    # after one hostile cloud); without it, tensors go back to the allocator after each run
-    # (measured: M=726 superpoints leaves RSS at 794 MB with the arena, 197 MB without).
-    options.enable_cpu_mem_arena = False
+    # Without the arena, tensors go back to malloc after each run, and the memory bound
+    # (encoder_memory_estimate) was measured that way. A plain arena keeps the peak of the
+    # largest request for the life of the process (7-16 GB after one hostile cloud; M=726
+    # superpoints leaves RSS at 794 MB with it, 197 MB without); see OnnxEncoder for the
+    # arena with shrinkage that memory_arena turns on.
+    options.enable_cpu_mem_arena = memory_arena
+    # A memory pattern is planned per input shape and every cloud has new shapes, so it never
+    # pays; with the arena its block outlived the run's shrinkage (RSS 448 MB after a sample
+    # target run that started at 158 MB; 168 MB without the pattern, peak 512 -> 477 MB).
+    options.enable_mem_pattern = not memory_arena
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
@@ -116,12 +135,21 @@ class OnnxEncoder:
         path: str | os.PathLike,
         num_threads: int | None = None,
         graph_optimization: str | None = None,
+        memory_arena: bool = False,
     ):
         """path: .onnx file written by export/; num_threads: onnxruntime intra-op threads
         (None: $UGP_ORT_THREADS, else onnxruntime's default, one per physical core);
         graph_optimization: a key of GRAPH_OPTIMIZATION_LEVELS (None: $UGP_ORT_GRAPH_OPTIMIZATION,
         else "disable" for a graph export/cpu_graph.py saved optimised, whose passes are done,
-        and "all" for any other)."""
+        and "all" for any other); memory_arena: run on onnxruntime's CPU arena, shrunk back at
+        the end of every run. It saves the page faults of fresh allocations (one process, 2
+        threads, loaded 2-core host, off -> on: encode CPU 1.61 -> 0.95 s for the sample source,
+        2.12 -> 1.17 s for the target; peak RSS 534 -> 463 and 641 -> 514 MB), but its
+        power-of-two regions overshoot on dense volumes (bench/bench_encoder_memory.py, 1 thread:
+        a 100k-point 84 x 84 x 8 m box peaks +1969 MiB against 1374 without, above
+        encoder_memory_estimate's 1622; the sample scans +322 / +320 against 392 / 476): for
+        one-shot runs on LiDAR scans (`ugp register`), not for a process that bounds its memory
+        by the estimate (the service)."""
         if num_threads is None and os.environ.get(THREADS_ENV):
             try:
                 num_threads = int(os.environ[THREADS_ENV])
@@ -135,12 +163,15 @@ class OnnxEncoder:
         # A saved optimised graph needs no passes (~1 s of session start saved); whether the file
         # is one shows in its metadata, read from this first session.
         first = ort.GraphOptimizationLevel.ORT_DISABLE_ALL if level is None else level
-        self.session = _session(path, first, num_threads)
+        self.memory_arena = memory_arena
+        self.session = _session(path, first, num_threads, memory_arena)
         self.metadata = ModelMetadata.from_props(
             dict(self.session.get_modelmeta().custom_metadata_map), str(path)
         )
         if level is None and not self.metadata.graph_optimized:
-            self.session = _session(path, ort.GraphOptimizationLevel.ORT_ENABLE_ALL, num_threads)
+            self.session = _session(
+                path, ort.GraphOptimizationLevel.ORT_ENABLE_ALL, num_threads, memory_arena
+            )
         graph_inputs = tuple(node.name for node in self.session.get_inputs())
         if graph_inputs != self.metadata.input_names:
             raise ValueError(
@@ -166,7 +197,9 @@ class OnnxEncoder:
         feed = {name: named[name] for name in self.metadata.input_names}
         with self._turns:
             start = time.perf_counter()
-            superpoint_features, fine_features = self.session.run(self._output_names, feed)
+            superpoint_features, fine_features = self.session.run(
+                self._output_names, feed, ARENA_SHRINKAGE if self.memory_arena else None
+            )
             if timings is not None:
                 elapsed_ms = 1e3 * (time.perf_counter() - start)
                 timings["encode"] = timings.get("encode", 0.0) + elapsed_ms

@@ -87,7 +87,9 @@ class Registrar:
     (onnx_encoder.encoder_memory_estimate) exceeds it are refused before the encoder (None: no
     such bound);
     fallback: the chain of further estimators tried when an answer is not ok
-    (ugp_core.pipeline.fallback; None: every answer comes from the requested estimator alone).
+    (ugp_core.pipeline.fallback; None: every answer comes from the requested estimator alone);
+    memory_arena: run the encoder on onnxruntime's CPU arena, shrunk after every run (faster and
+    lower-peaked on LiDAR scans, above the memory estimate on dense volumes: see OnnxEncoder).
     Attributes: metadata (dict, every decoded ONNX metadata key), config (UGPConfig),
     min_points (smallest point count that can form the superpoint level), model_path.
     """
@@ -99,6 +101,7 @@ class Registrar:
         max_superpoints: int = MAX_SUPERPOINTS,
         max_encoder_memory_bytes: int | None = None,
         fallback: FallbackConfig | None = DEFAULT_FALLBACK,
+        memory_arena: bool = False,
     ):
         if max_superpoints < 1:
             raise ValueError(f"max_superpoints must be >= 1, got {max_superpoints}")
@@ -108,7 +111,7 @@ class Registrar:
                 f"{path}: no model file (write one with `ugp export CHECKPOINT --out {path}`)"
             )
         self.model_path = path
-        self._encoder = OnnxEncoder(path, num_threads)
+        self._encoder = OnnxEncoder(path, num_threads, memory_arena=memory_arena)
         self._model = self._encoder.metadata
         self.config = self._model.config
         self.metadata: dict[str, Any] = self._model.values
