@@ -1,7 +1,7 @@
 """What a one-shot `ugp` process imports (issue 17): `ugp --help` imports no numerical library, and
 `ugp register A B --json` none of the training, service or plotting stacks, so a user running one
-registration from the shell does not pay their start-up. Each case runs in a fresh interpreter
-and lists the top-level packages it ended with (sys.modules)."""
+registration from the shell does not pay their start-up (nor the interpreter's teardown). Each
+case runs in a fresh interpreter and lists the top-level packages it ended with (sys.modules)."""
 
 from __future__ import annotations
 
@@ -67,3 +67,29 @@ def test_register_imports_only_what_it_uses():
     assert json.loads(output)["ok"] is True
     assert {"numpy", "scipy", "onnxruntime"} <= packages  # the check sees the real imports
     assert packages.isdisjoint(NOT_ON_REGISTER_PATH), packages & set(NOT_ON_REGISTER_PATH)
+
+
+def test_register_as_the_program_ends_without_the_interpreters_teardown(tmp_path):
+    """`ugp register` run as the program (main() reading sys.argv) leaves as soon as its answer
+    is written: atexit handlers do not run, and what it wrote arrives whole. Called with an
+    argv list (as the tests do), main returns instead."""
+    if not bundled_model_path().is_file():
+        skip_outside_ci(f"no bundled model {bundled_model_path()}")
+    missing = str(tmp_path / "missing.bin")
+    script = (
+        "import atexit, sys\n"
+        "atexit.register(lambda: print('teardown ran'))\n"
+        f"sys.argv = ['ugp', 'register', {missing!r}, {missing!r}]\n"
+        "from ugp_core.cli import main\n"
+        "main()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 2
+    assert done.stderr.startswith("ugp register: ") and "missing.bin" in done.stderr
+    assert "teardown ran" not in done.stdout
+    returned = subprocess.run(
+        [sys.executable, "-c", script.replace("main()", "sys.exit(main(sys.argv[1:]))")],
+        capture_output=True,
+        text=True,
+    )
+    assert returned.returncode == 2 and "teardown ran" in returned.stdout

@@ -3,13 +3,15 @@
 Each subcommand lives in `ugp_core.commands.<name>` and exposes `add_parser(subparsers)`, which
 registers its arguments and sets `func` to a callable taking the parsed namespace and returning an
 exit code. Heavy imports (torch, onnxruntime, open3d) happen inside those callables, so
-`ugp --help` stays fast and works with only the base install.
+`ugp --help` stays fast and works with only the base install. A one-shot command may also set
+`exit_at_once=True` (see main).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 
@@ -56,13 +58,22 @@ def restore_ctrl_c() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command in argv (None: sys.argv, the `ugp` program itself) and return its exit
+    code. As the program, a command that set `exit_at_once` ends the process as soon as it
+    returns, its output flushed: the interpreter's teardown (unloading scipy and onnxruntime)
+    took 0.18-0.29 s after `ugp register` had printed its answer, on a loaded 2-core host."""
     restore_ctrl_c()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "func"):
         parser.print_help()
         return 0
-    return int(args.func(args) or 0)
+    code = int(args.func(args) or 0)
+    if argv is None and getattr(args, "exit_at_once", False):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":

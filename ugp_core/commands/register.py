@@ -45,7 +45,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "other estimators then, see ugp_core.pipeline.fallback)",
     )
     parser.add_argument("--json", action="store_true", help="print only the JSON result object")
-    parser.set_defaults(func=run)
+    # Nothing runs after the answer is printed (see ugp_core.cli.main).
+    parser.set_defaults(func=run, exit_at_once=True)
 
 
 def _print_human(result) -> None:
