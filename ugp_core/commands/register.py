@@ -45,7 +45,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "other estimators then, see ugp_core.pipeline.fallback)",
     )
     parser.add_argument("--json", action="store_true", help="print only the JSON result object")
-    parser.set_defaults(func=run)
+    # Nothing runs after the answer is printed (see ugp_core.cli.main).
+    parser.set_defaults(func=run, exit_at_once=True)
 
 
 def _print_human(result) -> None:
@@ -78,7 +79,9 @@ def run(args: argparse.Namespace) -> int:
     from ugp_core.pipeline import InvalidPointCloud, Registrar
 
     try:
-        registrar = Registrar(args.model, num_threads=args.threads)
+        # One-shot runs on scans: there the encoder's arena is faster and peaks lower
+        # (ugp_core.pipeline.onnx_encoder.OnnxEncoder); the service keeps it off.
+        registrar = Registrar(args.model, num_threads=args.threads, memory_arena=True)
         result = registrar.register(
             args.source, args.target, estimator=args.estimator, fallback=not args.no_fallback
         )
