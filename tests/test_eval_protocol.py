@@ -12,6 +12,8 @@ import pytest
 from helpers.batch_drives import write_synthetic_drive
 from helpers.fake_registrar import FACTORY, FakeRegistrar
 from ugp_core.cli import main
+from ugp_core.commands.eval import PROTOCOL_NAMES
+from ugp_core.data.augment import REAL_SCAN_VARIANTS, thin_like_real_scan
 from ugp_core.evaluation.datasets import open_test_data
 from ugp_core.evaluation.protocols import PROTOCOLS
 from ugp_core.evaluation.runner import EvaluationConfig, ProtocolEvaluation
@@ -186,6 +188,37 @@ def test_sparse_samples_5000_points(tmp_path):
         max_pairs=1,
     )
     assert len(records) == 1 and records[0]["num_correspondences"] == 5000
+
+
+def test_real_scan_thinning_keeps_a_keyframe_share_and_loses_the_far_field(tmp_path):
+    write_synthetic_drive(tmp_path / "dense", num_frames=16, num_points=6000)
+    records = _evaluate(
+        "real-scan", tmp_path / "dense", FakeRegistrar(), tmp_path / "p.jsonl", distances=(10.0,)
+    )
+    kept = {
+        c.label: [r["num_correspondences"] for r in records if r["condition"] == c.label]
+        for c in PROTOCOLS["real-scan"].conditions
+    }
+    keyframe, far = kept["UGP keyframe"], kept["UGP keyframe-far-falloff"]
+    assert keyframe and far and len(keyframe) == len(far)
+    assert all(0.12 * 6000 < n < 0.28 * 6000 for n in keyframe)  # 20 % of the returns
+    assert np.mean(far) < 0.9 * np.mean(keyframe)
+
+
+def test_thinning_drops_the_near_returns_and_thins_with_range():
+    rng = np.random.default_rng(0)
+    ranges = np.linspace(0.0, 60.0, 60_000)
+    points = np.column_stack([ranges, np.zeros_like(ranges), np.zeros_like(ranges)])
+    kept = thin_like_real_scan(points, REAL_SCAN_VARIANTS["keyframe-far-falloff"], rng)
+    kept_ranges = kept[:, 0]
+    assert kept_ranges.min() >= 4.0
+    near = ((kept_ranges >= 4) & (kept_ranges < 8)).sum() / ((ranges >= 4) & (ranges < 8)).sum()
+    far = ((kept_ranges >= 30) & (kept_ranges < 40)).sum() / ((ranges >= 30) & (ranges < 40)).sum()
+    assert 0.17 < near < 0.23 and far < 0.01  # exp(-(22 / 14)^2) * 0.2 = 0.017 at 30 m
+
+
+def test_protocol_names_of_the_cli_are_the_protocols():
+    assert PROTOCOL_NAMES == tuple(PROTOCOLS)
 
 
 class RefineRecorder(FakeRegistrar):

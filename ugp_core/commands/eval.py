@@ -16,7 +16,8 @@ from pathlib import Path
 
 from ugp_core.commands.batch import add_registrar_options, registrar_spec
 
-PROTOCOL_NAMES = ("cross-distance", "cross-sensor", "noise", "sparse", "estimator")
+# The keys of ugp_core.evaluation.protocols.PROTOCOLS, spelled out so `--help` needs no numpy.
+PROTOCOL_NAMES = ("cross-distance", "cross-sensor", "noise", "sparse", "real-scan", "estimator")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

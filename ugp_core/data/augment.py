@@ -37,11 +37,17 @@ class AugmentConfig:
 @dataclass(frozen=True)
 class RobustnessVariant:
     """A test-time corruption of both clouds: noise_sigma > 0 adds clipped Gaussian noise,
-    num_points subsamples each cloud with farthest point sampling."""
+    num_points subsamples each cloud with farthest point sampling; keep_share < 1 keeps that
+    share of the returns at random, min_range drops those within it (m, horizontally, from the
+    sensor at the origin), and falloff (start, scale) also drops a return r m away with
+    probability 1 - exp(-((r - start) / scale)^2): the far field of real scans."""
 
     name: str
     noise_sigma: float = 0.0
     num_points: int | None = None
+    keep_share: float = 1.0
+    min_range: float = 0.0
+    falloff: tuple[float, float] | None = None
 
 
 PAPER_VARIANTS: dict[str, RobustnessVariant] = {
@@ -54,6 +60,32 @@ PAPER_VARIANTS: dict[str, RobustnessVariant] = {
         RobustnessVariant("sparse-5000", num_points=5000),
     )
 }
+# Real-scan conditions (not the paper's): a SLAM keyframe (FAST-LIO keeps every n-th return and
+# none near the car), and one whose far field also thins out as MulRan's does (voxelised, its
+# keyframes keep ~650-1350 points between 20 and 40 m, a simulated OS1-64 3600-8000).
+REAL_SCAN_VARIANTS: dict[str, RobustnessVariant] = {
+    v.name: v
+    for v in (
+        RobustnessVariant("keyframe", keep_share=0.2, min_range=4.0),
+        RobustnessVariant(
+            "keyframe-far-falloff", keep_share=0.2, min_range=4.0, falloff=(8.0, 14.0)
+        ),
+    )
+}
+
+
+def thin_like_real_scan(
+    points: np.ndarray, variant: RobustnessVariant, rng: np.random.Generator
+) -> np.ndarray:
+    """The returns of (N, 3) `points` (sensor at the origin) that `variant`'s keep_share,
+    min_range and falloff keep, at least one."""
+    ranges = np.hypot(points[:, 0], points[:, 1])
+    keep_probability = np.full(len(points), variant.keep_share)
+    if variant.falloff is not None:
+        start, scale = variant.falloff
+        keep_probability *= np.exp(-((np.clip(ranges - start, 0.0, None) / scale) ** 2))
+    keep = (rng.random(len(points)) < keep_probability) & (ranges >= variant.min_range)
+    return points[keep] if keep.any() else points[np.argsort(ranges)[-1:]]
 
 
 def random_yaw_tilt_rotation(
@@ -140,8 +172,14 @@ def augment_pair(
 def apply_variant(
     pair: RegistrationPair, variant: RobustnessVariant, rng: np.random.Generator
 ) -> RegistrationPair:
-    """The pair as seen under a robustness protocol (noise and/or sparse); GT unchanged."""
+    """The pair as seen under a robustness protocol (thinned, sparse and/or noisy, in that
+    order); GT unchanged."""
     source, target = pair.source, pair.target
+    if variant.keep_share < 1.0 or variant.min_range > 0.0 or variant.falloff is not None:
+        source, target = (
+            thin_like_real_scan(source, variant, rng),
+            thin_like_real_scan(target, variant, rng),
+        )
     if variant.num_points is not None:
         source = source[
             farthest_point_sampling(source, variant.num_points, int(rng.integers(len(source))))

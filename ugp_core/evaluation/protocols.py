@@ -8,6 +8,8 @@ distance splits (table columns).
   at 10 m; the model's training sensor is named in the title when its metadata says.
 - noise: Gaussian point noise sigma 0.01/0.03/0.05 m clipped at 3 sigma, both clouds.
 - sparse: farthest point sampling of both clouds to 5000 points.
+- real-scan: the clouds thinned as real scans are (ugp_core.data REAL_SCAN_VARIANTS): a SLAM
+  keyframe's share of the returns, then also a far field that thins out with range.
 - estimator: LGR vs RANSAC vs SC^2 on the same correspondences, each with and without the final
   ICP refinement, each alone (no fallback chain: a row is one estimator's answers).
 Noise and sparse variants come from ugp_core.data (PAPER_VARIANTS).
@@ -18,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ugp_core.config import DEFAULT_ESTIMATOR
-from ugp_core.data.augment import PAPER_VARIANTS, RobustnessVariant
+from ugp_core.data.augment import PAPER_VARIANTS, REAL_SCAN_VARIANTS, RobustnessVariant
 from ugp_core.data.sensors import SENSORS
 
 PAPER_DISTANCES = (10.0, 20.0, 30.0, 40.0)
@@ -74,6 +76,16 @@ PROTOCOLS: dict[str, Protocol] = {
             "sparse",
             "Sparse input (farthest point sampling to 5000 points)",
             (Condition("UGP sparse-5000", variant=PAPER_VARIANTS["sparse-5000"]),),
+            PAPER_DISTANCES,
+        ),
+        Protocol(
+            "real-scan",
+            "Real-scan thinning (SLAM keyframe: 20 % of returns, none within 4 m; then far "
+            "falloff exp(-((r - 8) / 14)^2))",
+            tuple(
+                Condition(f"UGP {name}", variant=variant)
+                for name, variant in REAL_SCAN_VARIANTS.items()
+            ),
             PAPER_DISTANCES,
         ),
         Protocol(
