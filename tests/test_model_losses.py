@@ -12,6 +12,7 @@ from ugp_core.matching import log_optimal_transport
 from ugp_core.model import UGP, UGPLoss, make_pair_batch
 from ugp_core.model.fine_matching import LearnableLogOptimalTransport
 from ugp_core.model.losses import OverlapCircleLoss
+from ugp_core.model.supervision import build_pair_supervision
 
 pytestmark = pytest.mark.torch
 
@@ -116,6 +117,27 @@ def test_torch_sinkhorn_equals_numpy(seed):
     )
     np.testing.assert_allclose(got[valid], want[valid], atol=2e-4)
     assert np.all(got[~valid] < -1e9)  # masked entries carry no mass
+
+
+def test_a_pair_with_no_shared_patch_runs_and_supervises_nothing():
+    # Thinned far fields 40 m apart can leave no ground-truth patch pair: the step must still run
+    # (it crashed the product run at iteration 939), and move no weight.
+    config = tiny_config()
+    torch.manual_seed(0)
+    model = UGP(config)
+    src, tgt, transform, _ = pair_inputs(config, 0)
+    # Claim the target lies 1 km away: no source patch overlaps a target patch.
+    far = transform.copy()
+    far[:3, 3] += [1000.0, 0.0, 0.0]
+    supervision = build_pair_supervision(src, tgt, far, config.loss, np.random.default_rng(0))
+    assert len(supervision.fine_node_corr) == 0
+    batch = make_pair_batch(src, tgt, far, supervision)
+    output = model(batch)
+    assert output.fine_log_assignment.shape[0] == 0
+    losses = UGPLoss(config.loss)(output, batch)
+    assert float(losses["loss"]) == 0.0 and float(losses["fine_loss"]) == 0.0
+    losses["loss"].backward()
+    assert all(p.grad is None or not p.grad.any() for p in model.parameters())
 
 
 def test_losses_decrease_on_a_tiny_overfit():

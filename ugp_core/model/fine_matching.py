@@ -80,7 +80,9 @@ class LearnableLogOptimalTransport(nn.Module):
         log_nu = log_nu.masked_fill(~cols, -MASK_SCORE)
 
         log_plan = None
-        if torch.is_grad_enabled() and self.num_iterations > 1:
+        # B = 0 (a training pair whose clouds share no patch, e.g. thinned far fields 40 m apart)
+        # takes the log-domain path, which is defined for empty batches.
+        if torch.is_grad_enabled() and self.num_iterations > 1 and batch > 0:
             log_plan = self._scaling_sinkhorn(padded, valid, rows, cols, log_mu, log_nu)
         if log_plan is None:
             log_plan = self._log_sinkhorn(padded, log_mu, log_nu)
