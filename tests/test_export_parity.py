@@ -103,7 +103,10 @@ def test_the_graph_is_saved_optimised_and_served_without_passes(
     from ugp_core.pipeline.onnx_encoder import GRAPH_OPTIMIZATION_ENV, OnnxEncoder
 
     assert metadata["graph_optimization"] == {"level": SAVED_LEVEL, "onnxruntime": ort.__version__}
-    assert any(node.domain == "com.microsoft" for node in onnx.load(str(exported[1])).graph.node)
+    saved = onnx.load(str(exported[1])).graph
+    assert any(node.domain == "com.microsoft" for node in saved.node)
+    # Intermediate shapes are saved (onnxruntime's passes drop them; sessions plan buffers by them)
+    assert len(saved.value_info) >= 0.8 * len(saved.node)
     levels = []
     session = onnx_encoder._session
     monkeypatch.setattr(
