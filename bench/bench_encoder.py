@@ -2,7 +2,7 @@
 fp32 model as OnnxEncoder loads it, all measured in one run on the same clouds.
 
 Run: .venv/bin/python -m bench.bench_encoder [--model PATH] [--repeats 7] [--calibration-scans 2]
-     [--no-int8] [--sensitivity]
+     [--baseline-model PATH] [--no-int8] [--sensitivity]
 
 Clouds: the bundled sample pair (ugp_core/assets/sample, two OS1-64 scans in no dataset split).
 Measures, in this order:
@@ -11,7 +11,9 @@ Measures, in this order:
   2. one-cloud encode of both sample clouds, variants alternated run by run so that the load of a
      shared machine hits them alike: median wall and process CPU ms, and fp32 / variant ratios.
      Variants: fp32 with OnnxEncoder's options at --threads (the baseline); fp32 with the "all"
-     level (layout transforms for this CPU); fp32 with 1 intra-op thread; and, unless --no-int8,
+     level (layout transforms for this CPU); fp32 with 1 intra-op thread; fp32 in onnxruntime's
+     parallel execution mode (2 inter-op threads of 1 intra-op thread); --baseline-model (e.g.
+     `git show REV:ugp_core/assets/ugp_compact.onnx`) as OnnxEncoder serves it; unless --no-int8,
      the int8 variants of bench/int8_variants.py ("all" level, so that onnxruntime fuses the
      quantised nodes into its int8 kernels), calibrated on --calibration-scans simulated scans of
      each of its sensors
@@ -48,12 +50,17 @@ SAMPLE = Path(__file__).resolve().parents[1] / "ugp_core" / "assets" / "sample"
 Feed = dict[str, np.ndarray]
 
 
-def _session(path: Path, level: ort.GraphOptimizationLevel, threads: int) -> ort.InferenceSession:
-    """A session with OnnxEncoder's options (no spinning, no arena, one inter-op thread)."""
+def _session(
+    path: Path, level: ort.GraphOptimizationLevel, threads: int, inter_op: int = 1
+) -> ort.InferenceSession:
+    """A session with OnnxEncoder's options (no spinning, no arena); inter_op > 1: the parallel
+    execution mode, which runs independent branches (point and BEV encoders) at once."""
     options = ort.SessionOptions()
     options.graph_optimization_level = level
     options.intra_op_num_threads = threads
-    options.inter_op_num_threads = 1
+    options.inter_op_num_threads = inter_op
+    if inter_op > 1:
+        options.execution_mode = ort.ExecutionMode.ORT_PARALLEL
     options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     options.enable_cpu_mem_arena = False
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
@@ -147,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=2, help="intra-op threads of the baseline")
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--calibration-scans", type=int, default=2, help="per sensor")
+    parser.add_argument(
+        "--baseline-model", type=Path, help="another export, served as OnnxEncoder serves it"
+    )
     parser.add_argument("--no-int8", action="store_true")
     parser.add_argument("--sensitivity", action="store_true")
     args = parser.parse_args(argv)
@@ -174,7 +184,12 @@ def main(argv: list[str] | None = None) -> int:
             "fp32": encoder.session,
             "fp32 'all' level": _session(args.model, level_all, args.threads),
             "fp32 1 thread": OnnxEncoder(args.model, 1).session,
+            "fp32 parallel mode, 2 x 1 thread": _session(
+                args.model, ort.GraphOptimizationLevel.ORT_DISABLE_ALL, 1, inter_op=2
+            ),
         }
+        if args.baseline_model is not None:
+            sessions["--baseline-model"] = OnnxEncoder(args.baseline_model, args.threads).session
         if not args.no_int8:
             for name, path in _int8_models(
                 args.model, encoder, scratch, args.calibration_scans
