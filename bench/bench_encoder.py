@@ -90,13 +90,16 @@ def _alternated(
     functions: Mapping[str, Callable[[], object]], repeats: int
 ) -> dict[str, tuple[float, float]]:
     """{name: (median wall s, median process CPU s)} over `repeats` rounds, one call of every
-    function a round (after one warm-up call each)."""
+    function a round in alternating order (after one warm-up call each)."""
     for function in functions.values():
         function()
     wall: dict[str, list[float]] = {name: [] for name in functions}
     cpu: dict[str, list[float]] = {name: [] for name in functions}
-    for _ in range(repeats):
-        for name, function in functions.items():
+    for round_ in range(repeats):
+        # Every other round backwards: the first call of a round measured up to 1.15x slower
+        # than the same session later in it (two identical 1-thread sessions in one run).
+        order = list(functions.items())
+        for name, function in order[::-1] if round_ % 2 else order:
             start, start_cpu = time.perf_counter(), time.process_time()
             function()
             wall[name].append(time.perf_counter() - start)

@@ -10,10 +10,11 @@ pre-optimised graph without further passes, on one 2-core host, with the same ru
 The saved graph also carries the shapes of its intermediate tensors (ONNX shape inference, run
 after the passes, which drop them): served without passes, onnxruntime then plans its buffers
 knowing them. Encode of the sample pair, bundled model with and without them, both served
-without passes, alternated in one run, 2 threads, two runs on a shared 2-core host: 1.06-1.17x
-faster wall, 1.05-1.19x CPU, bit-identical outputs. Likely from buffer reuse, as CPU sessions
-run without a memory arena: in a 1-thread profile the Clip of the KPConv influences took 64
-instead of 329 ms of kernel time.
+without passes, alternated in one run, 2 threads, on a shared 2-core host: 0.99-1.17x wall and
+0.99-1.19x CPU over four runs, median paired ratio 1.12x wall / 1.04x CPU in the one run in ABBA
+order; outputs bit-identical. A small gain, likely from buffer reuse (CPU sessions run without a
+memory arena): in a 1-thread profile the Clip of the KPConv influences took 64 instead of 329 ms
+of kernel time.
 
 Only levels up to "extended" are saved: they are the same on every x86-64 CPU. The "all" level
 adds layout transforms chosen for the CPU at hand, which a saved file must not carry. Exports
