@@ -112,7 +112,7 @@ def test_the_graph_is_saved_optimised_and_served_without_passes(
     monkeypatch.setattr(
         onnx_encoder,
         "_session",
-        lambda path, level, threads: levels.append(level) or session(path, level, threads),
+        lambda path, level, *rest: levels.append(level) or session(path, level, *rest),
     )
     monkeypatch.delenv(GRAPH_OPTIMIZATION_ENV, raising=False)
     assert OnnxEncoder(exported[1], 1).metadata.graph_optimized
