@@ -26,6 +26,7 @@ from ugp_core.batch.registrar_spec import RegistrarSpec
 from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.data.pairs import PairDataset, evenly_spaced
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
+from ugp_core.evaluation.pose_check import usable_items
 from ugp_core.evaluation.protocols import PAPER_DISTANCES, Condition
 from ugp_core.evaluation.runner import evaluation_record
 from ugp_core.evaluation.tables import build_table, distance_label, render_markdown
@@ -86,10 +87,14 @@ def main(argv: list[str] | None = None) -> int:
         methods[peer.name] = peer
     estimators = {OURS: DEFAULT_ESTIMATOR}
 
-    jobs = []
+    # The pairs `ugp eval` takes: on a drive with estimated poses, those whose ground truth
+    # passes the ICP check, evenly spaced.
+    jobs, dropped = [], {}
     for distance in args.distances:
         dataset = PairDataset(data.sequences, distance)
-        jobs += [(distance, dataset, item) for item in evenly_spaced(len(dataset), args.max_pairs)]
+        usable = usable_items(dataset)
+        dropped[distance] = len(dataset) - len(usable)
+        jobs += [(distance, dataset, usable[k]) for k in evenly_spaced(len(usable), args.max_pairs)]
     records, seconds = [], {name: [] for name in methods}
     for distance, dataset, item in tqdm(jobs, desc="peers", unit="pair"):
         pair = dataset[item]
@@ -114,6 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     table = build_table(records, list(methods), args.distances, title)
     report = render_markdown(table) + "\n" + seconds_table(seconds)
+    notes = [
+        f"{count} pairs at {distance:g} m left out: their ground truth failed the ICP pose check"
+        for distance, count in dropped.items()
+        if count
+    ]
+    report += "".join(f"\n{note}\n" for note in notes)
     print(report, end="")
     if args.out:
         out = Path(args.out)

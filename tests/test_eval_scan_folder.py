@@ -10,9 +10,10 @@ from export.sample_clouds import synthetic_scan_sample
 from helpers.fake_registrar import FACTORY, FakeRegistrar
 from ugp_core.cli import main
 from ugp_core.data import RegistrationPair
+from ugp_core.data.pairs import PairDataset
 from ugp_core.data.scan_folder import ScanFolderSequence, read_pose_rows
 from ugp_core.evaluation.datasets import open_test_data
-from ugp_core.evaluation.pose_check import check_ground_truth
+from ugp_core.evaluation.pose_check import check_ground_truth, usable_items
 from ugp_core.evaluation.protocols import PROTOCOLS
 from ugp_core.evaluation.runner import EvaluationConfig, ProtocolEvaluation
 from ugp_core.geometry.se3 import (
@@ -135,6 +136,11 @@ def test_evaluation_leaves_out_pairs_with_a_wrong_pose(tmp_path, world, capsys):
         == 0
     )
     assert "left out: their ground truth failed the ICP pose check" in capsys.readouterr().out
+    # bench/bench_peers.py takes the same usable pairs (usable_items), evenly spaced.
+    (data,) = found.values()
+    usable = usable_items(PairDataset(data.sequences, 4.0))
+    dataset = PairDataset(data.sequences, 4.0)
+    assert {dataset.index[k][1:] for k in usable} == used
 
 
 def _walk(poses, distance):

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ugp_core.data.pairs import PairDataset
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.geometry import grid_subsample
 from ugp_core.matching.refinement import point_to_plane_icp
@@ -51,3 +52,23 @@ def check_ground_truth(pair: RegistrationPair) -> PoseCheck:
     result = point_to_plane_icp(source, target, pair.transform, ICP_RADII, ICP_ITERATIONS)
     rotation, translation = registration_errors(result.transform, pair.transform)
     return PoseCheck(float(rotation), float(translation), result.fitness)
+
+
+def usable_items(
+    dataset: PairDataset, verdicts: dict[tuple[str, int, int], bool] | None = None
+) -> list[int]:
+    """Items of `dataset` whose ground truth can score a registration: all of them, except in a
+    sequence whose poses are estimates (`poses_are_estimates`), where a pair must pass
+    check_ground_truth. `verdicts`, (sequence, i, j) -> bool, keeps checks across calls."""
+    verdicts = {} if verdicts is None else verdicts
+    items = []
+    for item, (s, i, j) in enumerate(dataset.index):
+        sequence = dataset.sequences[s]
+        if getattr(sequence, "poses_are_estimates", False):
+            key = (sequence.name, i, j)
+            if key not in verdicts:
+                verdicts[key] = check_ground_truth(dataset.ground_truth(item)).consistent()
+            if not verdicts[key]:
+                continue
+        items.append(item)
+    return items

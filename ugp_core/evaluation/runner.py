@@ -29,7 +29,7 @@ from ugp_core.batch.results import RUN_FIELD, ResultsFile
 from ugp_core.data.pairs import PairDataset, evenly_spaced
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.evaluation.datasets import TestData, select_test_data
-from ugp_core.evaluation.pose_check import check_ground_truth
+from ugp_core.evaluation.pose_check import usable_items
 from ugp_core.evaluation.protocols import Condition, Protocol
 from ugp_core.evaluation.tables import distance_label
 from ugp_core.io import PointCloudError
@@ -156,23 +156,6 @@ class ProtocolEvaluation:
         self._ground_truth_ok: dict[tuple[str, int, int], bool] = {}
         self.dropped_pairs: dict[float, int] = {}  # distance -> pairs left out by the pose check
 
-    def _checked(self, dataset: PairDataset) -> list[int]:
-        """Items of `dataset` whose ground truth can be used: all of them unless a sequence's poses
-        are estimates, whose pairs must pass check_ground_truth (results kept across splits)."""
-        items = []
-        for item, (s, i, j) in enumerate(dataset.index):
-            sequence = dataset.sequences[s]
-            if getattr(sequence, "poses_are_estimates", False):
-                key = (sequence.name, i, j)
-                if key not in self._ground_truth_ok:
-                    self._ground_truth_ok[key] = check_ground_truth(
-                        dataset.ground_truth(item)
-                    ).consistent()
-                if not self._ground_truth_ok[key]:
-                    continue
-            items.append(item)
-        return items
-
     def _encode(self, points: np.ndarray, key: str | None) -> Any:
         if key is None:
             return self.registrar.encode(points)
@@ -188,7 +171,7 @@ class ProtocolEvaluation:
                 dataset = PairDataset(
                     data.sequences, distance, variant=condition.variant, seed=self.config.seed
                 )
-                usable = self._checked(dataset)
+                usable = usable_items(dataset, self._ground_truth_ok)
                 self.dropped_pairs[distance] = len(dataset) - len(usable)
                 items = [usable[k] for k in evenly_spaced(len(usable), self.config.max_pairs)]
                 jobs += [(condition, distance, data.name, dataset, item) for item in items]
