@@ -66,6 +66,12 @@ def test_run_writes_log_checkpoints_and_curves(tmp_path, data):
     assert last["iteration"] == 3 and last["scheduler"]["last_epoch"] == 3
     assert last["ugp_config"]["name"] == "tiny" and last["progress"]["wall_time_s"] > 0
     assert load_checkpoint(tmp_path / "best.pt")["iteration"] in (2, 3)
+    # Every validation keeps its checkpoint, carrying the figures it was validated with.
+    kept = sorted(p.name for p in (tmp_path / "validated").glob("*.pt"))
+    assert kept == ["it_2.pt", "it_3.pt"]
+    kept_2 = load_checkpoint(tmp_path / "validated" / "it_2.pt")
+    assert kept_2["iteration"] == 2
+    assert kept_2["progress"]["last_validation"]["RR"] == val[0]["RR"]
     assert (tmp_path / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(tmp_path.glob("*.tmp"))
     # A second run must not clobber the first one.

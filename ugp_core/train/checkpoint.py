@@ -29,6 +29,7 @@ import torch
 CHECKPOINT_FORMAT = "ugp-train-checkpoint-v1"
 LAST_CHECKPOINT = "last.pt"
 BEST_CHECKPOINT = "best.pt"
+VALIDATED_DIR = "validated"  # it_N.pt: the checkpoint of each validation
 
 
 def capture_rng_state() -> dict[str, Any]:

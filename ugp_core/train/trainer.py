@@ -3,6 +3,7 @@
 Run directory (RUN_DIR):
     last.pt          latest checkpoint (every `checkpoint_minutes`, at the end, on Ctrl-C/SIGTERM)
     best.pt          checkpoint of the best validation RR so far (ties: higher IR)
+    validated/it_N.pt  checkpoint of every validation: candidates to compare on other data
     log.jsonl        ugp_core.train.run_log records
     curves.png       loss + validation RR, rewritten at each validation
 A run never overwrites another: a RUN_DIR with a last.pt must be resumed (its checkpoint restores
@@ -29,6 +30,7 @@ from .checkpoint import (
     BEST_CHECKPOINT,
     CHECKPOINT_FORMAT,
     LAST_CHECKPOINT,
+    VALIDATED_DIR,
     capture_rng_state,
     restore_rng_state,
     save_checkpoint,
@@ -103,6 +105,7 @@ class Trainer:
         self.run_dir = Path(run_dir)
         self.last_path = self.run_dir / LAST_CHECKPOINT
         self.best_path = self.run_dir / BEST_CHECKPOINT
+        self.validated_dir = self.run_dir / VALIDATED_DIR
         self.log_path = self.run_dir / LOG_FILE
         self.curves_path = self.run_dir / CURVES_FILE
         self.show_progress = show_progress
@@ -333,6 +336,9 @@ class Trainer:
         record = log.write("validation", self.iteration, **metrics)
         metrics["iteration"] = self.iteration
         self.progress.last_validation = metrics
+        # The mixed validation set saturates (a pair is ~2 %), so a ship decision needs the
+        # validated candidates themselves, evaluated on other data (real drives, thinned scans).
+        self.save(self.validated_dir / f"it_{self.iteration}.pt")
         bar.write(
             f"[it {self.iteration}] val RR {100 * metrics['RR']:.1f} %  "
             f"RRE {metrics['RRE']:.2f} deg  RTE {metrics['RTE']:.2f} m  "
