@@ -240,6 +240,12 @@ class RegisterResponse(BaseModel):
         "straight road matched onto itself one stretch further on). Part of the confidence.",
         examples=[0.24],
     )
+    corridor_shift: float = Field(
+        description="Metres by which the corridor search moved the refined alignment along that "
+        "least constrained direction, because its upright structure (poles, trunks, walls) "
+        "overlapped the target's clearly better there; 0 when it did not move it.",
+        examples=[0.0],
+    )
     correspondences: list[Annotated[list[float], Field(min_length=6, max_length=6)]] | None = Field(
         default=None,
         description="Present when requested: rows [xs, ys, zs, xt, yt, zt].",

@@ -14,5 +14,6 @@ RESULT_KEYS = {
     "fitness",
     "translation_conditioning",
     "alignment_sharpness",
+    "corridor_shift",
     "timings_ms",
 }

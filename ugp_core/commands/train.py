@@ -7,8 +7,9 @@ r"""`ugp train`: train a UGP model, or export a trained checkpoint's weights for
     ugp train --export-weights runs/compact/best.pt models/ugp_compact.pt
 
 RUN_DIR gets last.pt (every --checkpoint-minutes, at the end, on Ctrl-C), best.pt (best val RR),
-validated/it_N.pt (each validation's checkpoint), log.jsonl and curves.png; see ugp_core.train.trainer. Ctrl-C stops after the current iteration
-and checkpoints; a second Ctrl-C aborts at once.
+validated/it_N.pt (each validation's checkpoint), log.jsonl and curves.png; see
+ugp_core.train.trainer. Ctrl-C stops after the current iteration and checkpoints; a second Ctrl-C
+aborts at once.
 """
 
 from __future__ import annotations

@@ -12,6 +12,11 @@ straight road the weakest translational direction runs along it; a correct align
 of its fitness when shifted SHARPNESS_SHIFT along that direction (poles, trees and facade edges
 stop matching), while the road matched onto itself one stretch further on, where only the
 surfaces parallel to the road agree, barely notices (`alignment_sharpness` near 0).
+
+Such an alignment is searched along that direction (ugp_core.matching.corridor_search): when its
+sharpness is below CORRIDOR_TRIGGER, the source slides along the weakest direction, and an
+alignment whose upright structure overlaps the target's clearly better replaces it, verified
+afresh.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from scipy.spatial import cKDTree
 
 from ugp_core.config import MatchingConfig
 from ugp_core.geometry.se3 import apply_transform
+from ugp_core.matching.corridor_search import search_corridor
 from ugp_core.matching.refinement import (
     TRACKING_MARGIN,
     IcpResult,
@@ -36,6 +42,10 @@ from ugp_core.pipeline.encoding import Encoding
 # alignments kept 0.75-0.83 of their fitness after this shift, the road matched onto itself
 # 0.95-1.05.
 SHARPNESS_SHIFT = 1.0
+# Twice the confidence gate (MIN_ALIGNMENT_SHARPNESS): on MulRan the wrong answers reached at most
+# 0.061 and the right ones at least 0.167, and simulated right answers dip to 0.03-0.08 (the
+# search keeps them: their structure overlap is already the best along the road).
+CORRIDOR_TRIGGER = 0.1
 
 
 @dataclass(frozen=True)
@@ -46,7 +56,10 @@ class Refinement:
     equations at `transform`, in [0, 1] (small: a corridor or a plane, one direction barely
     constrained); alignment_sharpness: 1 - (the better fitness of `transform` shifted
     +-SHARPNESS_SHIFT along the weakest direction) / fitness (0 when fitness is 0; near 0: not
-    locked along that direction). Measured with refinement off too, as the verification."""
+    locked along that direction). Measured with refinement off too, as the verification.
+    corridor_shift: m that the corridor search moved the alignment along the weakest direction
+    (0.0: not moved; else the other fields but fitness_before describe the moved one, and
+    `applied` is set: the search ends in ICP). Searched only when refining."""
 
     transform: np.ndarray
     applied: bool
@@ -54,6 +67,7 @@ class Refinement:
     fitness: float
     translation_conditioning: float
     alignment_sharpness: float
+    corridor_shift: float = 0.0
 
 
 def alignment_sharpness(
@@ -103,11 +117,37 @@ def refine_transform(
         )
         if result.fitness > 0.0 and result.fitness >= start.fitness:
             kept, applied = result, True
+    final = kept.transform if applied else transform
+    sharpness = alignment_sharpness(source_points, tree, kept, radius)
+    shift = 0.0
+    if matching.refine_iterations > 0 and sharpness < CORRIDOR_TRIGGER and kept.fitness > 0.0:
+        search = search_corridor(
+            source_points,
+            source.target_index.normals,
+            tree,
+            index.normals,
+            final,
+            kept.weakest_direction,
+            matching.refine_radii,
+            matching.refine_iterations,
+        )
+        if search.moved:
+            # A new tracker: the moved source is far from where the first one queried.
+            moved = point_to_plane_icp(
+                source_points, target_points, search.transform, (radius,), 0, tree, index.normals
+            )
+            moved_sharpness = alignment_sharpness(source_points, tree, moved, radius)
+            # Kept only where it is locked along the road, as the start was not: a better
+            # structure overlap that still slides is one more place on the same road.
+            if moved_sharpness >= CORRIDOR_TRIGGER:
+                kept, sharpness = moved, moved_sharpness
+                final, shift, applied = search.transform, search.shift, True
     return Refinement(
-        transform=kept.transform if applied else transform,
+        transform=final,
         applied=applied,
         fitness_before=start.fitness,
         fitness=kept.fitness,
         translation_conditioning=kept.translation_conditioning,
-        alignment_sharpness=alignment_sharpness(source_points, tree, kept, radius),
+        alignment_sharpness=sharpness,
+        corridor_shift=shift,
     )

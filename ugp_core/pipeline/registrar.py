@@ -294,8 +294,9 @@ class Registrar:
     ) -> tuple[Registration, np.ndarray, np.ndarray]:
         """One step's answer on the pair's matches: estimate (an alternative on the
         correspondences outside `excluded` (C,) bool), refine, score. Returns the registration,
-        its (6,) confidence features and the (C,) bool inliers of its global estimate among all
-        correspondences (what `inliers` counts)."""
+        its (6,) confidence features and the (C,) bool inliers of its global estimate (of the
+        re-located one when the corridor search moved it) among all correspondences (what
+        `inliers` counts)."""
         matching = self.config.matching
         correspondences = matches.correspondences
         with _timed(timings, "estimate"):
@@ -311,6 +312,9 @@ class Registrar:
             )
             transform = refinement.transform
         with _timed(timings, "estimate"):
+            if refinement.corridor_shift:
+                # Re-located along the road: the global estimate's inliers are not this one's.
+                inliers = inlier_mask(correspondences, transform, matching.acceptance_radius)
             consistency = superpoint_consistency(
                 source.superpoints[matches.src_nodes],
                 target.superpoints[matches.tgt_nodes],
@@ -348,6 +352,7 @@ class Registrar:
             fitness=refinement.fitness,
             translation_conditioning=refinement.translation_conditioning,
             alignment_sharpness=refinement.alignment_sharpness,
+            corridor_shift=refinement.corridor_shift,
             correspondences=pairs,
             superpoint_matches=superpoint_matches,
         )

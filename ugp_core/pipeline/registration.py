@@ -35,8 +35,8 @@ class Registration:
     """transform: (4, 4) float64, maps source points into the target frame (target ~= T @ source).
     ok: confidence >= the model's calibrated threshold (see ugp_core.pipeline.confidence).
     confidence: float in [0, 1]. inliers: correspondences within the acceptance radius under
-    the global estimate (before refinement). num_correspondences: point correspondences fed to
-    the estimator.
+    the global estimate (before refinement; after it when the corridor search re-located it,
+    see `corridor_shift`). num_correspondences: point correspondences fed to the estimator.
     timings_ms: stage -> milliseconds (see Registrar). estimator: "lgr", "ransac" or "sc2", the
     one whose answer this is; hypothesis: 0 when it ran on all correspondences, k for the k-th
     alternative of the fallback chain (on those outside the earlier candidates' inliers).
@@ -50,6 +50,8 @@ class Registration:
     alignment_sharpness: share of `fitness` lost when the aligned source is shifted 1 m along
     that weakest direction (near 0: the alignment is not locked along it, e.g. a road matched
     onto itself one stretch further on; can be slightly negative).
+    corridor_shift: m by which the corridor search (ugp_core.matching.corridor_search) moved the
+    refined alignment along that direction, 0.0 when it did not (or did not run).
     correspondences: (C, 6) float32 [source xyz, target xyz] when requested, else None.
     superpoint_matches: (P, 2) int64 [source, target] superpoint indices into the two encodings
     (the coarse matches the correspondences come from) when correspondences are requested, else
@@ -68,6 +70,7 @@ class Registration:
     fitness: float = 0.0
     translation_conditioning: float = 0.0
     alignment_sharpness: float = 0.0
+    corridor_shift: float = 0.0
     correspondences: np.ndarray | None = None
     superpoint_matches: np.ndarray | None = None
     attempts: tuple[Attempt, ...] = ()
@@ -76,7 +79,8 @@ class Registration:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
         num_correspondences, estimator, hypothesis, attempts (list of {estimator, hypothesis,
         confidence, ok, time_ms}),
-        refined, fitness, translation_conditioning, alignment_sharpness, timings_ms;
+        refined, fitness, translation_conditioning, alignment_sharpness, corridor_shift,
+        timings_ms;
         plus "correspondences" ((C, 6) nested lists) when asked and available."""
         result: dict[str, Any] = {
             "transform": np.asarray(self.transform, dtype=np.float64).tolist(),
@@ -91,6 +95,7 @@ class Registration:
             "fitness": float(self.fitness),
             "translation_conditioning": float(self.translation_conditioning),
             "alignment_sharpness": float(self.alignment_sharpness),
+            "corridor_shift": float(self.corridor_shift),
             "timings_ms": {stage: float(ms) for stage, ms in self.timings_ms.items()},
         }
         if include_correspondences and self.correspondences is not None:
