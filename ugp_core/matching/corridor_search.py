@@ -17,7 +17,7 @@ The search slides the aligned source along the weakest translational direction o
 over +-SEARCH_RANGE, scores each shift on PROFILE_VOXEL voxels (coarse enough to forgive a degree
 of yaw at 30 m), runs ICP from the PEAKS best local maxima and keeps the candidate with the best
 score on SCORE_VOXEL voxels, if it beats the start's by MIN_GAIN. Its cost is bounded: a fixed
-number of shifts and at most PEAKS ICP runs.
+number of shifts, at most PEAKS ICP runs on a quarter of the points and one on all of them.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ SCORE_VOXEL = 0.5  # m
 PEAKS = 3
 MIN_SHIFT = 2.0  # m: peaks closer to the start are the start's own
 MIN_GAIN = 1.15  # a re-located alignment must score this much higher than the start
+CANDIDATE_STRIDE = 4
 _KEY_OFFSET = 1 << 20  # voxel indices +-2^20 fit 21 bits each of an int64 key
 
 
@@ -144,15 +145,33 @@ def search_corridor(
         [coarse.overlap(aligned + s * direction, transform[:3, 3] + s * direction) for s in shifts]
     )
     source = np.asarray(source_points, np.float64)
+    # The candidates are told apart on every CANDIDATE_STRIDE-th point (ICP's cost is its
+    # queries); the winner is refined on all of them.
+    sample = source[::CANDIDATE_STRIDE]
     for i in _peaks(profile, shifts):
         start = transform.copy()
         start[:3, 3] += shifts[i] * direction
         icp = point_to_plane_icp(
-            source, target_tree.data, start, icp_radii, icp_iterations, target_tree, target_normals
+            sample, target_tree.data, start, icp_radii, icp_iterations, target_tree, target_normals
         )
         if icp.fitness <= 0.0:
             continue
         overlap = fine.overlap(apply_transform(source_upright, icp.transform), icp.transform[:3, 3])
         if overlap >= MIN_GAIN * before and overlap > kept.overlap:
             kept = CorridorSearch(icp.transform, True, float(shifts[i]), before, overlap)
+    if kept.moved:
+        icp = point_to_plane_icp(
+            source,
+            target_tree.data,
+            kept.transform,
+            icp_radii[-1:],
+            icp_iterations,
+            target_tree,
+            target_normals,
+        )
+        if icp.fitness > 0.0:
+            overlap = fine.overlap(
+                apply_transform(source_upright, icp.transform), icp.transform[:3, 3]
+            )
+            kept = CorridorSearch(icp.transform, True, kept.shift, before, overlap)
     return kept
