@@ -18,7 +18,7 @@ from ugp_core.matching.corridor_search import (
     upright_points,
 )
 from ugp_core.matching.refinement import TargetIndex
-from ugp_core.pipeline.refine import CORRIDOR_TRIGGER, refine_transform
+from ugp_core.pipeline.refine import CORRIDOR_TRIGGER, refine_transform, relocate_along_road
 
 DRIVEN = 12.0  # m along x from the source's sensor to the target's
 POLES = 80
@@ -123,18 +123,18 @@ def test_a_right_alignment_stays(street):
     assert result.overlap == result.overlap_before
 
 
-def test_refinement_runs_the_search_only_on_a_loose_alignment(street):
+def test_relocation_moves_only_a_loose_alignment(street):
     source, source_index, target, target_index, truth = street
     encodings = [
         SimpleNamespace(fine_points=points, target_index=index)
         for points, index in ((source, source_index), (target, target_index))
     ]
-    held = refine_transform(*encodings, np.eye(4), MatchingConfig())
-    # The shift counts from where ICP left the start, not from the start itself.
-    assert held.corridor_shift < -5.0 and held.applied
+    held = relocate_along_road(*encodings, np.eye(4), MatchingConfig())
+    assert held is not None and held.applied
+    assert held.corridor_shift == pytest.approx(-DRIVEN, abs=1.0)
     assert np.linalg.norm(held.transform[:3, 3] - truth[:3, 3]) < 0.2
-    right = refine_transform(*encodings, truth, MatchingConfig())
-    assert right.corridor_shift == 0.0
-    # Refinement off: the search (which ends in ICP) does not run either.
-    raw = refine_transform(*encodings, np.eye(4), MatchingConfig(refine_iterations=0))
-    assert raw.corridor_shift == 0.0 and raw.alignment_sharpness < CORRIDOR_TRIGGER
+    # The move is kept only because the moved alignment is locked along the street.
+    assert held.alignment_sharpness >= CORRIDOR_TRIGGER
+    at_truth = refine_transform(*encodings, truth, MatchingConfig())
+    assert held.fitness == pytest.approx(at_truth.fitness, abs=0.02)
+    assert relocate_along_road(*encodings, truth, MatchingConfig()) is None

@@ -1,6 +1,5 @@
 """Refinement (ugp_core.pipeline.refine): ICP from a perturbed or a wrong start never returns a
-transform with a lower overlap fitness than its start (unless the corridor search moved it, and
-then its structure overlap rose and it is locked), and from a near start it converges."""
+transform with a lower overlap fitness than its start, and from a near start it converges."""
 
 from __future__ import annotations
 
@@ -23,7 +22,7 @@ from ugp_core.geometry.se3 import (
 )
 from ugp_core.matching.refinement import TargetIndex
 from ugp_core.metrics import registration_errors
-from ugp_core.pipeline.refine import CORRIDOR_TRIGGER, refine_transform
+from ugp_core.pipeline.refine import refine_transform
 
 TRUTH = make_transform(rotation_about_z(np.deg2rad(25.0)), np.array([6.0, -3.0, 0.1]))
 
@@ -67,13 +66,7 @@ def test_refinement_never_lowers_the_overlap_fitness(clouds, yaw, dx, dy):
     source, target = clouds
     start = _perturbed(yaw, (dx, dy))
     result = refine_transform(source, target, start, MatchingConfig())
-    if result.corridor_shift == 0.0:
-        assert result.fitness >= result.fitness_before
-    else:
-        # Moved along the weakest direction: verified instead by the upright structure's overlap
-        # (tests/test_matching_corridor_search.py) and an alignment locked where the start's
-        # was not.
-        assert result.alignment_sharpness >= CORRIDOR_TRIGGER and result.applied
+    assert result.fitness >= result.fitness_before
     assert result.fitness == pytest.approx(
         _overlap_fitness(source.fine_points, target.fine_points, result.transform)
     )

@@ -4,11 +4,12 @@ same correspondences and return the best verified candidate.
 The steps, in order: the requested estimator on all correspondences; then `alternatives` RANSAC
 hypotheses, each on the correspondences outside the inlier sets of every earlier candidate; then
 the other estimators on all correspondences. The alternatives come first because the commonest
-confident failure on real roads is a road matched onto itself one stretch further on: the
-correspondences hold that self-similar alignment and, often beside it, a smaller set supporting
-the true one (real OS1-64 keyframes, MulRan, 10 m apart: in 2 of the 6 failures the true alignment
-was the second or third hypothesis), while another estimator on the same correspondences finds
-the same majority again.
+confident failure on real roads is a road matched onto itself, mostly with the scans held in
+place: the correspondences hold that self-similar alignment and, often beside it, a smaller set
+supporting the true one (real OS1-64 keyframes, MulRan, 10 m apart: in 2 of the 6 failures the
+true alignment was the second or third hypothesis), while another estimator on the same
+correspondences finds the same majority again. The chain's answer, when it is not locked along
+the road, is then searched along it once (ugp_core.pipeline.refine.relocate_along_road).
 
 Every candidate is estimated, refined and scored by the Registrar exactly as a single answer is
 (its estimator's calibrated confidence model), so candidates compare by their calibrated

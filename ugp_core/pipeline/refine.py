@@ -13,10 +13,10 @@ of its fitness when shifted SHARPNESS_SHIFT along that direction (poles, trees a
 stop matching), while the road matched onto itself one stretch further on, where only the
 surfaces parallel to the road agree, barely notices (`alignment_sharpness` near 0).
 
-Such an alignment is searched along that direction (ugp_core.matching.corridor_search): when its
-sharpness is below CORRIDOR_TRIGGER, the source slides along the weakest direction, and an
-alignment whose upright structure overlaps the target's clearly better replaces it, verified
-afresh.
+Such an alignment is searched along that direction (`relocate_along_road`, once per registration,
+on the fallback chain's answer, ugp_core.matching.corridor_search): when its sharpness is below
+CORRIDOR_TRIGGER, the source slides along the weakest direction, and an alignment whose upright
+structure overlaps the target's clearly better replaces it, verified afresh.
 """
 
 from __future__ import annotations
@@ -57,9 +57,9 @@ class Refinement:
     constrained); alignment_sharpness: 1 - (the better fitness of `transform` shifted
     +-SHARPNESS_SHIFT along the weakest direction) / fitness (0 when fitness is 0; near 0: not
     locked along that direction). Measured with refinement off too, as the verification.
-    corridor_shift: m that the corridor search moved the alignment along the weakest direction
-    (0.0: not moved; else the other fields but fitness_before describe the moved one, and
-    `applied` is set: the search ends in ICP). Searched only when refining."""
+    corridor_shift: m that relocate_along_road moved the alignment along the weakest direction
+    (0.0: refine_transform's; else fitness_before is the start's and `applied` is set: the search
+    ends in ICP)."""
 
     transform: np.ndarray
     applied: bool
@@ -117,37 +117,57 @@ def refine_transform(
         )
         if result.fitness > 0.0 and result.fitness >= start.fitness:
             kept, applied = result, True
-    final = kept.transform if applied else transform
-    sharpness = alignment_sharpness(source_points, tree, kept, radius)
-    shift = 0.0
-    if matching.refine_iterations > 0 and sharpness < CORRIDOR_TRIGGER and kept.fitness > 0.0:
-        search = search_corridor(
-            source_points,
-            source.target_index.normals,
-            tree,
-            index.normals,
-            final,
-            kept.weakest_direction,
-            matching.refine_radii,
-            matching.refine_iterations,
-        )
-        if search.moved:
-            # A new tracker: the moved source is far from where the first one queried.
-            moved = point_to_plane_icp(
-                source_points, target_points, search.transform, (radius,), 0, tree, index.normals
-            )
-            moved_sharpness = alignment_sharpness(source_points, tree, moved, radius)
-            # Kept only where it is locked along the road, as the start was not: a better
-            # structure overlap that still slides is one more place on the same road.
-            if moved_sharpness >= CORRIDOR_TRIGGER:
-                kept, sharpness = moved, moved_sharpness
-                final, shift, applied = search.transform, search.shift, True
     return Refinement(
-        transform=final,
+        transform=kept.transform if applied else transform,
         applied=applied,
         fitness_before=start.fitness,
         fitness=kept.fitness,
         translation_conditioning=kept.translation_conditioning,
+        alignment_sharpness=alignment_sharpness(source_points, tree, kept, radius),
+    )
+
+
+def relocate_along_road(
+    source: Encoding, target: Encoding, transform: np.ndarray, matching: MatchingConfig
+) -> Refinement | None:
+    """The corridor search (ugp_core.matching.corridor_search) from a refined `transform`
+    (4, 4) along its weakest translational direction: the verified Refinement of the moved
+    alignment (corridor_shift set, `applied`), or None when it stays. A move is kept only when
+    the moved alignment is locked (sharpness >= CORRIDOR_TRIGGER), as the start was not: a better
+    structure overlap that still slides is one more place on the same road."""
+    index = target.target_index
+    tree = index.tree
+    source_points = np.asarray(source.fine_points, np.float64)
+    radius = matching.refine_radii[-1]
+    start = point_to_plane_icp(
+        source_points, tree.data, transform, (radius,), 0, tree, index.normals
+    )
+    if start.fitness <= 0.0:
+        return None
+    search = search_corridor(
+        source_points,
+        source.target_index.normals,
+        tree,
+        index.normals,
+        np.asarray(transform, np.float64),
+        start.weakest_direction,
+        matching.refine_radii,
+        matching.refine_iterations,
+    )
+    if not search.moved:
+        return None
+    moved = point_to_plane_icp(
+        source_points, tree.data, search.transform, (radius,), 0, tree, index.normals
+    )
+    sharpness = alignment_sharpness(source_points, tree, moved, radius)
+    if sharpness < CORRIDOR_TRIGGER:
+        return None
+    return Refinement(
+        transform=search.transform,
+        applied=True,
+        fitness_before=start.fitness,
+        fitness=moved.fitness,
+        translation_conditioning=moved.translation_conditioning,
         alignment_sharpness=sharpness,
-        corridor_shift=shift,
+        corridor_shift=search.shift,
     )

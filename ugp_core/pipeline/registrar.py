@@ -2,9 +2,10 @@
 
     read (ugp_core.io, paths only) -> validate -> preprocess_cloud (numpy) -> encode (onnxruntime)
     -> match (numpy coarse-to-fine, ugp_core.pipeline.coarse_to_fine) -> estimate (RANSAC / SC2 /
-    LGR) -> refine (ugp_core.pipeline.refine) -> confidence (ugp_core.pipeline.confidence), the
+    LGR) -> refine (ugp_core.pipeline.refine) -> confidence (ugp_core.pipeline.scoring), the
     last three repeated by the fallback chain while the answer is not ok
-    (ugp_core.pipeline.fallback)
+    (ugp_core.pipeline.fallback) -> the corridor search on the chain's answer when it is not
+    locked along the road (ugp_core.pipeline.refine.relocate_along_road)
 
 `encode` and `match` are separate so that encodings can be cached: a scan's encoding does not
 depend on the scan it is matched against. No torch anywhere on this path.
@@ -34,11 +35,7 @@ from ugp_core.pipeline.coarse_to_fine import (
     match_encodings,
     subset,
 )
-from ugp_core.pipeline.confidence import (
-    ConfidenceModel,
-    confidence_features,
-    superpoint_consistency,
-)
+from ugp_core.pipeline.confidence import ConfidenceModel
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.fallback import DEFAULT_FALLBACK, ChainStep, FallbackConfig, run_chain
@@ -50,8 +47,14 @@ from ugp_core.pipeline.onnx_encoder import (
     encoder_memory_estimate,
     widest_stage_neighbors,
 )
-from ugp_core.pipeline.refine import refine_transform
+from ugp_core.pipeline.refine import (
+    CORRIDOR_TRIGGER,
+    Refinement,
+    refine_transform,
+    relocate_along_road,
+)
 from ugp_core.pipeline.registration import Registration
+from ugp_core.pipeline.scoring import score_alignment
 from ugp_core.pipeline.validation import validate_points
 from ugp_core.preprocess import CloudInputs, preprocess_cloud
 
@@ -279,7 +282,21 @@ class Registrar:
         chain = self.fallback if fallback else None
         steps = (ChainStep(estimator),) if chain is None else chain.order(estimator)
         budget_ms = math.inf if chain is None else chain.budget_ms
-        return run_chain(steps, attempt, budget_ms)
+        answer = run_chain(steps, attempt, budget_ms)
+        loose = answer.alignment_sharpness < CORRIDOR_TRIGGER
+        if not (refine and loose and self.config.matching.refine_iterations > 0):
+            return answer
+        # Once, on the chain's answer: the chain's budget goes to its hypotheses, and the search's
+        # own cost is bounded (ugp_core.matching.corridor_search).
+        with _timed(timings, "refine"):
+            relocated = relocate_along_road(source, target, answer.transform, self.config.matching)
+        if relocated is None:
+            return answer
+        step = ChainStep(answer.estimator, answer.hypothesis)
+        moved, _ = self._scored(
+            source, target, matches, step, relocated, return_correspondences, timings
+        )
+        return dataclasses.replace(moved, attempts=answer.attempts)
 
     def _candidate(
         self,
@@ -294,9 +311,8 @@ class Registrar:
     ) -> tuple[Registration, np.ndarray, np.ndarray]:
         """One step's answer on the pair's matches: estimate (an alternative on the
         correspondences outside `excluded` (C,) bool), refine, score. Returns the registration,
-        its (6,) confidence features and the (C,) bool inliers of its global estimate (of the
-        re-located one when the corridor search moved it) among all correspondences (what
-        `inliers` counts)."""
+        its (6,) confidence features and the (C,) bool inliers of its global estimate among all
+        correspondences (what `inliers` counts)."""
         matching = self.config.matching
         correspondences = matches.correspondences
         with _timed(timings, "estimate"):
@@ -310,53 +326,38 @@ class Registrar:
                 transform,
                 matching if refine else dataclasses.replace(matching, refine_iterations=0),
             )
-            transform = refinement.transform
-        with _timed(timings, "estimate"):
-            if refinement.corridor_shift:
-                # Re-located along the road: the global estimate's inliers are not this one's.
-                inliers = inlier_mask(correspondences, transform, matching.acceptance_radius)
-            consistency = superpoint_consistency(
-                source.superpoints[matches.src_nodes],
-                target.superpoints[matches.tgt_nodes],
-                transform,
-                self._coarse_voxel,
-            )
-            features = confidence_features(
-                int(inliers.sum()),
-                len(correspondences),
-                consistency,
-                refinement.fitness,
-                refinement.translation_conditioning,
-                refinement.alignment_sharpness,
-            )
-            confidence_model = self.confidence_model(step.estimator)
-            confidence = confidence_model.confidence(features)
-        pairs = superpoint_matches = None
-        if return_correspondences:
-            pairs = np.hstack([correspondences.src_points, correspondences.tgt_points]).astype(
-                np.float32
-            )
-            superpoint_matches = np.stack([matches.src_nodes, matches.tgt_nodes], axis=1).astype(
-                np.int64
-            )
-        registration = Registration(
-            transform=np.asarray(transform, dtype=np.float64),
-            ok=confidence >= confidence_model.threshold,
-            confidence=confidence,
-            inliers=int(inliers.sum()),
-            num_correspondences=len(correspondences),
-            timings_ms=timings,
-            estimator=step.estimator,
-            hypothesis=step.hypothesis,
-            refined=refinement.applied,
-            fitness=refinement.fitness,
-            translation_conditioning=refinement.translation_conditioning,
-            alignment_sharpness=refinement.alignment_sharpness,
-            corridor_shift=refinement.corridor_shift,
-            correspondences=pairs,
-            superpoint_matches=superpoint_matches,
+        registration, features = self._scored(
+            source, target, matches, step, refinement, return_correspondences, timings, inliers
         )
         return registration, features, inliers
+
+    def _scored(
+        self,
+        source: Encoding,
+        target: Encoding,
+        matches: PairMatches,
+        step: ChainStep,
+        refinement: Refinement,
+        return_correspondences: bool,
+        timings: dict[str, float],
+        inliers: np.ndarray | None = None,
+    ) -> tuple[Registration, np.ndarray]:
+        """ugp_core.pipeline.scoring.score_alignment with this registrar's settings and
+        step.estimator's confidence model, timed as "estimate"."""
+        with _timed(timings, "estimate"):
+            return score_alignment(
+                source,
+                target,
+                matches,
+                step,
+                refinement,
+                self.confidence_model(step.estimator),
+                acceptance_radius=self.config.matching.acceptance_radius,
+                coarse_voxel=self._coarse_voxel,
+                return_correspondences=return_correspondences,
+                timings=timings,
+                inliers=inliers,
+            )
 
     def register(
         self,
