@@ -6,7 +6,7 @@ Run: .venv/bin/python -m bench.bench_corridor --data realdata/mulran-riverside02
 Pairs are the ones `ugp eval` takes (on a drive with estimated poses, those whose ground truth
 passes the ICP check), evenly spaced. Each pair is encoded once; its encodings are then matched
 (Registrar.match, the default estimator and fallback chain) with the search off
-(ugp_core.pipeline.refine.CORRIDOR_TRIGGER below any sharpness) and on, alternating for --rounds
+(the registrar's CORRIDOR_TRIGGER below any sharpness) and on, alternating for --rounds
 rounds so that the machine's drift hits both alike. Reports, per distance and setting: RR
 (RRE < 5 deg and RTE < 2 m), ok answers correct / wrong, answers the search moved, and the
 match time (timings_ms match + estimate + refine; median and max, the worst case) over the pairs
@@ -24,22 +24,22 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-import ugp_core.pipeline.refine as refine_module
+import ugp_core.pipeline.registrar as registrar_module
 from ugp_core.data.pairs import PairDataset, evenly_spaced
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
 from ugp_core.evaluation.pose_check import usable_items
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Registrar
 
-SETTINGS = {"search off": -np.inf, "search on": refine_module.CORRIDOR_TRIGGER}
+SETTINGS = {"search off": -np.inf, "search on": registrar_module.CORRIDOR_TRIGGER}
 
 
 def _match(registrar: Registrar, source, target, trigger: float) -> Any:
-    refine_module.CORRIDOR_TRIGGER = trigger
+    registrar_module.CORRIDOR_TRIGGER = trigger
     try:
         return registrar.match(source, target)
     finally:
-        refine_module.CORRIDOR_TRIGGER = SETTINGS["search on"]
+        registrar_module.CORRIDOR_TRIGGER = SETTINGS["search on"]
 
 
 def main(argv: list[str] | None = None) -> int:

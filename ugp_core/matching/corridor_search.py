@@ -15,7 +15,11 @@ at the ground truth than at 15 of the 16 wrong answers, and within 0.01 of it at
 
 The search slides the aligned source along the weakest translational direction of ICP (the road)
 over +-SEARCH_RANGE, scores each shift on PROFILE_VOXEL voxels (coarse enough to forgive a degree
-of yaw at 30 m), runs ICP from the PEAKS best local maxima and keeps the candidate with the best
+of yaw at 30 m) at the best of a few lateral offsets (+-LATERAL_RANGE, horizontally across that
+direction: at a held alignment the direction ICP reports is off the road's by a few degrees, and
+on MulRan 20 m apart the truth lay 1-3 m beside the line it spans; searched along the line only,
+the truth ranked 4th-23rd among the profile's peaks in 6 of 7 failures, with the offsets 1st in 5
+and 2nd in 1), runs ICP from the PEAKS best local maxima and keeps the candidate with the best
 score on SCORE_VOXEL voxels, if it beats the start's by MIN_GAIN. Its cost is bounded: a fixed
 number of shifts, at most PEAKS ICP runs on a quarter of the points and one on all of them.
 """
@@ -34,6 +38,8 @@ UPRIGHT_MAX_NZ = 0.8  # |normal z| below this: a vertical-ish surface, not groun
 COMMON_RADIUS = 30.0  # m, horizontal, from both sensor origins
 SEARCH_RANGE = 45.0  # m either way: beyond the 40 m between scans that the product takes
 SEARCH_STEP = 0.5  # m
+LATERAL_RANGE = 3.0  # m either side, horizontally across the search direction
+LATERAL_STEP = 1.0  # m
 PROFILE_VOXEL = 1.0  # m
 SCORE_VOXEL = 0.5  # m
 PEAKS = 3
@@ -108,6 +114,13 @@ def structure_overlap(
     return target.overlap(apply_transform(source_upright, transform), transform[:3, 3])
 
 
+def _across(direction: np.ndarray) -> np.ndarray:
+    """(3,) unit horizontal direction perpendicular to direction (3,) (x when it is vertical)."""
+    horizontal = np.array([-direction[1], direction[0], 0.0])
+    norm = float(np.linalg.norm(horizontal))
+    return horizontal / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+
+
 def _peaks(profile: np.ndarray, shifts: np.ndarray) -> list[int]:
     """Indices of the PEAKS highest local maxima of profile (S,) at least MIN_SHIFT away."""
     inner = np.arange(1, len(profile) - 1)
@@ -139,18 +152,27 @@ def search_corridor(
     before = fine.overlap(apply_transform(source_upright, transform), transform[:3, 3])
     kept = CorridorSearch(transform, False, 0.0, before, before)
     shifts = np.arange(-SEARCH_RANGE, SEARCH_RANGE + 0.5 * SEARCH_STEP, SEARCH_STEP)
+    offsets = np.arange(-LATERAL_RANGE, LATERAL_RANGE + 0.5 * LATERAL_STEP, LATERAL_STEP)
+    across = _across(direction)
     coarse = _TargetVoxels(target_upright, PROFILE_VOXEL)
     aligned = apply_transform(source_upright, transform)
-    profile = np.array(
-        [coarse.overlap(aligned + s * direction, transform[:3, 3] + s * direction) for s in shifts]
+    grid = np.array(
+        [
+            [
+                coarse.overlap(aligned + move, transform[:3, 3] + move)
+                for move in (s * direction + o * across for o in offsets)
+            ]
+            for s in shifts
+        ]
     )
+    profile, best_offset = grid.max(axis=1), offsets[grid.argmax(axis=1)]
     source = np.asarray(source_points, np.float64)
     # The candidates are told apart on every CANDIDATE_STRIDE-th point (ICP's cost is its
     # queries); the winner is refined on all of them.
     sample = source[::CANDIDATE_STRIDE]
     for i in _peaks(profile, shifts):
         start = transform.copy()
-        start[:3, 3] += shifts[i] * direction
+        start[:3, 3] += shifts[i] * direction + best_offset[i] * across
         icp = point_to_plane_icp(
             sample, target_tree.data, start, icp_radii, icp_iterations, target_tree, target_normals
         )
