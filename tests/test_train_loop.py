@@ -72,6 +72,8 @@ def test_run_writes_log_checkpoints_and_curves(tmp_path, data):
     kept_2 = load_checkpoint(tmp_path / "validated" / "it_2.pt")
     assert kept_2["iteration"] == 2
     assert kept_2["progress"]["last_validation"]["RR"] == val[0]["RR"]
+    # The first validation is the best so far: its candidate's summary must say so.
+    assert kept_2["progress"]["best_validation"]["iteration"] == 2
     assert (tmp_path / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(tmp_path.glob("*.tmp"))
     # A second run must not clobber the first one.

@@ -336,9 +336,6 @@ class Trainer:
         record = log.write("validation", self.iteration, **metrics)
         metrics["iteration"] = self.iteration
         self.progress.last_validation = metrics
-        # The mixed validation set saturates (a pair is ~2 %), so a ship decision needs the
-        # validated candidates themselves, evaluated on other data (real drives, thinned scans).
-        self.save(self.validated_dir / f"it_{self.iteration}.pt")
         bar.write(
             f"[it {self.iteration}] val RR {100 * metrics['RR']:.1f} %  "
             f"RRE {metrics['RRE']:.2f} deg  RTE {metrics['RTE']:.2f} m  "
@@ -347,4 +344,8 @@ class Trainer:
         if self.progress.is_better(metrics):
             self.progress.best_validation = metrics
             self.save(self.best_path)
+        # The mixed validation set saturates (a pair is ~2 %), so a ship decision needs the
+        # validated candidates themselves, evaluated on other data (real drives, thinned scans).
+        # Saved after the best is updated, so that a candidate's summary counts its own result.
+        self.save(self.validated_dir / f"it_{self.iteration}.pt")
         return record
