@@ -103,4 +103,6 @@ def test_matching_with_a_reused_index_gives_the_answer_of_fresh_encodings(regist
     np.testing.assert_array_equal(warm.transform, fresh.transform)
     for name in ("inliers", "fitness", "translation_conditioning", "alignment_sharpness"):
         assert getattr(warm, name) == getattr(fresh, name)
-    assert fresh.fitness > 0.5 and fresh.refined
+    # The verification ran on the kept index (ICP's result is kept only where it raises the
+    # fitness, which a near-exact global estimate may not leave room for).
+    assert fresh.fitness > 0.5 and fresh.translation_conditioning > 0.0
