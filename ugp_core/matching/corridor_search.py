@@ -88,6 +88,10 @@ class _TargetVoxels:
         self.keys, first = np.unique(_voxel_keys(points, voxel), return_index=True)
         self.xy = (np.floor(points[first, :2] / voxel) + 0.5) * voxel
 
+    def score(self, source: np.ndarray, transform: np.ndarray) -> float:
+        """overlap of source (K, 3) under transform (4, 4), its sensor at transform's origin."""
+        return self.overlap(apply_transform(source, transform), transform[:3, 3])
+
     def overlap(self, moved_source: np.ndarray, source_origin: np.ndarray) -> float:
         """IoU of the voxels of moved_source (K, 3) with the target's, in the common region."""
         source_keys, first = np.unique(_voxel_keys(moved_source, self.voxel), return_index=True)
@@ -110,8 +114,9 @@ def structure_overlap(
     transform = np.asarray(transform, np.float64)
     if len(source_upright) == 0 or len(target_upright) == 0:
         return 0.0
-    target = _TargetVoxels(np.asarray(target_upright, np.float64), voxel)
-    return target.overlap(apply_transform(source_upright, transform), transform[:3, 3])
+    return _TargetVoxels(np.asarray(target_upright, np.float64), voxel).score(
+        source_upright, transform
+    )
 
 
 def _across(direction: np.ndarray) -> np.ndarray:
@@ -149,7 +154,7 @@ def search_corridor(
     if len(source_upright) == 0 or len(target_upright) == 0:
         return CorridorSearch(transform, False, 0.0, 0.0, 0.0)
     fine = _TargetVoxels(target_upright, SCORE_VOXEL)
-    before = fine.overlap(apply_transform(source_upright, transform), transform[:3, 3])
+    before = fine.score(source_upright, transform)
     kept = CorridorSearch(transform, False, 0.0, before, before)
     shifts = np.arange(-SEARCH_RANGE, SEARCH_RANGE + 0.5 * SEARCH_STEP, SEARCH_STEP)
     offsets = np.arange(-LATERAL_RANGE, LATERAL_RANGE + 0.5 * LATERAL_STEP, LATERAL_STEP)
@@ -178,7 +183,7 @@ def search_corridor(
         )
         if icp.fitness <= 0.0:
             continue
-        overlap = fine.overlap(apply_transform(source_upright, icp.transform), icp.transform[:3, 3])
+        overlap = fine.score(source_upright, icp.transform)
         if overlap >= MIN_GAIN * before and overlap > kept.overlap:
             kept = CorridorSearch(icp.transform, True, float(shifts[i]), before, overlap)
     if kept.moved:
@@ -192,8 +197,7 @@ def search_corridor(
             target_normals,
         )
         if icp.fitness > 0.0:
-            overlap = fine.overlap(
-                apply_transform(source_upright, icp.transform), icp.transform[:3, 3]
+            kept = CorridorSearch(
+                icp.transform, True, kept.shift, before, fine.score(source_upright, icp.transform)
             )
-            kept = CorridorSearch(icp.transform, True, kept.shift, before, overlap)
     return kept

@@ -21,7 +21,7 @@ structure overlaps the target's clearly better replaces it, verified afresh.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -156,18 +156,9 @@ def relocate_along_road(
     )
     if not search.moved:
         return None
-    moved = point_to_plane_icp(
-        source_points, tree.data, search.transform, (radius,), 0, tree, index.normals
+    moved = refine_transform(
+        source, target, search.transform, replace(matching, refine_iterations=0)
     )
-    sharpness = alignment_sharpness(source_points, tree, moved, radius)
-    if sharpness < CORRIDOR_TRIGGER:
+    if moved.alignment_sharpness < CORRIDOR_TRIGGER:
         return None
-    return Refinement(
-        transform=search.transform,
-        applied=True,
-        fitness_before=start.fitness,
-        fitness=moved.fitness,
-        translation_conditioning=moved.translation_conditioning,
-        alignment_sharpness=sharpness,
-        corridor_shift=search.shift,
-    )
+    return replace(moved, applied=True, fitness_before=start.fitness, corridor_shift=search.shift)
