@@ -99,3 +99,28 @@ def test_cli_trains_resumes_and_exports(tmp_path, root):
     out = tmp_path / "ugp_compact.pt"
     assert main(["train", "--export-weights", str(run / "best.pt"), str(out)]) == 0
     assert load_weights(out)["summary"]["best_validation"]["num_pairs"] == 1
+
+
+def test_cli_starts_a_run_from_weights_with_new_neighbor_limits(tmp_path, root):
+    trainer = _checkpointed_trainer(tmp_path / "first", root, get_config("compact"))
+    weights = tmp_path / "first.pt"
+    export_weights(tmp_path / "first" / "last.pt", weights)
+    limits = [30, 31, 32, 33, 34]
+    assert list(trainer.config.preprocess.pyramid.neighbor_limits) != limits
+    run = tmp_path / "second"
+    common = ["--val-pairs", "1", "--num-workers", "0", "--threads", "1", "--no-progress"]
+    argv = ["train", "--config", "compact", "--data", str(root), "--out", str(run)]
+    argv += ["--distance", str(PAIR_DISTANCE), "--init-weights", str(weights)]
+    assert (
+        main([*argv, "--neighbor-limits", *map(str, limits), "--max-iterations", "1", *common]) == 0
+    )
+    checkpoint = load_checkpoint(run / "last.pt")
+    assert checkpoint["ugp_config"]["preprocess"]["pyramid"]["neighbor_limits"] == limits
+    # The rest of the config is the weights' own.
+    expected = get_config("compact").to_dict()
+    expected["preprocess"]["pyramid"]["neighbor_limits"] = limits
+    assert checkpoint["ugp_config"] == expected
+    # A resumed run keeps its limits: the option is refused there, and nothing is trained.
+    resumed = ["train", "--out", str(run), "--resume", "--neighbor-limits", *map(str, limits)]
+    assert main(resumed) == 2
+    assert load_checkpoint(run / "last.pt")["iteration"] == 1

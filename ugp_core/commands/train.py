@@ -51,6 +51,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="start a new run from a shipping weights file (its config wins)",
     )
     parser.add_argument(
+        "--neighbor-limits",
+        type=int,
+        nargs="+",
+        metavar="K",
+        help="a new run's per-stage KPConv neighbour limits (one per pyramid stage), replacing "
+        "its config's or the init weights' (e.g. from ugp_core.geometry."
+        "calibrate_neighbor_limits); inference takes them from the exported model",
+    )
+    parser.add_argument(
         "--resume",
         action="store_true",
         help="continue RUN_DIR/last.pt (config and data root come from it)",
@@ -121,6 +130,12 @@ def _export(checkpoint: str, out: str) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.export_weights:
         return _export(*args.export_weights)
+    if args.resume and args.neighbor_limits:
+        print(
+            "ugp train: --neighbor-limits is for a new run; a resumed run keeps its own",
+            file=sys.stderr,
+        )
+        return 2
     needs_data = args.recipe == "paper" and args.data is None
     if args.out is None or (not args.resume and (args.config is None or needs_data)):
         print(
@@ -145,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
         show_progress=not args.no_progress,
         recipe=args.recipe,
         init_weights=args.init_weights,
+        neighbor_limits=tuple(args.neighbor_limits) if args.neighbor_limits else None,
     )
     best = result.progress.best_validation
     best_text = f", best val RR {100 * best['RR']:.1f} % at it {best['iteration']}" if best else ""

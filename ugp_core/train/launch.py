@@ -9,6 +9,7 @@ distance, a new world each), validation is the fixed mixed set of `validation_pa
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -81,9 +82,12 @@ def launch_training(
     show_progress: bool = True,
     recipe: str = "paper",
     init_weights: str | os.PathLike | None = None,
+    neighbor_limits: tuple[int, ...] | None = None,
 ) -> TrainingResult:
     """Train `config_name` (model preset + its TrainConfig for `recipe`, with `overrides`) into
     run_dir; a new run may start from the weights (and config) of a shipping file, init_weights.
+    neighbor_limits: a new run's per-stage KPConv neighbour limits, replacing those of its config
+    (the weights do not depend on them: a KPConv sums over however many neighbours it gets).
 
     resume=True continues run_dir/last.pt; config and data root then default to the checkpoint's.
     """
@@ -107,6 +111,13 @@ def launch_training(
         package = load_weights(init_weights)
         config, initial_state = UGPConfig.from_dict(package["ugp_config"]), package["state_dict"]
         data_info["init_weights"] = str(init_weights)
+    if neighbor_limits is not None:
+        if checkpoint is not None or config is None:
+            raise ValueError("neighbor_limits applies to a new run; a resumed run keeps its own")
+        pyramid = dataclasses.replace(
+            config.preprocess.pyramid, neighbor_limits=tuple(int(k) for k in neighbor_limits)
+        )
+        config = config.replace(preprocess=dataclasses.replace(config.preprocess, pyramid=pyramid))
     trainer = Trainer(
         config,
         train_config,
