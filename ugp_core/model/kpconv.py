@@ -101,8 +101,11 @@ class KernelGeometry(nn.Module):
         num_supports = s_points.shape[0]
         num_queries, num_neighbors = neighbor_indices.shape
         neighbors = gather_rows(pad_with_shadow(s_points, SHADOW_DISTANCE), neighbor_indices)
-        offsets = neighbors - q_points.unsqueeze(1)  # (M, H, 3)
-        sq_norms = offsets.pow(2).sum(-1, keepdim=True)
+        # The same values as broadcasting (M, 1, 3), but onnxruntime's broadcasting Sub over a
+        # last axis of 3 ran 1.3x slower than Expand + a plain Sub (stage 0 of the sample scan,
+        # 1 thread; the count below as float32 instead of int64 is part of that gain).
+        offsets = neighbors - q_points.unsqueeze(1).expand(num_queries, num_neighbors, 3)
+        sq_norms = (offsets * offsets).sum(-1, keepdim=True)  # (M, H, 1)
         features = torch.cat([offsets, sq_norms, torch.ones_like(sq_norms)], dim=-1).reshape(-1, 5)
         scaled_sq_dist = features @ self.distance_projection
         # These (M, H, K) tensors are the encoder's largest: three elementwise passes after the
@@ -110,10 +113,10 @@ class KernelGeometry(nn.Module):
         # 1 - sqrt(clip(d^2 / sigma^2, 0, 1)) = max(0, 1 - d / sigma); the lower clip guards
         # the rounding below 0 of the expanded square.
         weights = 1.0 - scaled_sq_dist.clamp_(0.0, 1.0).sqrt_()
-        num_real = (neighbor_indices < num_supports).sum(dim=1, keepdim=True).clamp(min=1)
-        return NeighborInfluence(
-            weights.reshape(num_queries, num_neighbors, -1), 1.0 / num_real.to(weights.dtype)
-        )
+        # Counted in float32 (exact up to 2^24 neighbours): onnxruntime's int64 ReduceSum is slow.
+        is_real = (neighbor_indices < num_supports).to(weights.dtype)
+        num_real = is_real.sum(dim=1, keepdim=True).clamp(min=1.0)
+        return NeighborInfluence(weights.reshape(num_queries, num_neighbors, -1), 1.0 / num_real)
 
     def extra_repr(self) -> str:
         return (
