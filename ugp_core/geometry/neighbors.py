@@ -8,8 +8,12 @@ neighbour counts used by calibration.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 # Leaf size of the KD-trees: on the pyramid's queries (k ~ 50 within 4.25 voxels) 32 costs ~5%
 # less CPU than scipy's default 16 (ugp_core/data/analytic_scan.py scans; 64 is no better).
@@ -19,6 +23,11 @@ KDTREE_LEAF_SIZE = 32
 def build_kdtree(supports: np.ndarray) -> cKDTree:
     """KD-tree over supports (N, 3) float; built unbalanced because that is ~2x faster to build
     and query times on LiDAR-like clouds are the same."""
+    # Imported here: scipy.spatial costs 0.15-0.45 s to import, which a process that never builds
+    # a tree (`ugp --help`, the service before its first request) need not pay, and which
+    # Registrar overlaps with its onnxruntime session start.
+    from scipy.spatial import cKDTree
+
     supports = np.asarray(supports)
     if supports.ndim != 2 or supports.shape[1] != 3:
         raise ValueError(f"supports must have shape (N, 3), got {supports.shape}")

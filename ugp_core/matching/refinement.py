@@ -14,11 +14,14 @@ the smallest translational eigenvalue per point is a small fraction of the large
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ugp_core.geometry.se3 import apply_transform, make_transform, rotation_from_axis_angle
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 NORMAL_NEIGHBOURS = 10
 MIN_MATCHES = 6  # the 6-dof step needs at least this many point-plane pairs
@@ -56,6 +59,8 @@ class TargetIndex:
     @classmethod
     def build(cls, points: np.ndarray) -> TargetIndex:
         """The index of points (M, 3) (any real dtype)."""
+        from scipy.spatial import cKDTree  # lazily, see ugp_core.geometry.neighbors
+
         tree = cKDTree(np.asarray(points, np.float64))
         # A copy: the normals are a view into eigh's (M, 3, 3) eigenvectors, 3x their size.
         return cls(tree, np.ascontiguousarray(surface_normals(tree.data, tree)))
@@ -166,7 +171,11 @@ def point_to_plane_icp(
     bound >= max(radii)) across several ICP runs of the same source."""
     source = np.asarray(source, np.float64)
     target = np.asarray(target, np.float64)
-    tree = cKDTree(target) if target_tree is None else target_tree
+    if target_tree is None:
+        from scipy.spatial import cKDTree  # lazily, see ugp_core.geometry.neighbors
+
+        target_tree = cKDTree(target)
+    tree = target_tree
     normals = surface_normals(target, tree) if target_normals is None else target_normals
     tracker = (
         NearestTargets(tree, max(radii) + TRACKING_MARGIN)

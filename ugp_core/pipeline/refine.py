@@ -22,9 +22,9 @@ structure overlaps the target's clearly better replaces it, verified afresh.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ugp_core.config import MatchingConfig
 from ugp_core.geometry.se3 import apply_transform
@@ -36,6 +36,9 @@ from ugp_core.matching.refinement import (
     point_to_plane_icp,
 )
 from ugp_core.pipeline.encoding import Encoding
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 # Beyond the 0.6 m verification radius, so that surfaces across the direction stop matching, and
 # well inside the 5-40 m between scans. Real OS1-64 keyframes (MulRan, 10 m apart): correct
