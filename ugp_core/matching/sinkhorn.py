@@ -100,11 +100,13 @@ def _trusted(denominator: np.ndarray) -> bool:
 @dataclass
 class _LiveItems:
     """Scaling-domain state of the batch items still iterating; `items` (L,) are their indices
-    in the batch, every other array is (L, ...) in the same order."""
+    in the batch, every other array is (L, ...) in the same order but `batch_inputs`."""
 
     items: np.ndarray
-    # log_scores, log_mu, log_nu, row_active, col_active: the arguments of _log_domain_iteration
-    exact: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    # log_scores, log_mu, log_nu, row_active, col_active of the WHOLE batch (B, ...): the
+    # arguments of _log_domain_iteration, rarely needed, so taken at `items` only then rather
+    # than copied at every compaction.
+    batch_inputs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     kernel: np.ndarray
     row_potential: np.ndarray
     col_potential: np.ndarray
@@ -127,7 +129,14 @@ class _LiveItems:
                 return tuple(array[keep] for array in value)
             return value[keep]
 
-        return replace(self, **{f.name: pick(getattr(self, f.name)) for f in fields(self)})
+        kept = {
+            f.name: pick(getattr(self, f.name)) for f in fields(self) if f.name != "batch_inputs"
+        }
+        return replace(self, **kept)
+
+    def exact_inputs(self) -> tuple[np.ndarray, ...]:
+        """The live items' log_scores, log_mu, log_nu, row_active, col_active."""
+        return tuple(array[self.items] for array in self.batch_inputs)
 
     def store(self, which: np.ndarray | slice, row_out: np.ndarray, col_out: np.ndarray) -> None:
         """Write the log potentials of the chosen live items into the (B, R) / (B, C) outputs."""
@@ -153,7 +162,6 @@ def _sinkhorn_potentials(
     if num_iterations <= 0:
         return row_out, col_out
 
-    exact = (log_scores, log_mu, log_nu, row_active, col_active)
     # Start from the scores shifted by their row maxima: every kernel entry is <= 1 and every
     # active row holds a 1, so the first scaling iteration is the exact log-domain one without
     # its two logsumexp passes (a dustbin row of 1s keeps each active column sum away from 0).
@@ -164,7 +172,7 @@ def _sinkhorn_potentials(
     # Adding 1 there (and using mass 1) pins their scaling to 1 without a masked division.
     live = _LiveItems(
         items=np.arange(batch),
-        exact=exact,
+        batch_inputs=(log_scores, log_mu, log_nu, row_active, col_active),
         kernel=_kernel(log_scores, row_potential, col_potential),
         row_potential=row_potential,
         col_potential=col_potential,
@@ -200,12 +208,13 @@ def _sinkhorn_potentials(
             col_denominator = np.matmul(new_row_scaling[:, None, :], live.kernel)[:, 0, :]
             col_denominator += live.col_inactive
             if not (rows_trusted and _trusted(col_denominator)):
+                exact = live.exact_inputs()
                 live.row_potential, live.col_potential = _log_domain_iteration(
-                    *live.exact, live.col_potential + np.log(live.col_scaling)
+                    *exact, live.col_potential + np.log(live.col_scaling)
                 )
                 live.row_scaling[:] = 1.0
                 live.col_scaling[:] = 1.0
-                live.kernel = _kernel(live.exact[0], live.row_potential, live.col_potential)
+                live.kernel = _kernel(exact[0], live.row_potential, live.col_potential)
                 continue
             live.row_scaling = new_row_scaling
             live.col_scaling = live.nu / col_denominator
@@ -216,7 +225,9 @@ def _sinkhorn_potentials(
                 live.col_potential += np.log(live.col_scaling)
                 live.row_scaling[:] = 1.0
                 live.col_scaling[:] = 1.0
-                live.kernel = _kernel(live.exact[0], live.row_potential, live.col_potential)
+                live.kernel = _kernel(
+                    live.batch_inputs[0][live.items], live.row_potential, live.col_potential
+                )
 
     live.store(slice(None), row_out, col_out)
     return row_out, col_out
