@@ -23,7 +23,10 @@ the fewest wrong / impossible registrations ok (then the most correct ones) is k
 --features names one.
 It writes {estimator: parameters} into <model stem>.confidence.json next to the model (read again
 by `ugp export` when the checkpoint sits there too) and into the ONNX metadata of --model.
-`--estimator ransac lgr sc2` calibrates (or evaluates) several on one encoding pass.
+`--estimator ransac lgr sc2` calibrates (or evaluates) several on one encoding pass. Unless
+--no-relocations, the same pass collects the re-located answers' samples
+(export/calibration_samples.py) and fits (or evaluates) their model, key "relocated", on
+RELOCATED_FEATURES (ugp_core.pipeline.confidence).
 """
 
 from __future__ import annotations
@@ -50,6 +53,8 @@ from ugp_core.pipeline.confidence import (
     CORRESPONDENCE_FEATURES,
     FEATURE_NAMES,
     MIN_ALIGNMENT_SHARPNESS,
+    RELOCATED,
+    RELOCATED_FEATURES,
     TARGET_RECALL,
     ConfidenceModel,
     choose_threshold,
@@ -152,7 +157,6 @@ def write_parameters(
 
 
 def _report(split: str, distances: str, samples: Samples) -> dict[str, int]:
-    features = np.array(samples.features)
     counts = {k: samples.kinds.count(k) for k in ("correct", "wrong", "impossible")}
     own = [k for k, h in zip(samples.kinds, samples.hypotheses, strict=True) if h == 0]
     num_overlapping = sum(k != "impossible" for k in own)
@@ -166,6 +170,23 @@ def _report(split: str, distances: str, samples: Samples) -> dict[str, int]:
         f"{counts['impossible']} non-overlapping pairs; {num_alternatives} alternative "
         f"hypotheses ({alternatives_correct} correct)"
     )
+    _print_feature_means(samples, counts)
+    return counts
+
+
+def _report_relocations(split: str, samples: Samples) -> dict[str, int]:
+    counts = {k: samples.kinds.count(k) for k in ("correct", "wrong", "impossible")}
+    print(
+        f"{split}: {len(samples.kinds)} re-located answers: {counts['correct']} correct, "
+        f"{counts['wrong']} wrong (overlapping pairs), {counts['impossible']} of "
+        "non-overlapping pairs"
+    )
+    _print_feature_means(samples, counts)
+    return counts
+
+
+def _print_feature_means(samples: Samples, counts: dict[str, int]) -> None:
+    features = np.array(samples.features)
     for kind in counts:
         rows = features[np.array(samples.kinds) == kind]
         if len(rows):
@@ -173,7 +194,6 @@ def _report(split: str, distances: str, samples: Samples) -> dict[str, int]:
                 f"{n} {v:.3f}" for n, v in zip(FEATURE_NAMES, rows.mean(axis=0), strict=True)
             )
             print(f"  {kind:<10} mean features: {means}")
-    return counts
 
 
 def evaluate(stored: ConfidenceModel, samples: Samples, counts: dict[str, int]) -> bool:
@@ -230,14 +250,15 @@ def calibrate(
 ) -> ConfidenceModel:
     """Fit the confidence model on the samples, printing in-sample and cross-validated rates;
     source names the calibration data in the provenance; feature_set: a FEATURE_SETS key (None:
-    chosen by cross-validation when both classes have NUM_FOLDS samples, else all features)."""
+    chosen by cross-validation when both classes have NUM_FOLDS samples, else all features;
+    RELOCATED: the re-located answers' RELOCATED_FEATURES)."""
     labels = samples.labels
     if not (0 < labels.sum() < len(labels)):
         raise SystemExit("calibration needs both correct and wrong/impossible registrations")
     can_cross_validate = min(labels.sum(), (~labels).sum()) >= NUM_FOLDS
     if feature_set is None:
         feature_set = _choose_feature_set(samples, counts) if can_cross_validate else "verified"
-    names = FEATURE_SETS[feature_set]
+    names = RELOCATED_FEATURES if feature_set == RELOCATED else FEATURE_SETS[feature_set]
     features = np.array(samples.features)
     model = fit(features, labels, names)
     confidences = np.array([model.confidence(f) for f in features])
@@ -273,11 +294,18 @@ def _register_samples(
     registrar: Registrar, args: argparse.Namespace, estimators: tuple[str, ...], synthetic: bool
 ) -> dict[str, Samples]:
     # Fitting adds the chain's alternative hypotheses as further samples; evaluating scores the
-    # stored parameters on the estimators' own answers.
+    # stored parameters on the estimators' own answers. Both collect re-location samples.
     alternatives = 0 if args.evaluate else DEFAULT_ALTERNATIVES
+    relocations = not args.no_relocations
     if synthetic:
         return collect_synthetic(
-            registrar, args.split, args.num_pairs, args.num_negative, estimators, alternatives
+            registrar,
+            args.split,
+            args.num_pairs,
+            args.num_negative,
+            estimators,
+            alternatives,
+            relocations,
         )
     return collect(
         registrar,
@@ -288,6 +316,7 @@ def _register_samples(
         args.num_negative,
         estimators,
         alternatives,
+        relocations,
     )
 
 
@@ -338,6 +367,11 @@ def main(argv: list[str] | None = None) -> int:
         help="fit on the samples of an earlier --save-samples (same model) instead of registering",
     )
     parser.add_argument(
+        "--no-relocations",
+        action="store_true",
+        help="skip the re-located answers' samples and model (ugp_core.pipeline.confidence)",
+    )
+    parser.add_argument(
         "--no-write-model",
         action="store_true",
         help="write only the JSON, leave the ONNX file as is",
@@ -359,11 +393,22 @@ def main(argv: list[str] | None = None) -> int:
     passed = True
     for estimator, samples in by_estimator.items():
         print(f"\n== {estimator} ==")
-        counts = _report(args.split, distances, samples)
-        if args.evaluate:
-            passed &= evaluate(registrar.confidence_model(estimator), samples, counts)
+        relocated = estimator == RELOCATED
+        counts = (
+            _report_relocations(args.split, samples)
+            if relocated
+            else _report(args.split, distances, samples)
+        )
+        if relocated and not (0 < samples.labels.sum() < len(samples.labels)):
+            print("re-located answers: need both correct and wrong ones; no model fitted")
             continue
-        model = calibrate(samples, counts, source, args.features)
+        if args.evaluate:
+            stored = registrar.relocated_confidence_model()
+            passed &= evaluate(
+                stored if relocated else registrar.confidence_model(estimator), samples, counts
+            )
+            continue
+        model = calibrate(samples, counts, source, RELOCATED if relocated else args.features)
         json_path = write_parameters(model_path, estimator, model, not args.no_write_model)
         written = "" if args.no_write_model else f" and the metadata of {model_path}"
         print(f"wrote {json_path}{written}")

@@ -9,6 +9,13 @@ hypotheses (RANSAC on the correspondences outside the earlier answers' inliers),
 own errors. They are the plausible wrong answers a confidence must refuse: alignments that a
 share of the network's correspondences support, such as a road matched onto itself. The
 simulated answers themselves are rarely wrong (about 1 in 10), far too few to fit on alone.
+
+With `relocations`, the pass also collects the samples of the re-located model (RELOCATED of
+ugp_core.pipeline.confidence): the corridor search started from the true transform shifted along
+its least constrained direction by +-1 and +-0.5 pair distances (the road matched onto itself, the
+real failures' shape; only starts not locked there are searched), and from the default
+estimator's answer on each non-overlapping pair. Every start the search moves is a sample,
+labelled by its own errors.
 """
 
 from __future__ import annotations
@@ -19,11 +26,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.data import PairDataset, split_sequences
 from ugp_core.data.pairs import evenly_spaced
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Encoding, Registrar
+from ugp_core.pipeline.confidence import RELOCATED
 from ugp_core.pipeline.fallback import DEFAULT_ALTERNATIVES
+from ugp_core.pipeline.refine import verification_icp
 
 
 @dataclass
@@ -38,6 +48,44 @@ class Samples:
         return np.array([k == "correct" for k in self.kinds])
 
 
+# Starts of the re-location samples: the truth shifted by these multiples of the pair distance.
+RELOCATION_SHIFTS = (1.0, -1.0, 0.5, -0.5)
+
+
+def _label(transform: np.ndarray, truth: np.ndarray | None) -> str:
+    if truth is None:
+        return "impossible"
+    return "correct" if is_registered(*registration_errors(transform, truth)) else "wrong"
+
+
+def _add_relocations(
+    samples: Samples,
+    registrar: Registrar,
+    encodings: tuple[Encoding, Encoding],
+    truth: np.ndarray | None,
+    answer: np.ndarray,
+) -> None:
+    """Re-location samples of one pair (see the module); answer (4, 4): the default estimator's
+    transform, the start on a non-overlapping pair (truth None)."""
+    if truth is None:
+        starts = [np.asarray(answer, np.float64)]
+    else:
+        truth = np.asarray(truth, np.float64)
+        matching = registrar.config.matching
+        direction = verification_icp(*encodings, truth, matching).weakest_direction
+        distance = float(np.linalg.norm(truth[:3, 3]))
+        starts = []
+        for multiple in RELOCATION_SHIFTS:
+            start = truth.copy()
+            start[:3, 3] += multiple * distance * direction
+            starts.append(start)
+    for result, features in registrar.relocations_with_features(*encodings, starts):
+        samples.features.append(features)
+        samples.kinds.append(_label(result.transform, truth))
+        samples.confidences.append(result.confidence)
+        samples.hypotheses.append(0)
+
+
 def _add(
     samples: Samples,
     registrar: Registrar,
@@ -45,21 +93,42 @@ def _add(
     estimator: str,
     truth: np.ndarray | None,
     alternatives: int,
-) -> None:
+) -> np.ndarray:
     """Register the pair of encodings with `estimator` (and, for an overlapping pair, the chain's
     first `alternatives` alternatives) and label each answer against the true transform (4, 4)
-    (None: a non-overlapping pair, impossible by construction)."""
+    (None: a non-overlapping pair, impossible by construction). Returns the estimator's own
+    transform (4, 4)."""
     alternatives = alternatives if truth is not None else 0
-    for result, features in registrar.match_with_features(*encodings, estimator, alternatives):
-        if truth is None:
-            kind = "impossible"
-        else:
-            registered = is_registered(*registration_errors(result.transform, truth))
-            kind = "correct" if registered else "wrong"
+    candidates = registrar.match_with_features(*encodings, estimator, alternatives)
+    for result, features in candidates:
         samples.features.append(features)
-        samples.kinds.append(kind)
+        samples.kinds.append(_label(result.transform, truth))
         samples.confidences.append(result.confidence)
         samples.hypotheses.append(result.hypothesis)
+    return candidates[0][0].transform
+
+
+def _add_pair(
+    samples: dict[str, Samples],
+    registrar: Registrar,
+    encodings: tuple[Encoding, Encoding],
+    truth: np.ndarray | None,
+    alternatives: int,
+) -> None:
+    """Every estimator's samples of one pair, and its re-location samples when `samples` has a
+    RELOCATED entry (started from the default estimator's answer, or the first one asked)."""
+    estimators = [e for e in samples if e != RELOCATED]
+    answers = {
+        e: _add(samples[e], registrar, encodings, e, truth, alternatives) for e in estimators
+    }
+    if RELOCATED in samples:
+        answer = answers.get(DEFAULT_ESTIMATOR, answers[estimators[0]])
+        _add_relocations(samples[RELOCATED], registrar, encodings, truth, answer)
+
+
+def _empty_samples(estimators: tuple[str, ...], relocations: bool) -> dict[str, Samples]:
+    keys = (*estimators, RELOCATED) if relocations else estimators
+    return {key: Samples([], [], [], []) for key in keys}
 
 
 def collect(
@@ -71,10 +140,11 @@ def collect(
     num_negative: int,
     estimators: tuple[str, ...],
     alternatives: int = DEFAULT_ALTERNATIVES,
+    relocations: bool = False,
 ) -> dict[str, Samples]:
-    """Samples per estimator from a KITTI-layout root: num_pairs pairs `distance` m apart evenly
-    spaced over `split` (each with `alternatives` alternative hypotheses), and num_negative pairs
-    of scans from two different sequences."""
+    """Samples per estimator (and RELOCATED with `relocations`) from a KITTI-layout root:
+    num_pairs pairs `distance` m apart evenly spaced over `split` (each with `alternatives`
+    alternative hypotheses), and num_negative pairs of scans from two different sequences."""
     sequences = split_sequences(root, split)
     dataset = PairDataset(sequences, distance)
     if len(dataset) == 0:
@@ -90,7 +160,7 @@ def collect(
             encodings[(s, frame)] = registrar.encode(sequences[s].read_scan(frame))
         return encodings[(s, frame)]
 
-    samples = {estimator: Samples([], [], [], []) for estimator in estimators}
+    samples = _empty_samples(estimators, relocations)
     jobs = [("pair", i) for i in evenly_spaced(len(dataset), num_pairs)]
     jobs += [("negative", i) for i in range(num_negative)]
     for kind, i in tqdm(jobs, desc=f"register {split} pairs", unit="pair"):
@@ -104,8 +174,7 @@ def collect(
             frame_a = int(np.linspace(0, sequences[a].num_frames - 1, num_negative)[i])
             frame_b = int(np.linspace(0, sequences[b].num_frames - 1, num_negative)[-1 - i])
             pair, truth = (encode(a, frame_a), encode(b, frame_b)), None
-        for estimator in estimators:
-            _add(samples[estimator], registrar, pair, estimator, truth, alternatives)
+        _add_pair(samples, registrar, pair, truth, alternatives)
     return samples
 
 
@@ -121,10 +190,12 @@ def collect_synthetic(
     num_negative: int,
     estimators: tuple[str, ...],
     alternatives: int = DEFAULT_ALTERNATIVES,
+    relocations: bool = False,
 ) -> dict[str, Samples]:
-    """Samples from simulated pairs of every sensor (the training ones and the held-out hdl32) at
-    5-40 m (each with `alternatives` alternative hypotheses); a negative pairs the source of pair
-    k with the target of pair k + 1 (other worlds)."""
+    """Samples (per estimator, and RELOCATED with `relocations`) from simulated pairs of every
+    sensor (the training ones and the held-out hdl32) at 5-40 m (each with `alternatives`
+    alternative hypotheses); a negative pairs the source of pair k with the target of pair k + 1
+    (other worlds)."""
     from dataclasses import replace
 
     from ugp_core.data.synthetic_pairs import HELD_OUT_SENSORS, SyntheticPairConfig, SyntheticPairs
@@ -138,7 +209,7 @@ def collect_synthetic(
         base, sensors=base.sensors + HELD_OUT_SENSORS, world_seed_base=SYNTHETIC_WORLD_SEEDS[split]
     )
     stream = SyntheticPairs(config)
-    samples = {estimator: Samples([], [], [], []) for estimator in estimators}
+    samples = _empty_samples(estimators, relocations)
     count = max(num_pairs, num_negative + 1)
     encodings = []
     for k in tqdm(range(count), desc=f"register synthetic {split} pairs", unit="pair"):
@@ -147,19 +218,9 @@ def collect_synthetic(
         if k <= num_negative:  # only the negatives need them again
             encodings.append((source, target))
         if k < num_pairs:
-            for estimator in estimators:
-                _add(
-                    samples[estimator],
-                    registrar,
-                    (source, target),
-                    estimator,
-                    pair.transform,
-                    alternatives,
-                )
+            _add_pair(samples, registrar, (source, target), pair.transform, alternatives)
     for k in range(num_negative):
-        for estimator in estimators:
-            negative = (encodings[k][0], encodings[k + 1][1])
-            _add(samples[estimator], registrar, negative, estimator, None, 0)
+        _add_pair(samples, registrar, (encodings[k][0], encodings[k + 1][1]), None, 0)
     return samples
 
 
@@ -175,11 +236,14 @@ def save_samples(path: Path, by_estimator: dict[str, Samples]) -> None:
 
 
 def load_samples(path: Path, estimators: tuple[str, ...]) -> dict[str, Samples]:
-    """The samples save_samples wrote for `estimators`; SystemExit naming a missing one."""
+    """The samples save_samples wrote for `estimators` (and RELOCATED when it wrote those);
+    SystemExit naming a missing estimator."""
     with np.load(path) as arrays:
         missing = [e for e in estimators if f"{e}.features" not in arrays]
         if missing:
             raise SystemExit(f"{path}: no samples for {missing}")
+        if f"{RELOCATED}.features" in arrays:
+            estimators = (*estimators, RELOCATED)
         return {
             e: Samples(
                 list(arrays[f"{e}.features"]),

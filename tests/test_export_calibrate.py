@@ -12,6 +12,8 @@ from ugp_core.pipeline.confidence import (
     CORRESPONDENCE_FEATURES,
     FEATURE_NAMES,
     MIN_ALIGNMENT_SHARPNESS,
+    RELOCATED,
+    RELOCATED_FEATURES,
     TARGET_RECALL,
     ConfidenceModel,
 )
@@ -90,3 +92,24 @@ def test_samples_round_trip_through_an_npz(tmp_path):
     assert (loaded.kinds, loaded.hypotheses) == (samples.kinds, samples.hypotheses)
     with pytest.raises(SystemExit, match="no samples for"):
         load_samples(tmp_path / "samples.npz", ("lgr",))
+
+
+def test_relocated_answers_get_a_model_of_the_verification_features_alone():
+    """The re-located model ignores the correspondences: here they would say every wrong answer is
+    right (a road matched onto itself), but only the conditioning tells them apart."""
+    samples, counts = _samples(conditioning_separates=True)
+    model = calibrate(samples, counts, "test", RELOCATED)
+    assert model.features == RELOCATED_FEATURES
+    assert _ok_share(model, samples, "correct") >= TARGET_RECALL
+    assert _ok_share(model, samples, "wrong") < 0.1
+
+
+def test_relocated_samples_round_trip_beside_the_estimators(tmp_path):
+    samples, _ = _samples(conditioning_separates=True)
+    relocated, _ = _samples(conditioning_separates=False, seed=1)
+    save_samples(tmp_path / "samples.npz", {"ransac": samples, RELOCATED: relocated})
+    loaded = load_samples(tmp_path / "samples.npz", ("ransac",))
+    assert list(loaded) == ["ransac", RELOCATED]
+    np.testing.assert_array_equal(
+        np.array(loaded[RELOCATED].features), np.array(relocated.features)
+    )

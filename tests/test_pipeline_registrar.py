@@ -7,6 +7,7 @@ is that the onnxruntime pipeline computes what the torch model + the same numpy 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pickle
 import subprocess
@@ -394,3 +395,43 @@ def test_encoder_runs_take_turns_and_time_the_run_not_the_wait(model_path, regis
     runner.join()
     wall_ms = 1e3 * (time.perf_counter() - start)
     assert 0 < timings["encode"] < wall_ms - 400
+
+
+def test_a_relocated_answer_is_scored_with_the_relocated_model(model_path, pair, monkeypatch):
+    """An answer the corridor search moved gets the confidence of the model's RELOCATED entry
+    (the verification features only); without one, the estimator's model scores it."""
+    import ugp_core.pipeline.registrar as registrar_module
+    from ugp_core.pipeline.confidence import RELOCATED, ConfidenceModel
+    from ugp_core.pipeline.refine import refine_transform
+
+    registrar = Registrar(model_path, num_threads=1, fallback=None)
+    source, target = registrar.encode(pair[0]), registrar.encode(pair[1])
+    unmoved = registrar.match(source, target)
+
+    def relocate(source, target, transform, matching):
+        start = refine_transform(source, target, transform, matching)
+        return dataclasses.replace(start, applied=True, corridor_shift=3.0)
+
+    monkeypatch.setattr(registrar_module, "CORRIDOR_TRIGGER", 2.0)  # every answer is searched
+    monkeypatch.setattr(registrar_module, "relocate_along_road", relocate)
+    estimator_model = registrar.confidence_model()
+    moved = registrar.match(source, target)
+    assert moved.corridor_shift == 3.0 and unmoved.corridor_shift == 0.0
+    assert registrar.relocated_confidence_model() is estimator_model  # no RELOCATED entry yet
+
+    relocated_model = ConfidenceModel(
+        intercept=-1.0,
+        weights=(2.0, 0.5, 3.0),
+        threshold=0.2,
+        calibrated=True,
+        provenance="test",
+        features=("overlap_fitness", "translation_conditioning", "alignment_sharpness"),
+    )
+    monkeypatch.setitem(registrar._model.confidence, RELOCATED, relocated_model)
+    assert registrar.relocated_confidence_model() is relocated_model
+    assert registrar.confidence_model() is estimator_model
+    rescored = registrar.match(source, target)
+    logit = -1.0 + 2.0 * rescored.fitness + 0.5 * rescored.translation_conditioning
+    logit += 3.0 * rescored.alignment_sharpness
+    assert rescored.confidence == pytest.approx(1.0 / (1.0 + np.exp(-logit)))
+    assert rescored.ok == (rescored.confidence >= 0.2)

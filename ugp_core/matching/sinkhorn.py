@@ -134,9 +134,11 @@ class _LiveItems:
         }
         return replace(self, **kept)
 
-    def exact_inputs(self) -> tuple[np.ndarray, ...]:
+    def exact_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The live items' log_scores, log_mu, log_nu, row_active, col_active."""
-        return tuple(array[self.items] for array in self.batch_inputs)
+        scores, log_mu, log_nu, row_active, col_active = self.batch_inputs
+        at = self.items
+        return scores[at], log_mu[at], log_nu[at], row_active[at], col_active[at]
 
     def store(self, which: np.ndarray | slice, row_out: np.ndarray, col_out: np.ndarray) -> None:
         """Write the log potentials of the chosen live items into the (B, R) / (B, C) outputs."""

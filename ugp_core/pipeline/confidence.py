@@ -41,6 +41,17 @@ picks `threshold`: ok = confidence >= threshold keeps >= 95 % of the correct reg
 calibration set while rejecting as many wrong ones as possible. The fitted parameters are stored in
 the ONNX metadata (key "confidence", one entry per estimator).
 
+Re-located answers (the corridor search moved them, `corridor_shift` != 0) have a model of their
+own, stored under the key RELOCATED: the search moves an answer away from where the
+correspondences put it, so on the real drives where it is needed the correspondences support the
+start, not the moved alignment (MulRan: 2-50 inliers at the right place against 100-500 for an
+unmoved right answer), while on simulated scans they support the truth. That model therefore sees
+only what the clouds say (RELOCATED_FEATURES), and is fitted on re-located answers of simulated
+pairs: searches started from the true transform shifted along its least constrained direction
+(the road matched onto itself, as real failures are) and from the answers of non-overlapping pairs
+(export/calibration_samples.py). A model without one scores re-located answers with the
+estimator's.
+
 A model without calibration uses UNCALIBRATED_PRIOR (`calibrated: false` in the metadata): a
 monotone but untested guess, so neither confidence nor ok of such a model mean a probability.
 """
@@ -62,6 +73,8 @@ FEATURE_NAMES = (
     "alignment_sharpness",
 )
 CORRESPONDENCE_FEATURES = FEATURE_NAMES[:3]  # what models calibrated before verification use
+RELOCATED = "relocated"  # the confidence key of re-located answers (see the module)
+RELOCATED_FEATURES = ("overlap_fitness", "translation_conditioning", "alignment_sharpness")
 TARGET_RECALL = 0.95  # share of correct registrations that must come out ok on calibration data
 # Real OS1-64 keyframes (MulRan Riverside02, the validation drive; 24 pairs at 10 / 20 m): the 17
 # answers that matched the road onto itself had sharpness -0.05..0.053, the 8 correct ones

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ugp_core.config import UGPConfig
-from ugp_core.pipeline.confidence import UNCALIBRATED_PRIOR, ConfidenceModel
+from ugp_core.pipeline.confidence import RELOCATED, UNCALIBRATED_PRIOR, ConfidenceModel
 
 ONNX_MODEL_FORMAT = "ugp-onnx-encoder-v1"
 
@@ -30,7 +30,7 @@ KEY_INPUT_NAMES = "input_names"  # graph inputs, in order (unused encoder inputs
 KEY_OUTPUT_NAMES = "output_names"
 KEY_MODEL_NAME = "model_name"
 KEY_MODEL_VERSION = "model_version"
-KEY_CONFIDENCE = "confidence"  # {estimator: ConfidenceModel.to_dict()}
+KEY_CONFIDENCE = "confidence"  # {estimator or RELOCATED: ConfidenceModel.to_dict()}
 KEY_PARITY = "parity"  # ONNX-vs-torch figures measured at export time
 KEY_EXPORTER = "exporter"  # torch / onnx versions and exporter kind
 # {"level", "onnxruntime"}: the graph was saved as onnxruntime optimised it (export/cpu_graph.py)
@@ -84,7 +84,7 @@ class ModelMetadata:
     output_names: tuple[str, ...]
     name: str
     version: str
-    confidence: dict[str, ConfidenceModel]  # per estimator (config.ESTIMATORS)
+    confidence: dict[str, ConfidenceModel]  # per estimator (config.ESTIMATORS), and RELOCATED
     values: dict[str, Any]  # every decoded key, for display (GET /v1/model)
 
     @property
@@ -94,6 +94,11 @@ class ModelMetadata:
 
     def confidence_model(self, estimator: str) -> ConfidenceModel:
         return self.confidence.get(estimator, UNCALIBRATED_PRIOR)
+
+    def relocated_confidence_model(self, estimator: str) -> ConfidenceModel:
+        """The model of answers the corridor search moved (ugp_core.pipeline.confidence), else
+        `estimator`'s."""
+        return self.confidence.get(RELOCATED) or self.confidence_model(estimator)
 
     @classmethod
     def from_props(cls, props: dict[str, str], source: str) -> ModelMetadata:

@@ -130,6 +130,24 @@ def refine_transform(
     )
 
 
+def verification_icp(
+    source: Encoding, target: Encoding, transform: np.ndarray, matching: MatchingConfig
+) -> IcpResult:
+    """ICP with no steps at `transform` (4, 4) on the finest refinement radius: the fitness,
+    conditioning and least constrained (weakest) translational direction of that alignment."""
+    index = target.target_index
+    radius = matching.refine_radii[-1]
+    return point_to_plane_icp(
+        np.asarray(source.fine_points, np.float64),
+        index.tree.data,
+        np.asarray(transform, np.float64),
+        (radius,),
+        0,
+        index.tree,
+        index.normals,
+    )
+
+
 def relocate_along_road(
     source: Encoding, target: Encoding, transform: np.ndarray, matching: MatchingConfig
 ) -> Refinement | None:
@@ -139,18 +157,13 @@ def relocate_along_road(
     the moved alignment is locked (sharpness >= CORRIDOR_TRIGGER), as the start was not: a better
     structure overlap that still slides is one more place on the same road."""
     index = target.target_index
-    tree = index.tree
-    source_points = np.asarray(source.fine_points, np.float64)
-    radius = matching.refine_radii[-1]
-    start = point_to_plane_icp(
-        source_points, tree.data, transform, (radius,), 0, tree, index.normals
-    )
+    start = verification_icp(source, target, transform, matching)
     if start.fitness <= 0.0:
         return None
     search = search_corridor(
-        source_points,
+        np.asarray(source.fine_points, np.float64),
         source.target_index.normals,
-        tree,
+        index.tree,
         index.normals,
         np.asarray(transform, np.float64),
         start.weakest_direction,

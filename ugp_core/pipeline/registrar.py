@@ -162,6 +162,11 @@ class Registrar:
         """The calibrated confidence model of `estimator` (UNCALIBRATED_PRIOR if none is stored)."""
         return self._model.confidence_model(estimator)
 
+    def relocated_confidence_model(self, estimator: str = DEFAULT_ESTIMATOR) -> ConfidenceModel:
+        """The confidence model of answers the corridor search moved (RELOCATED of
+        ugp_core.pipeline.confidence; `estimator`'s when the model has none)."""
+        return self._model.relocated_confidence_model(estimator)
+
     def encode(self, points: np.ndarray, field: str = "points") -> Encoding:
         """points (N, 3) float32 (any real dtype accepted) -> Encoding.
         Raises InvalidPointCloud naming `field` for unusable input."""
@@ -304,9 +309,50 @@ class Registrar:
             return answer
         step = ChainStep(answer.estimator, answer.hypothesis)
         moved, _ = self._scored(
-            source, target, matches, step, relocated, return_correspondences, timings
+            source,
+            target,
+            matches,
+            step,
+            relocated,
+            return_correspondences,
+            timings,
+            confidence_model=self.relocated_confidence_model(step.estimator),
         )
         return dataclasses.replace(moved, attempts=answer.attempts)
+
+    def relocations_with_features(
+        self,
+        source: Encoding,
+        target: Encoding,
+        starts: list[np.ndarray],
+        estimator: str = DEFAULT_ESTIMATOR,
+    ) -> list[tuple[Registration, np.ndarray]]:
+        """The answers the corridor search makes of alignments `starts` ((4, 4) each), as
+        registration would from a chain answer there: each start refined, and searched when not
+        locked along the road; every moved one with its (6,) confidence features, scored with the
+        re-located model (what export/calibrate_confidence.py fits it on)."""
+        matching = self.config.matching
+        matches = self._pair_matches(source, target, estimator, {})
+        found = []
+        for start in starts:
+            refined = refine_transform(source, target, start, matching)
+            if refined.alignment_sharpness >= CORRIDOR_TRIGGER:
+                continue
+            relocated = relocate_along_road(source, target, refined.transform, matching)
+            if relocated is not None:
+                found.append(
+                    self._scored(
+                        source,
+                        target,
+                        matches,
+                        ChainStep(estimator),
+                        relocated,
+                        False,
+                        {},
+                        confidence_model=self.relocated_confidence_model(estimator),
+                    )
+                )
+        return found
 
     def _candidate(
         self,
@@ -351,9 +397,10 @@ class Registrar:
         return_correspondences: bool,
         timings: dict[str, float],
         inliers: np.ndarray | None = None,
+        confidence_model: ConfidenceModel | None = None,
     ) -> tuple[Registration, np.ndarray]:
         """ugp_core.pipeline.scoring.score_alignment with this registrar's settings and
-        step.estimator's confidence model, timed as "estimate"."""
+        confidence_model (None: step.estimator's), timed as "estimate"."""
         with _timed(timings, "estimate"):
             return score_alignment(
                 source,
@@ -361,7 +408,7 @@ class Registrar:
                 matches,
                 step,
                 refinement,
-                self.confidence_model(step.estimator),
+                confidence_model or self.confidence_model(step.estimator),
                 acceptance_radius=self.config.matching.acceptance_radius,
                 coarse_voxel=self._coarse_voxel,
                 return_correspondences=return_correspondences,
