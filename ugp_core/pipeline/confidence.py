@@ -42,15 +42,15 @@ calibration set while rejecting as many wrong ones as possible. The fitted param
 the ONNX metadata (key "confidence", one entry per estimator).
 
 Re-located answers (the corridor search moved them, `corridor_shift` != 0) have a model of their
-own, stored under the key RELOCATED: the search moves an answer away from where the
+own, stored under the key RELOCATED. The search moves an answer away from where the
 correspondences put it, so on the real drives where it is needed the correspondences support the
-start, not the moved alignment (MulRan: 2-50 inliers at the right place against 100-500 for an
-unmoved right answer), while on simulated scans they support the truth. That model therefore sees
-only what the clouds say (RELOCATED_FEATURES), and is fitted on re-located answers of simulated
-pairs: searches started from the true transform shifted along its least constrained direction
-(the road matched onto itself, as real failures are) and from the answers of non-overlapping pairs
-(export/calibration_samples.py). A model without one scores re-located answers with the
-estimator's.
+start, not the moved alignment (MulRan: 10 of the 11 right moved answers had 2-50 inliers, the
+unmoved right ones 74-571), while on simulated scans they support the truth. That model therefore
+sees only what the clouds say (RELOCATED_FEATURES), and is fitted on re-located answers of
+simulated pairs: searches started from the true transform shifted along its least constrained
+direction (the road matched onto itself, as real failures are) and from the answers of
+non-overlapping pairs (export/calibration_samples.py). A model without one scores re-located
+answers with the estimator's.
 
 A model without calibration uses UNCALIBRATED_PRIOR (`calibrated: false` in the metadata): a
 monotone but untested guess, so neither confidence nor ok of such a model mean a probability.

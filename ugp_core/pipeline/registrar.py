@@ -38,17 +38,10 @@ from ugp_core.pipeline.coarse_to_fine import (
     subset,
 )
 from ugp_core.pipeline.confidence import ConfidenceModel
+from ugp_core.pipeline.encoder_limits import MAX_SUPERPOINTS, EncoderLimits
 from ugp_core.pipeline.encoding import Encoding
-from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.fallback import DEFAULT_FALLBACK, ChainStep, FallbackConfig, run_chain
-from ugp_core.pipeline.onnx_encoder import (
-    ENCODER_BASE_BYTES,
-    ENCODER_BYTES_PER_NEIGHBOR_ENTRY,
-    ENCODER_BYTES_PER_SUPERPOINT_PAIR,
-    OnnxEncoder,
-    encoder_memory_estimate,
-    widest_stage_neighbors,
-)
+from ugp_core.pipeline.onnx_encoder import OnnxEncoder
 from ugp_core.pipeline.refine import (
     CORRIDOR_TRIGGER,
     Refinement,
@@ -58,17 +51,11 @@ from ugp_core.pipeline.refine import (
 from ugp_core.pipeline.registration import Registration
 from ugp_core.pipeline.scoring import score_alignment
 from ugp_core.pipeline.validation import validate_points
-from ugp_core.preprocess import CloudInputs, preprocess_cloud
+from ugp_core.preprocess import preprocess_cloud
 
 DEFAULT_MODEL_PATH = bundled_model_path()
 
 PointSource = np.ndarray | str | os.PathLike
-# The attention's geometric embedding holds M x M x d floats per layer: the encoder's memory grows
-# with the square of the superpoint count M. Measured with the compact model (one thread): a
-# 512-superpoint cloud peaks at +0.33 GB, 1000 at +1.2 GB; LiDAR scans form 150-600 (simulated
-# 64/128-beam and real OS1-64 scans). Beyond this bound a cloud is refused before the encoder.
-MAX_SUPERPOINTS = 1024
-MIB = 1024 * 1024
 
 
 @contextmanager
@@ -96,7 +83,8 @@ class Registrar:
     memory_arena: run the encoder on onnxruntime's CPU arena, shrunk after every run (faster and
     lower-peaked on LiDAR scans, above the memory estimate on dense volumes: see OnnxEncoder).
     Attributes: metadata (dict, every decoded ONNX metadata key), config (UGPConfig),
-    min_points (smallest point count that can form the superpoint level), model_path.
+    min_points (smallest point count that can form the superpoint level), limits (EncoderLimits:
+    what a preprocessed cloud may be), model_path.
     """
 
     def __init__(
@@ -108,8 +96,6 @@ class Registrar:
         fallback: FallbackConfig | None = DEFAULT_FALLBACK,
         memory_arena: bool = False,
     ):
-        if max_superpoints < 1:
-            raise ValueError(f"max_superpoints must be >= 1, got {max_superpoints}")
         path = Path(model_path) if model_path is not None else DEFAULT_MODEL_PATH
         if not path.is_file():
             raise FileNotFoundError(
@@ -128,27 +114,30 @@ class Registrar:
         self._model = self._encoder.metadata
         self.config = self._model.config
         self.metadata: dict[str, Any] = self._model.values
+        pyramid = self.config.preprocess.pyramid
+        self._coarse_voxel = pyramid.voxel(pyramid.num_stages - 1)
         # The attention's triplet angles need angle_k + 1 superpoints, and every superpoint is a
         # distinct coarse voxel, so fewer points can never work; a cloud with enough points but
         # too small an extent is refused after voxelisation (see encode).
-        self.min_superpoints = self.config.model.angle_k + 1
-        self.min_points = self.min_superpoints
-        self.max_superpoints = int(max_superpoints)
-        self.max_encoder_memory_bytes = max_encoder_memory_bytes
+        self.limits = EncoderLimits(
+            min_superpoints=self.config.model.angle_k + 1,
+            max_superpoints=int(max_superpoints),
+            max_memory_bytes=max_encoder_memory_bytes,
+            coarse_voxel=self._coarse_voxel,
+            fine_voxel=pyramid.voxel(0),
+        )
+        self.min_points = self.limits.min_superpoints
         self.fallback = fallback
-        pyramid = self.config.preprocess.pyramid
-        self._coarse_voxel = pyramid.voxel(pyramid.num_stages - 1)
         # register() prepares its two clouds side by side; idle threads cost nothing.
         self._cloud_pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ugp-cloud")
 
+    @property
+    def max_superpoints(self) -> int:
+        return self.limits.max_superpoints
+
     def max_encodable_superpoints(self) -> int:
-        """Most superpoints a cloud may form under both superpoint bounds (the memory bound's
-        share of superpoints, as if the cloud's pyramid stages cost nothing)."""
-        if self.max_encoder_memory_bytes is None:
-            return self.max_superpoints
-        spare = max(0, self.max_encoder_memory_bytes - ENCODER_BASE_BYTES)
-        by_memory = math.isqrt(spare // ENCODER_BYTES_PER_SUPERPOINT_PAIR)
-        return min(self.max_superpoints, by_memory)
+        """Most superpoints a cloud may form (EncoderLimits.max_encodable_superpoints)."""
+        return self.limits.max_encodable_superpoints()
 
     @property
     def model_name(self) -> str:
@@ -176,50 +165,9 @@ class Registrar:
         points = validate_points(points, field, self.min_points)
         with _timed(timings, "preprocess"):
             inputs = preprocess_cloud(points, self.config.preprocess)
-        num_superpoints = inputs.superpoints.shape[0]
-        if num_superpoints < self.min_superpoints:
-            raise InvalidPointCloud.build(
-                field,
-                f"the cloud spans only {num_superpoints} coarse voxels of {self._coarse_voxel:g} m",
-                f"a cloud covering at least {self.min_superpoints} coarse voxels",
-            )
-        if num_superpoints > self.max_superpoints:
-            raise InvalidPointCloud.build(
-                field,
-                f"the cloud forms {num_superpoints} superpoints (occupied coarse voxels of "
-                f"{self._coarse_voxel:g} m)",
-                f"at most {self.max_superpoints} superpoints (a LiDAR scan forms 150-600)",
-            )
-        if self.max_encoder_memory_bytes is not None:
-            self._check_encoder_memory(inputs, field, self.max_encoder_memory_bytes)
+        self.limits.check(inputs, field)
         superpoint_features, fine_features = self._encoder.run(inputs, timings)
         return Encoding.from_cloud_inputs(inputs, superpoint_features, fine_features)
-
-    def _check_encoder_memory(self, inputs: CloudInputs, field: str, most_bytes: int) -> None:
-        """Raise InvalidPointCloud naming `field` when the encoder memory estimate of `inputs`
-        exceeds most_bytes, naming the part that dominates it."""
-        estimate = encoder_memory_estimate(inputs)
-        if estimate <= most_bytes:
-            return
-        num_superpoints = inputs.superpoints.shape[0]
-        stage, entries = widest_stage_neighbors(inputs)
-        num_points = inputs.pyramid.points[stage].shape[0]
-        limit = f"at most {most_bytes / MIB:.0f} MiB"
-        by_superpoints = ENCODER_BYTES_PER_SUPERPOINT_PAIR * num_superpoints**2
-        if ENCODER_BYTES_PER_NEIGHBOR_ENTRY * entries > by_superpoints:
-            # Stage voxels already thin the points, so only a volume filled with points (not
-            # the surfaces a LiDAR samples) keeps this many: coarser voxels or a crop help.
-            voxel = self.config.preprocess.pyramid.voxel(0)
-            allowed = f"{limit} (voxelise the cloud coarser than {voxel:g} m, or crop it)"
-        else:
-            allowed = f"{limit} (about {self.max_encodable_superpoints()} superpoints)"
-        raise InvalidPointCloud.build(
-            field,
-            f"the cloud's {num_superpoints} superpoints and {num_points} stage-{stage} points "
-            f"({entries} neighbour entries) need an estimated {estimate / MIB:.0f} MiB of "
-            "encoder memory",
-            allowed,
-        )
 
     def match(
         self,
