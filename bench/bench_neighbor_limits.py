@@ -49,22 +49,25 @@ def calibrated_limits(percentile: float, num_scans: int, max_range: float | None
     return calibrate_neighbor_limits(clouds, PyramidConfig(), percentile)
 
 
-def export_with_limits(weights: Path, limits: tuple[int, ...], out: Path, confidence: Path) -> None:
+def export_with_limits(
+    weights: Path, limits: tuple[int, ...], out: Path, bundled: OnnxEncoder
+) -> None:
+    """`weights` exported to `out` with `limits`, the bundled model's calibration and matching."""
     from export.checkpoint import load_checkpoint_model
-    from export.export_model import export_model, read_confidence
+    from export.export_model import confidence_path, export_model, read_confidence
 
     loaded = load_checkpoint_model(weights)
     model = loaded.model
     preprocess = model.config.preprocess
     pyramid = dataclasses.replace(preprocess.pyramid, neighbor_limits=limits)
     model.config = model.config.replace(preprocess=dataclasses.replace(preprocess, pyramid=pyramid))
-    bundled = OnnxEncoder(bundled_model_path()).metadata.config.matching
+    matching = bundled.metadata.config.matching
     export_model(
         model,
         out,
         training=loaded.training,
-        confidence=read_confidence(confidence),
-        matching={"num_superpoint_correspondences": bundled.num_superpoint_correspondences},
+        confidence=read_confidence(confidence_path(bundled_model_path())),
+        matching={"num_superpoint_correspondences": matching.num_superpoint_correspondences},
     )
 
 
@@ -119,8 +122,7 @@ def main() -> None:
         print(f"calibrate_neighbor_limits(percentile={args.calibrate_percentile:g}): {limits}")
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "limits.onnx"
-        confidence = bundled_model_path().with_suffix(".confidence.json")
-        export_with_limits(args.weights, tuple(args.limits), out, confidence)
+        export_with_limits(args.weights, tuple(args.limits), out, bundled)
         print(f"limits {tuple(args.limits)}")
         compare(bundled, OnnxEncoder(out, num_threads=1), args.repeats)
 

@@ -403,10 +403,12 @@ def main(argv: list[str] | None = None) -> int:
             print("re-located answers: need both correct and wrong ones; no model fitted")
             continue
         if args.evaluate:
-            stored = registrar.relocated_confidence_model()
-            passed &= evaluate(
-                stored if relocated else registrar.confidence_model(estimator), samples, counts
+            stored = (
+                registrar.relocated_confidence_model()
+                if relocated
+                else registrar.confidence_model(estimator)
             )
+            passed &= evaluate(stored, samples, counts)
             continue
         model = calibrate(samples, counts, source, RELOCATED if relocated else args.features)
         json_path = write_parameters(model_path, estimator, model, not args.no_write_model)

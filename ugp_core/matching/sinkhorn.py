@@ -121,13 +121,9 @@ class _LiveItems:
     def select(self, keep: np.ndarray) -> _LiveItems:
         """The items where keep (L,) bool is True (copies)."""
 
-        # Returns the type it is given (array, tuple of arrays or None), which Any lets through.
-        def pick(value: np.ndarray | tuple[np.ndarray, ...] | None) -> Any:
-            if value is None:
-                return None
-            if isinstance(value, tuple):
-                return tuple(array[keep] for array in value)
-            return value[keep]
+        # Returns the type it is given (an array or None), which Any lets through.
+        def pick(value: np.ndarray | None) -> Any:
+            return None if value is None else value[keep]
 
         kept = {
             f.name: pick(getattr(self, f.name)) for f in fields(self) if f.name != "batch_inputs"

@@ -115,7 +115,6 @@ class Registrar:
         self.config = self._model.config
         self.metadata: dict[str, Any] = self._model.values
         pyramid = self.config.preprocess.pyramid
-        self._coarse_voxel = pyramid.voxel(pyramid.num_stages - 1)
         # The attention's triplet angles need angle_k + 1 superpoints, and every superpoint is a
         # distinct coarse voxel, so fewer points can never work; a cloud with enough points but
         # too small an extent is refused after voxelisation (see encode).
@@ -123,7 +122,7 @@ class Registrar:
             min_superpoints=self.config.model.angle_k + 1,
             max_superpoints=int(max_superpoints),
             max_memory_bytes=max_encoder_memory_bytes,
-            coarse_voxel=self._coarse_voxel,
+            coarse_voxel=pyramid.voxel(pyramid.num_stages - 1),
             fine_voxel=pyramid.voxel(0),
         )
         self.min_points = self.limits.min_superpoints
@@ -251,12 +250,32 @@ class Registrar:
             return answer
         # Once, on the chain's answer: the chain's budget goes to its hypotheses, and the search's
         # own cost is bounded (ugp_core.matching.corridor_search).
-        with _timed(timings, "refine"):
-            relocated = relocate_along_road(source, target, answer.transform, self.config.matching)
-        if relocated is None:
-            return answer
         step = ChainStep(answer.estimator, answer.hypothesis)
-        moved, _ = self._scored(
+        moved = self._relocated(
+            source, target, matches, step, answer.transform, return_correspondences, timings
+        )
+        if moved is None:
+            return answer
+        return dataclasses.replace(moved[0], attempts=answer.attempts)
+
+    def _relocated(
+        self,
+        source: Encoding,
+        target: Encoding,
+        matches: PairMatches,
+        step: ChainStep,
+        transform: np.ndarray,
+        return_correspondences: bool,
+        timings: dict[str, float],
+    ) -> tuple[Registration, np.ndarray] | None:
+        """The corridor search from the refined `transform` (4, 4) (relocate_along_road, timed as
+        "refine"), scored with the re-located confidence model: (registration, (6,) features), or
+        None when the alignment stays."""
+        with _timed(timings, "refine"):
+            relocated = relocate_along_road(source, target, transform, self.config.matching)
+        if relocated is None:
+            return None
+        return self._scored(
             source,
             target,
             matches,
@@ -266,7 +285,6 @@ class Registrar:
             timings,
             confidence_model=self.relocated_confidence_model(step.estimator),
         )
-        return dataclasses.replace(moved, attempts=answer.attempts)
 
     def relocations_with_features(
         self,
@@ -286,20 +304,11 @@ class Registrar:
             refined = refine_transform(source, target, start, matching)
             if refined.alignment_sharpness >= CORRIDOR_TRIGGER:
                 continue
-            relocated = relocate_along_road(source, target, refined.transform, matching)
-            if relocated is not None:
-                found.append(
-                    self._scored(
-                        source,
-                        target,
-                        matches,
-                        ChainStep(estimator),
-                        relocated,
-                        False,
-                        {},
-                        confidence_model=self.relocated_confidence_model(estimator),
-                    )
-                )
+            moved = self._relocated(
+                source, target, matches, ChainStep(estimator), refined.transform, False, {}
+            )
+            if moved is not None:
+                found.append(moved)
         return found
 
     def _candidate(
@@ -356,9 +365,11 @@ class Registrar:
                 matches,
                 step,
                 refinement,
-                confidence_model or self.confidence_model(step.estimator),
+                confidence_model
+                if confidence_model is not None
+                else self.confidence_model(step.estimator),
                 acceptance_radius=self.config.matching.acceptance_radius,
-                coarse_voxel=self._coarse_voxel,
+                coarse_voxel=self.limits.coarse_voxel,
                 return_correspondences=return_correspondences,
                 timings=timings,
                 inliers=inliers,
