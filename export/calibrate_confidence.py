@@ -52,7 +52,7 @@ from ugp_core.pipeline import Registrar
 from ugp_core.pipeline.confidence import (
     CORRESPONDENCE_FEATURES,
     FEATURE_NAMES,
-    MIN_ALIGNMENT_SHARPNESS,
+    MIN_FACING_SHARPNESS,
     RELOCATED,
     RELOCATED_FEATURES,
     TARGET_RECALL,
@@ -89,31 +89,43 @@ def rates(confidences: np.ndarray, kinds: list[str], threshold: float) -> dict[s
     }
 
 
+def confidences_of(model: ConfidenceModel, features: np.ndarray, facing: np.ndarray) -> np.ndarray:
+    """(P,) confidences of features (P, 6) with facing sharpness (P,) (NaN: not measured)."""
+    return np.array(
+        [
+            model.confidence(f, None if np.isnan(s) else float(s))
+            for f, s in zip(features, facing, strict=True)
+        ]
+    )
+
+
 def fit(
     features: np.ndarray,
     labels: np.ndarray,
+    facing: np.ndarray,
     names: tuple[str, ...],
-    gate: float = MIN_ALIGNMENT_SHARPNESS,
+    gate: float = MIN_FACING_SHARPNESS,
 ) -> ConfidenceModel:
     """The model of feature set `names` fitted on features (P, 6) in FEATURE_NAMES order and
     labels (P,) bool: the logistic weights, then the threshold for TARGET_RECALL of the correct
-    samples that pass the sharpness gate `gate` (no provenance)."""
+    samples that pass the facing-sharpness gate `gate` (facing (P,), NaN where not measured,
+    passes; no provenance)."""
     intercept, weights = fit_logistic(features[:, feature_columns(names)], labels)
     ungated = ConfidenceModel(intercept, weights, 0.5, True, "", names)
-    confidences = np.array([ungated.confidence(f) for f in features])
-    passing = features[:, FEATURE_NAMES.index("alignment_sharpness")] >= gate
+    confidences = confidences_of(ungated, features, facing)
+    passing = ~(facing < gate)
     if not passing[labels].any():
-        raise SystemExit(f"no correct calibration registration reaches the sharpness gate {gate}")
+        raise SystemExit(f"no correct calibration registration passes the facing gate {gate}")
     threshold = choose_threshold(confidences[passing], labels[passing])
     return ConfidenceModel(intercept, weights, threshold, True, "", names, gate)
 
 
-def _ok(model: ConfidenceModel, features: np.ndarray) -> np.ndarray:
-    return np.array([model.confidence(f) >= model.threshold for f in features], bool)
-
-
 def cross_validated_ok(
-    features: np.ndarray, labels: np.ndarray, names: tuple[str, ...], seed: int = 0
+    features: np.ndarray,
+    labels: np.ndarray,
+    facing: np.ndarray,
+    names: tuple[str, ...],
+    seed: int = 0,
 ) -> np.ndarray:
     """ok flag of every sample from a model fitted without it (NUM_FOLDS folds, stratified)."""
     rng = np.random.default_rng(seed)
@@ -124,7 +136,8 @@ def cross_validated_ok(
     ok = np.zeros(len(labels), bool)
     for fold in range(NUM_FOLDS):
         train = folds != fold
-        ok[~train] = _ok(fit(features[train], labels[train], names), features[~train])
+        model = fit(features[train], labels[train], facing[train], names)
+        ok[~train] = confidences_of(model, features[~train], facing[~train]) >= model.threshold
     return ok
 
 
@@ -224,7 +237,9 @@ def evaluate(stored: ConfidenceModel, samples: Samples, counts: dict[str, int]) 
 def _cross_validated_rates(
     samples: Samples, counts: dict[str, int], names: tuple[str, ...]
 ) -> dict[str, float]:
-    cv_ok = cross_validated_ok(np.array(samples.features), samples.labels, names)
+    cv_ok = cross_validated_ok(
+        np.array(samples.features), samples.labels, np.array(samples.facing), names
+    )
     kinds_array = np.array(samples.kinds)
     return {k: float(cv_ok[kinds_array == k].mean()) for k in counts if counts[k]}
 
@@ -259,15 +274,15 @@ def calibrate(
     if feature_set is None:
         feature_set = _choose_feature_set(samples, counts) if can_cross_validate else "verified"
     names = RELOCATED_FEATURES if feature_set == RELOCATED else FEATURE_SETS[feature_set]
-    features = np.array(samples.features)
-    model = fit(features, labels, names)
-    confidences = np.array([model.confidence(f) for f in features])
+    features, facing = np.array(samples.features), np.array(samples.facing)
+    model = fit(features, labels, facing, names)
+    confidences = confidences_of(model, features, facing)
     separation = auc(confidences, labels)
     in_sample = rates(confidences, samples.kinds, model.threshold)
-    sharpness = features[:, FEATURE_NAMES.index("alignment_sharpness")]
-    refused = float(np.mean(sharpness[labels] < MIN_ALIGNMENT_SHARPNESS))
+    refused = float(np.mean(facing[labels] < MIN_FACING_SHARPNESS))
     gate_text = (
-        f"sharpness gate {MIN_ALIGNMENT_SHARPNESS:g} (refuses {100 * refused:.1f} % of the correct)"
+        f"facing-sharpness gate {MIN_FACING_SHARPNESS:g} "
+        f"(refuses {100 * refused:.1f} % of the correct)"
     )
     _print_rates(
         f"fit ({feature_set} features, {gate_text}): AUC {separation:.3f}, "

@@ -30,7 +30,7 @@ from ugp_core.config import DEFAULT_ESTIMATOR
 from ugp_core.data import PairDataset, split_sequences
 from ugp_core.data.pairs import evenly_spaced
 from ugp_core.metrics import is_registered, registration_errors
-from ugp_core.pipeline import Encoding, Registrar
+from ugp_core.pipeline import Encoding, Registrar, Registration
 from ugp_core.pipeline.confidence import RELOCATED
 from ugp_core.pipeline.fallback import DEFAULT_ALTERNATIVES
 from ugp_core.pipeline.refine import verification_icp
@@ -42,10 +42,20 @@ class Samples:
     kinds: list[str]  # "correct", "wrong" (overlapping pair, failed), "impossible" (no overlap)
     confidences: list[float]
     hypotheses: list[int]  # 0: the estimator's own answer; k: the k-th alternative
+    facing: list[float]  # Registration.facing_sharpness, NaN where not measured (locked overall)
 
     @property
     def labels(self) -> np.ndarray:
         return np.array([k == "correct" for k in self.kinds])
+
+    def append(self, result: Registration, features: np.ndarray, kind: str) -> None:
+        """One labelled answer and its (6,) confidence features."""
+        self.features.append(features)
+        self.kinds.append(kind)
+        self.confidences.append(result.confidence)
+        self.hypotheses.append(result.hypothesis)
+        facing = result.facing_sharpness
+        self.facing.append(float("nan") if facing is None else facing)
 
 
 # Starts of the re-location samples: the truth shifted by these multiples of the pair distance.
@@ -80,10 +90,7 @@ def _add_relocations(
             start[:3, 3] += multiple * distance * direction
             starts.append(start)
     for result, features in registrar.relocations_with_features(*encodings, starts):
-        samples.features.append(features)
-        samples.kinds.append(_label(result.transform, truth))
-        samples.confidences.append(result.confidence)
-        samples.hypotheses.append(0)
+        samples.append(result, features, _label(result.transform, truth))
 
 
 def _add(
@@ -101,10 +108,7 @@ def _add(
     alternatives = alternatives if truth is not None else 0
     candidates = registrar.match_with_features(*encodings, estimator, alternatives)
     for result, features in candidates:
-        samples.features.append(features)
-        samples.kinds.append(_label(result.transform, truth))
-        samples.confidences.append(result.confidence)
-        samples.hypotheses.append(result.hypothesis)
+        samples.append(result, features, _label(result.transform, truth))
     return candidates[0][0].transform
 
 
@@ -128,7 +132,7 @@ def _add_pair(
 
 def _empty_samples(estimators: tuple[str, ...], relocations: bool) -> dict[str, Samples]:
     keys = (*estimators, RELOCATED) if relocations else estimators
-    return {key: Samples([], [], [], []) for key in keys}
+    return {key: Samples([], [], [], [], []) for key in keys}
 
 
 def collect(
@@ -232,6 +236,7 @@ def save_samples(path: Path, by_estimator: dict[str, Samples]) -> None:
         arrays[f"{estimator}.kinds"] = np.array(samples.kinds, dtype=str)
         arrays[f"{estimator}.confidences"] = np.array(samples.confidences, np.float64)
         arrays[f"{estimator}.hypotheses"] = np.array(samples.hypotheses, np.int64)
+        arrays[f"{estimator}.facing"] = np.array(samples.facing, np.float64)
     np.savez(path, **arrays)
 
 
@@ -242,6 +247,8 @@ def load_samples(path: Path, estimators: tuple[str, ...]) -> dict[str, Samples]:
         missing = [e for e in estimators if f"{e}.features" not in arrays]
         if missing:
             raise SystemExit(f"{path}: no samples for {missing}")
+        if f"{estimators[0]}.facing" not in arrays:
+            raise SystemExit(f"{path}: written before facing sharpness was measured; collect again")
         if f"{RELOCATED}.features" in arrays:
             estimators = (*estimators, RELOCATED)
         return {
@@ -250,6 +257,7 @@ def load_samples(path: Path, estimators: tuple[str, ...]) -> dict[str, Samples]:
                 [str(k) for k in arrays[f"{e}.kinds"]],
                 [float(c) for c in arrays[f"{e}.confidences"]],
                 [int(h) for h in arrays[f"{e}.hypotheses"]],
+                [float(f) for f in arrays[f"{e}.facing"]],
             )
             for e in estimators
         }

@@ -240,6 +240,13 @@ class RegisterResponse(BaseModel):
         "straight road matched onto itself one stretch further on). Part of the confidence.",
         examples=[0.24],
     )
+    facing_sharpness: float | None = Field(
+        le=1.0,
+        description="The same shift's loss of fit on the source surfaces facing that direction, "
+        "measured when alignment_sharpness < 0.1 (null otherwise): below 0.2 nothing in the "
+        "clouds pins the alignment along the road, and ok is false.",
+        examples=[None],
+    )
     corridor_shift: float = Field(
         description="Metres by which the corridor search moved the refined alignment along that "
         "least constrained direction, because its upright structure (poles, trunks, walls) "

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from export.calibrate_confidence import calibrate
+from export.calibrate_confidence import calibrate, confidences_of
 from export.calibration_samples import Samples, load_samples, save_samples
 from ugp_core.pipeline.confidence import (
     CORRESPONDENCE_FEATURES,
     FEATURE_NAMES,
-    MIN_ALIGNMENT_SHARPNESS,
+    MIN_FACING_SHARPNESS,
     RELOCATED,
     RELOCATED_FEATURES,
     TARGET_RECALL,
@@ -22,8 +22,8 @@ from ugp_core.pipeline.confidence import (
 def _samples(conditioning_separates: bool, seed: int = 0) -> tuple[Samples, dict[str, int]]:
     """60 correct, 30 wrong, 20 impossible registrations. The correspondence features separate the
     impossible ones only; the wrong ones look correct there (a road matched onto itself) and
-    differ only in conditioning when `conditioning_separates`. Sharpness never separates them
-    (every kind passes the gate)."""
+    differ only in conditioning when `conditioning_separates`. Every answer is locked overall
+    (facing sharpness not measured, so none meets the gate)."""
     rng = np.random.default_rng(seed)
     kinds = ["correct"] * 60 + ["wrong"] * 30 + ["impossible"] * 20
     rows = []
@@ -35,19 +35,16 @@ def _samples(conditioning_separates: bool, seed: int = 0) -> tuple[Samples, dict
         fitness = rng.normal(0.5 if convincing else 0.1, 0.05)
         weak = kind == "wrong" and conditioning_separates
         conditioning = rng.normal(0.08 if weak else 0.45, 0.04)
-        sharpness = rng.uniform(0.06, 0.3)  # above the gate for every kind
+        sharpness = rng.uniform(0.1, 0.3)
         rows.append(np.array([log_inliers, ratio, consistency, fitness, conditioning, sharpness]))
     counts = {k: kinds.count(k) for k in ("correct", "wrong", "impossible")}
-    return Samples(rows, kinds, [0.0] * len(kinds), [0] * len(kinds)), counts
+    nan = [float("nan")] * len(kinds)
+    return Samples(rows, kinds, [0.0] * len(kinds), [0] * len(kinds), nan), counts
 
 
 def _ok_share(model: ConfidenceModel, samples: Samples, kind: str) -> float:
-    flags = [
-        model.confidence(f) >= model.threshold
-        for f, k in zip(samples.features, samples.kinds, strict=True)
-        if k == kind
-    ]
-    return float(np.mean(flags))
+    confidences = confidences_of(model, np.array(samples.features), np.array(samples.facing))
+    return float(np.mean(confidences[np.array(samples.kinds) == kind] >= model.threshold))
 
 
 def test_calibration_keeps_the_conditioning_when_it_separates_corridor_answers():
@@ -59,20 +56,26 @@ def test_calibration_keeps_the_conditioning_when_it_separates_corridor_answers()
     weights = dict(zip(model.features, model.weights, strict=True))
     assert weights["translation_conditioning"] > 0  # better conditioned, more confident
     assert ConfidenceModel.from_dict(model.to_dict()) == model
-    assert model.min_alignment_sharpness == MIN_ALIGNMENT_SHARPNESS
+    assert model.min_facing_sharpness == MIN_FACING_SHARPNESS
 
 
-def test_the_sharpness_gate_refuses_unlocked_answers_however_convincing():
-    """Wrong answers identical to correct ones but for a sharpness near 0: the gate refuses them,
-    and the threshold still keeps TARGET_RECALL of the correct ones that pass it."""
+def test_the_facing_gate_refuses_unpinned_answers_however_convincing():
+    """Wrong answers identical to correct ones but loose, with a facing sharpness near 0: the
+    gate refuses them; loose correct ones pinned by their facing surfaces (and the locked ones,
+    not measured) pass, and the threshold keeps TARGET_RECALL of the correct ones."""
     samples, counts = _samples(conditioning_separates=False, seed=1)
     rng = np.random.default_rng(1)
-    for row, kind in zip(samples.features, samples.kinds, strict=True):
-        row[5] = rng.uniform(0.0, 0.02) if kind == "wrong" else rng.uniform(0.1, 0.4)
+    for k, kind in enumerate(samples.kinds):
+        if kind == "wrong":
+            samples.features[k][5] = rng.uniform(-0.05, 0.05)
+            samples.facing[k] = rng.uniform(-0.2, 0.15)
+        elif kind == "correct" and k % 3 == 0:
+            samples.features[k][5] = rng.uniform(0.0, 0.1)
+            samples.facing[k] = rng.uniform(0.25, 0.8)
     model = calibrate(samples, counts, "test")
     assert _ok_share(model, samples, "wrong") == 0.0
-    assert _ok_share(model, samples, "correct") >= TARGET_RECALL  # all pass the gate
-    assert "sharpness gate 0.05 (refuses 0.0 % of the correct)" in model.provenance
+    assert _ok_share(model, samples, "correct") >= TARGET_RECALL
+    assert "facing-sharpness gate 0.2 (refuses 0.0 % of the correct)" in model.provenance
 
 
 def test_calibration_can_be_told_its_feature_set():
@@ -90,6 +93,7 @@ def test_samples_round_trip_through_an_npz(tmp_path):
     (loaded,) = load_samples(tmp_path / "samples.npz", ("ransac",)).values()
     np.testing.assert_array_equal(np.array(loaded.features), np.array(samples.features))
     assert (loaded.kinds, loaded.hypotheses) == (samples.kinds, samples.hypotheses)
+    np.testing.assert_array_equal(loaded.facing, samples.facing)  # NaN where not measured
     with pytest.raises(SystemExit, match="no samples for"):
         load_samples(tmp_path / "samples.npz", ("lgr",))
 

@@ -54,18 +54,21 @@ def test_confidence_is_a_probability_even_for_extreme_logits(intercept, weights,
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.floats(-0.5, 1.0), st.floats(0.01, 0.5))
-def test_the_sharpness_gate_caps_confidence_below_the_threshold(sharpness, gate):
-    """Below the gate an answer is never ok and its confidence falls with its sharpness; at or
-    above it the logistic model alone decides."""
+@given(st.floats(-2.0, 1.0), st.floats(0.01, 0.5))
+def test_the_facing_gate_caps_confidence_below_the_threshold(facing, gate):
+    """Below the gate an answer is never ok and its confidence falls with its facing sharpness;
+    at or above it, or when it was not measured (locked overall), the logistic model alone
+    decides, whatever alignment_sharpness the features hold."""
     ungated = ConfidenceModel(8.0, (1.0,), 0.6, True, "test", ("log_inliers",))
     gated = ConfidenceModel(8.0, (1.0,), 0.6, True, "test", ("log_inliers",), gate)
-    features = np.array([5.0, 0.3, 0.5, 0.5, 0.3, sharpness])
-    if sharpness >= gate:
-        assert gated.confidence(features) == ungated.confidence(features) > 0.99
+    features = np.array([5.0, 0.3, 0.5, 0.5, 0.3, 0.0])
+    assert gated.confidence(features, None) == ungated.confidence(features) > 0.99
+    assert ungated.confidence(features, facing) == ungated.confidence(features)
+    if facing >= gate:
+        assert gated.confidence(features, facing) == ungated.confidence(features)
     else:
-        assert gated.confidence(features) < gated.threshold
-        assert gated.confidence(features) == pytest.approx(0.6 * max(sharpness, 0) / gate)
+        assert gated.confidence(features, facing) < gated.threshold
+        assert gated.confidence(features, facing) == pytest.approx(0.6 * max(facing, 0) / gate)
 
 
 def test_a_model_reads_only_its_own_features():
@@ -100,7 +103,8 @@ def test_confidence_model_round_trips_and_rejects_other_features():
         model.to_dict() | {"features": ["inliers"]},  # unknown feature
         model.to_dict() | {"features": list(FEATURE_NAMES)},  # 3 weights for 5 features
         model.to_dict() | {"features": []},
-        model.to_dict() | {"min_alignment_sharpness": 0.0},  # a gate must lie in (0, 1)
+        model.to_dict() | {"min_facing_sharpness": 0.0},  # a gate must lie in (0, 1)
+        model.to_dict() | {"min_alignment_sharpness": 0.05},  # the earlier gate: recalibrate
     ):
         with pytest.raises(ValueError):
             ConfidenceModel.from_dict(bad)

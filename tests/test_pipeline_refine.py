@@ -147,3 +147,16 @@ def test_a_road_matched_onto_itself_is_not_sharp():
     assert true.translation_conditioning < 0.2 and wrong.translation_conditioning < 0.2
     # The poles are ~6 % of the points; the wrong alignment gains a little from the shift.
     assert wrong.alignment_sharpness < 0.01 < 0.04 < true.alignment_sharpness
+    # Both are loose overall, so both measure the surfaces facing the street: the poles, at
+    # their best fit only in the true alignment.
+    assert true.facing_sharpness is not None and wrong.facing_sharpness is not None
+    assert wrong.facing_sharpness < 0.1 < 0.5 < true.facing_sharpness
+
+
+def test_facing_sharpness_is_measured_only_where_the_alignment_is_loose(clouds):
+    """The open scene's true alignment is locked overall (alignment_sharpness >= 0.1): its
+    facing sharpness is not measured."""
+    source, target = clouds
+    locked = refine_transform(source, target, TRUTH, MatchingConfig(refine_iterations=0))
+    assert locked.alignment_sharpness >= 0.1
+    assert locked.facing_sharpness is None

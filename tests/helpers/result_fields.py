@@ -14,6 +14,7 @@ RESULT_KEYS = {
     "fitness",
     "translation_conditioning",
     "alignment_sharpness",
+    "facing_sharpness",
     "corridor_shift",
     "timings_ms",
 }

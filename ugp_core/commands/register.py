@@ -2,7 +2,8 @@
 
 --json prints exactly the result object of Registration.to_dict(): transform, ok, confidence,
 inliers, num_correspondences, estimator, attempts, refined, fitness, translation_conditioning,
-alignment_sharpness, corridor_shift, timings_ms. Exit status 2 for unreadable or unusable input.
+alignment_sharpness, facing_sharpness, corridor_shift, timings_ms. Exit status 2 for unreadable or
+unusable input.
 """
 
 from __future__ import annotations

@@ -103,6 +103,7 @@ def evaluation_record(
         "inliers": int(registration.inliers),
         "num_correspondences": int(registration.num_correspondences),
         "alignment_sharpness": float(getattr(registration, "alignment_sharpness", 0.0)),
+        "facing_sharpness": getattr(registration, "facing_sharpness", None),
         "corridor_shift": float(getattr(registration, "corridor_shift", 0.0)),
         RUN_FIELD: {"timings_ms": dict(registration.timings_ms)},
     }

@@ -21,13 +21,14 @@ A wrong transform can gather inliers by chance inside one patch, but it rarely m
 coarse matches agree too; a non-overlapping pair has few of either. A road matched onto itself
 one stretch further on agrees in all of those but the last two.
 
-The alignment-sharpness gate: an answer whose sharpness is below `min_alignment_sharpness` has
-its confidence capped below the threshold (in proportion to its sharpness), so it is never ok,
-however convincing its correspondences. Sharpness is about the share of the matched points on
-surfaces facing the least constrained direction, the ones that pin the alignment along it; the
-gate MIN_ALIGNMENT_SHARPNESS asks for 5 % of them. It is a requirement, not a fit: simulated
-correct answers in straight tree-lined streets reach 0.03-0.08 (their network features are
-distinct where real ones are not), so a gate fitted there would sit below the real failures.
+The facing-sharpness gate: an answer not locked overall (alignment_sharpness below
+CORRIDOR_TRIGGER of ugp_core.pipeline.refine, which then measures `facing_sharpness`) whose
+facing sharpness is below `min_facing_sharpness` has its confidence capped below the threshold
+(in proportion to it), so it is never ok, however convincing its correspondences: the source's
+surfaces that face the least constrained direction are not at their best fit, so nothing in the
+clouds pins the alignment along it. It is a requirement, not a fit: on simulated scans the
+network's correspondences are right where the road runs on (so a fitted gate would sit low), on
+real ones they match the road onto itself, and MIN_FACING_SHARPNESS is set between the two.
 
 A model uses a subset of the features (`ConfidenceModel.features`): models calibrated before the
 verification features existed keep their three, and calibration keeps the subset that
@@ -76,10 +77,13 @@ CORRESPONDENCE_FEATURES = FEATURE_NAMES[:3]  # what models calibrated before ver
 RELOCATED = "relocated"  # the confidence key of re-located answers (see the module)
 RELOCATED_FEATURES = ("overlap_fitness", "translation_conditioning", "alignment_sharpness")
 TARGET_RECALL = 0.95  # share of correct registrations that must come out ok on calibration data
-# Real OS1-64 keyframes (MulRan Riverside02, the validation drive; 24 pairs at 10 / 20 m): the 17
-# answers that matched the road onto itself had sharpness -0.05..0.053, the 8 correct ones
-# 0.167-0.271. The synthetic calibration mix's correct answers fall below 0.05 in about 1 of 10.
-MIN_ALIGNMENT_SHARPNESS = 0.05
+# Loose answers (alignment_sharpness < 0.1) of RANSAC before the corridor search,
+# bench/bench_facing_sharpness.py: real OS1-64 keyframes (MulRan Riverside02, the validation
+# drive, 20 pairs each at 10 / 20 m) matched onto themselves along the road: facing sharpness
+# -0.080..0.128, all 20 of them (the 20 right answers are all locked overall); the synthetic
+# validation mix (every sensor, 5-40 m, 60 pairs): right 0.040..0.771, 1 of 15 below 0.2; wrong
+# -0.300..0.254, 7 of 8 below.
+MIN_FACING_SHARPNESS = 0.2
 _L2_PENALTY = 1e-2  # ridge on standardised weights: keeps the fit finite on separable data
 _NEWTON_STEPS = 50
 
@@ -134,13 +138,13 @@ class ConfidenceModel:
     calibrated: bool
     provenance: str  # how the parameters were obtained (data set, pair counts, separation)
     features: tuple[str, ...] = CORRESPONDENCE_FEATURES
-    min_alignment_sharpness: float | None = None  # the gate (see the module); None: no gate
+    min_facing_sharpness: float | None = None  # the gate (see the module); None: no gate
 
     def __post_init__(self) -> None:
         feature_columns(self.features)
-        if self.min_alignment_sharpness is not None and not 0 < self.min_alignment_sharpness < 1:
+        if self.min_facing_sharpness is not None and not 0 < self.min_facing_sharpness < 1:
             raise ValueError(
-                f"min_alignment_sharpness {self.min_alignment_sharpness}: must lie in (0, 1)"
+                f"min_facing_sharpness {self.min_facing_sharpness}: must lie in (0, 1)"
             )
         if len(self.weights) != len(self.features):
             raise ValueError(
@@ -148,27 +152,25 @@ class ConfidenceModel:
                 f"{list(self.features)}"
             )
 
-    def confidence(self, features: np.ndarray) -> float:
-        """features (6,) float in FEATURE_NAMES order -> confidence in [0, 1]."""
+    def confidence(self, features: np.ndarray, facing_sharpness: float | None = None) -> float:
+        """features (6,) float in FEATURE_NAMES order -> confidence in [0, 1]; facing_sharpness:
+        the answer's (Refinement.facing_sharpness), None when it is locked overall (no gate)."""
         features = np.asarray(features, np.float64)
         logit = self.intercept + float(
             np.dot(self.weights, features[feature_columns(self.features)])
         )
         probability = float(0.5 * (1.0 + math.tanh(0.5 * logit)))  # sigmoid without exp overflow
-        gate = self.min_alignment_sharpness
-        if gate is None:
+        gate = self.min_facing_sharpness
+        if gate is None or facing_sharpness is None or facing_sharpness >= gate:
             return probability
-        sharpness = float(features[FEATURE_NAMES.index("alignment_sharpness")])
-        if sharpness >= gate:
-            return probability
-        return min(probability, self.threshold * max(sharpness, 0.0) / gate)
+        return min(probability, self.threshold * max(facing_sharpness, 0.0) / gate)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready parameters; min_alignment_sharpness only when there is a gate."""
+        """JSON-ready parameters; min_facing_sharpness only when there is a gate."""
         gate = (
             {}
-            if self.min_alignment_sharpness is None
-            else {"min_alignment_sharpness": self.min_alignment_sharpness}
+            if self.min_facing_sharpness is None
+            else {"min_facing_sharpness": self.min_facing_sharpness}
         )
         return gate | {
             "features": list(self.features),
@@ -181,7 +183,13 @@ class ConfidenceModel:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ConfidenceModel:
-        """Inverse of to_dict; ValueError for unknown features or a weight count mismatch."""
+        """Inverse of to_dict; ValueError for unknown features, a weight count mismatch or a model
+        calibrated with the earlier gate on alignment_sharpness."""
+        if "min_alignment_sharpness" in data:
+            raise ValueError(
+                "confidence calibrated with the earlier alignment-sharpness gate: re-run "
+                "export/calibrate_confidence.py on this model"
+            )
         return cls(
             intercept=float(data["intercept"]),
             weights=tuple(float(w) for w in data["weights"]),
@@ -189,9 +197,9 @@ class ConfidenceModel:
             calibrated=bool(data["calibrated"]),
             provenance=str(data["provenance"]),
             features=tuple(str(n) for n in data.get("features", ())),
-            min_alignment_sharpness=None
-            if data.get("min_alignment_sharpness") is None
-            else float(data["min_alignment_sharpness"]),
+            min_facing_sharpness=None
+            if data.get("min_facing_sharpness") is None
+            else float(data["min_facing_sharpness"]),
         )
 
 

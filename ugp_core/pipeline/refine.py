@@ -13,6 +13,14 @@ of its fitness when shifted SHARPNESS_SHIFT along that direction (poles, trees a
 stop matching), while the road matched onto itself one stretch further on, where only the
 surfaces parallel to the road agree, barely notices (`alignment_sharpness` near 0).
 
+A correct alignment in a scene with little across the road (a tree-lined street, few facades)
+can barely notice it too: its ground and the surfaces along the road outnumber the few that pin
+it. For such a loose alignment the same shift is also measured on the source points whose
+surfaces face that direction (`facing_sharpness`): at a correct alignment they sit at their
+best fit, and the shift loses many of them; one stretch off on the same road, a shift gains about
+as many as it loses. It needs the source's surface normals, built only for loose alignments (the
+corridor search needs them there anyway).
+
 Such an alignment is searched along that direction (`relocate_along_road`, once per registration,
 on the fallback chain's answer, ugp_core.matching.corridor_search): when its sharpness is below
 CORRIDOR_TRIGGER, the source slides along the weakest direction, and an alignment whose upright
@@ -45,10 +53,12 @@ if TYPE_CHECKING:
 # alignments kept 0.75-0.83 of their fitness after this shift, the road matched onto itself
 # 0.95-1.05.
 SHARPNESS_SHIFT = 1.0
-# Twice the confidence gate (MIN_ALIGNMENT_SHARPNESS): on MulRan the wrong answers reached at most
-# 0.061 and the right ones at least 0.167, and simulated right answers dip to 0.03-0.08 (the
+# On MulRan the wrong answers reached at most 0.065 and the right ones at least 0.161
+# (bench/bench_facing_sharpness.py, 40 pairs), and simulated right answers dip to 0.03-0.08 (the
 # search keeps them: their structure overlap is already the best along the road).
 CORRIDOR_TRIGGER = 0.1
+# A surface faces the weakest direction when its normal is within 60 deg of it.
+FACING_COSINE = 0.5
 
 
 @dataclass(frozen=True)
@@ -62,7 +72,8 @@ class Refinement:
     locked along that direction). Measured with refinement off too, as the verification.
     corridor_shift: m that relocate_along_road moved the alignment along the weakest direction
     (0.0: refine_transform's; else fitness_before is the start's and `applied` is set: the search
-    ends in ICP)."""
+    ends in ICP). facing_sharpness: facing_sharpness() at `transform` when alignment_sharpness
+    < CORRIDOR_TRIGGER, else None (not measured: the alignment is locked overall)."""
 
     transform: np.ndarray
     applied: bool
@@ -71,6 +82,7 @@ class Refinement:
     translation_conditioning: float
     alignment_sharpness: float
     corridor_shift: float = 0.0
+    facing_sharpness: float | None = None
 
 
 def alignment_sharpness(
@@ -87,6 +99,34 @@ def alignment_sharpness(
         distances, _ = target_tree.query(moved + offset, distance_upper_bound=radius)
         shifted_fitness = max(shifted_fitness, float(np.isfinite(distances).mean()))
     return 1.0 - shifted_fitness / icp.fitness
+
+
+def facing_sharpness(
+    source_points: np.ndarray,
+    source_normals: np.ndarray,
+    target_tree: cKDTree,
+    icp: IcpResult,
+    radius: float,
+) -> float:
+    """Share of the fit of the source points facing icp.weakest_direction d (|n . d| >=
+    FACING_COSINE, n their unit normals source_normals (N, 3) in the source frame) that the
+    better of the two shifts by +-SHARPNESS_SHIFT along d loses: 1 - max_s fit(s) / fit(0), fit
+    being the share of those points within `radius` of a target point; in (-inf, 1], 0.0 when
+    none face d or none of them fit (see the module). source_points: (N, 3)."""
+    rotation = icp.transform[:3, :3]
+    direction = icp.weakest_direction
+    facing = np.abs(np.asarray(source_normals, np.float64) @ (rotation.T @ direction))
+    facing_points = np.asarray(source_points, np.float64)[facing >= FACING_COSINE]
+    points = apply_transform(facing_points, icp.transform)
+    if len(points) == 0:
+        return 0.0
+    fits = []
+    for offset in (0.0, SHARPNESS_SHIFT, -SHARPNESS_SHIFT):
+        distances, _ = target_tree.query(points + offset * direction, distance_upper_bound=radius)
+        fits.append(float(np.isfinite(distances).mean()))
+    if fits[0] <= 0.0:
+        return 0.0
+    return 1.0 - max(fits[1:]) / fits[0]
 
 
 def refine_transform(
@@ -120,13 +160,18 @@ def refine_transform(
         )
         if result.fitness > 0.0 and result.fitness >= start.fitness:
             kept, applied = result, True
+    sharpness = alignment_sharpness(source_points, tree, kept, radius)
+    facing = None
+    if sharpness < CORRIDOR_TRIGGER:
+        facing = facing_sharpness(source_points, source.target_index.normals, tree, kept, radius)
     return Refinement(
         transform=kept.transform if applied else transform,
         applied=applied,
         fitness_before=start.fitness,
         fitness=kept.fitness,
         translation_conditioning=kept.translation_conditioning,
-        alignment_sharpness=alignment_sharpness(source_points, tree, kept, radius),
+        alignment_sharpness=sharpness,
+        facing_sharpness=facing,
     )
 
 

@@ -50,6 +50,9 @@ class Registration:
     alignment_sharpness: share of `fitness` lost when the aligned source is shifted 1 m along
     that weakest direction (near 0: the alignment is not locked along it, e.g. a road matched
     onto itself one stretch further on; can be slightly negative).
+    facing_sharpness: the same shift's loss on the source surfaces facing that direction,
+    measured when alignment_sharpness < 0.1, else None (ugp_core.pipeline.refine); the
+    confidence gate reads it.
     corridor_shift: m by which the corridor search (ugp_core.matching.corridor_search) moved the
     refined alignment along that direction, 0.0 when it did not (or did not run).
     correspondences: (C, 6) float32 [source xyz, target xyz] when requested, else None.
@@ -70,6 +73,7 @@ class Registration:
     fitness: float = 0.0
     translation_conditioning: float = 0.0
     alignment_sharpness: float = 0.0
+    facing_sharpness: float | None = None
     corridor_shift: float = 0.0
     correspondences: np.ndarray | None = None
     superpoint_matches: np.ndarray | None = None
@@ -79,7 +83,8 @@ class Registration:
         """JSON-ready result object: transform (4x4 nested lists), ok, confidence, inliers,
         num_correspondences, estimator, hypothesis, attempts (list of {estimator, hypothesis,
         confidence, ok, time_ms}),
-        refined, fitness, translation_conditioning, alignment_sharpness, corridor_shift,
+        refined, fitness, translation_conditioning, alignment_sharpness, facing_sharpness (null
+        when not measured), corridor_shift,
         timings_ms;
         plus "correspondences" ((C, 6) nested lists) when asked and available."""
         result: dict[str, Any] = {
@@ -95,6 +100,9 @@ class Registration:
             "fitness": float(self.fitness),
             "translation_conditioning": float(self.translation_conditioning),
             "alignment_sharpness": float(self.alignment_sharpness),
+            "facing_sharpness": None
+            if self.facing_sharpness is None
+            else float(self.facing_sharpness),
             "corridor_shift": float(self.corridor_shift),
             "timings_ms": {stage: float(ms) for stage, ms in self.timings_ms.items()},
         }

@@ -55,7 +55,7 @@ def score_alignment(
         refinement.translation_conditioning,
         refinement.alignment_sharpness,
     )
-    confidence = confidence_model.confidence(features)
+    confidence = confidence_model.confidence(features, refinement.facing_sharpness)
     pairs = superpoint_matches = None
     if return_correspondences:
         pairs = np.hstack([correspondences.src_points, correspondences.tgt_points]).astype(
@@ -77,6 +77,7 @@ def score_alignment(
         fitness=refinement.fitness,
         translation_conditioning=refinement.translation_conditioning,
         alignment_sharpness=refinement.alignment_sharpness,
+        facing_sharpness=refinement.facing_sharpness,
         corridor_shift=refinement.corridor_shift,
         correspondences=pairs,
         superpoint_matches=superpoint_matches,
