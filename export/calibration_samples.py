@@ -60,6 +60,7 @@ class Samples:
 
 # Starts of the re-location samples: the truth shifted by these multiples of the pair distance.
 RELOCATION_SHIFTS = (1.0, -1.0, 0.5, -0.5)
+SOURCE_KEY = "source"  # of a samples file: where its pairs came from
 
 
 def _label(transform: np.ndarray, truth: np.ndarray | None) -> str:
@@ -228,9 +229,10 @@ def collect_synthetic(
     return samples
 
 
-def save_samples(path: Path, by_estimator: dict[str, Samples]) -> None:
-    """Write the samples of every estimator to one .npz (refit later without registering)."""
-    arrays = {}
+def save_samples(path: Path, by_estimator: dict[str, Samples], source: str) -> None:
+    """Write the samples of every estimator to one .npz (refit later without registering), with
+    `source`, the calibration data's description that the provenance of a refit names."""
+    arrays = {SOURCE_KEY: np.array(source)}
     for estimator, samples in by_estimator.items():
         arrays[f"{estimator}.features"] = np.array(samples.features, np.float64).reshape(-1, 6)
         arrays[f"{estimator}.kinds"] = np.array(samples.kinds, dtype=str)
@@ -240,18 +242,19 @@ def save_samples(path: Path, by_estimator: dict[str, Samples]) -> None:
     np.savez(path, **arrays)
 
 
-def load_samples(path: Path, estimators: tuple[str, ...]) -> dict[str, Samples]:
-    """The samples save_samples wrote for `estimators` (and RELOCATED when it wrote those);
-    SystemExit naming a missing estimator."""
+def load_samples(path: Path, estimators: tuple[str, ...]) -> tuple[dict[str, Samples], str]:
+    """The samples save_samples wrote for `estimators` (and RELOCATED when it wrote those) and
+    their source; SystemExit naming a missing estimator."""
     with np.load(path) as arrays:
         missing = [e for e in estimators if f"{e}.features" not in arrays]
         if missing:
             raise SystemExit(f"{path}: no samples for {missing}")
-        if f"{estimators[0]}.facing" not in arrays:
-            raise SystemExit(f"{path}: written before facing sharpness was measured; collect again")
+        if f"{estimators[0]}.facing" not in arrays or SOURCE_KEY not in arrays:
+            raise SystemExit(f"{path}: written by an earlier version; collect the samples again")
+        source = str(arrays[SOURCE_KEY])
         if f"{RELOCATED}.features" in arrays:
             estimators = (*estimators, RELOCATED)
-        return {
+        by_estimator = {
             e: Samples(
                 list(arrays[f"{e}.features"]),
                 [str(k) for k in arrays[f"{e}.kinds"]],
@@ -261,3 +264,4 @@ def load_samples(path: Path, estimators: tuple[str, ...]) -> dict[str, Samples]:
             )
             for e in estimators
         }
+    return by_estimator, source

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from export.calibrate_confidence import calibrate, confidences_of
 from export.calibration_samples import Samples, load_samples, save_samples
+from export.confidence_fit import calibrate, confidences_of
 from ugp_core.pipeline.confidence import (
     CORRESPONDENCE_FEATURES,
     FEATURE_NAMES,
@@ -89,8 +89,10 @@ def test_calibration_can_be_told_its_feature_set():
 def test_samples_round_trip_through_an_npz(tmp_path):
     samples, _ = _samples(conditioning_separates=True)
     samples.hypotheses[:5] = [1, 2, 1, 2, 1]
-    save_samples(tmp_path / "samples.npz", {"ransac": samples})
-    (loaded,) = load_samples(tmp_path / "samples.npz", ("ransac",)).values()
+    save_samples(tmp_path / "samples.npz", {"ransac": samples}, "synthetic/val (5-40 m)")
+    by_estimator, source = load_samples(tmp_path / "samples.npz", ("ransac",))
+    (loaded,) = by_estimator.values()
+    assert source == "synthetic/val (5-40 m)"  # a refit's provenance names the pairs, not --data
     np.testing.assert_array_equal(np.array(loaded.features), np.array(samples.features))
     assert (loaded.kinds, loaded.hypotheses) == (samples.kinds, samples.hypotheses)
     np.testing.assert_array_equal(loaded.facing, samples.facing)  # NaN where not measured
@@ -111,8 +113,8 @@ def test_relocated_answers_get_a_model_of_the_verification_features_alone():
 def test_relocated_samples_round_trip_beside_the_estimators(tmp_path):
     samples, _ = _samples(conditioning_separates=True)
     relocated, _ = _samples(conditioning_separates=False, seed=1)
-    save_samples(tmp_path / "samples.npz", {"ransac": samples, RELOCATED: relocated})
-    loaded = load_samples(tmp_path / "samples.npz", ("ransac",))
+    save_samples(tmp_path / "samples.npz", {"ransac": samples, RELOCATED: relocated}, "test")
+    loaded, _ = load_samples(tmp_path / "samples.npz", ("ransac",))
     assert list(loaded) == ["ransac", RELOCATED]
     np.testing.assert_array_equal(
         np.array(loaded[RELOCATED].features), np.array(relocated.features)
