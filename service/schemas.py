@@ -243,8 +243,9 @@ class RegisterResponse(BaseModel):
     facing_sharpness: float | None = Field(
         le=1.0,
         description="The same shift's loss of fit on the source surfaces facing that direction, "
-        "measured when alignment_sharpness < 0.1 (null otherwise): below 0.2 nothing in the "
-        "clouds pins the alignment along the road, and ok is false.",
+        "measured when alignment_sharpness < 0.1 (null otherwise): below the model's gate (0.2 "
+        "for the bundled one) nothing in the clouds pins the alignment along the road, and ok "
+        "is false.",
         examples=[None],
     )
     corridor_shift: float = Field(
