@@ -146,6 +146,11 @@ class Registrar:
     def model_version(self) -> str:
         return self._model.version
 
+    @property
+    def dustbin_score(self) -> float:
+        """The model's optimal-transport dustbin score (match_encodings takes it)."""
+        return self._model.dustbin_score
+
     def confidence_model(self, estimator: str = DEFAULT_ESTIMATOR) -> ConfidenceModel:
         """The calibrated confidence model of `estimator` (UNCALIBRATED_PRIOR if none is stored)."""
         return self._model.confidence_model(estimator)
@@ -192,7 +197,7 @@ class Registrar:
         if estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {estimator!r}; allowed: {', '.join(ESTIMATORS)}")
         with _timed(timings, "match"):
-            return match_encodings(source, target, self.config.matching, self._model.dustbin_score)
+            return match_encodings(source, target, self.config.matching, self.dustbin_score)
 
     def match_with_features(
         self,
