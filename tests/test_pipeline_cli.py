@@ -109,3 +109,30 @@ def test_unreadable_or_unusable_input_exits_2(model_path, scan_files, tmp_path, 
     assert "source: too few points: 2" in capsys.readouterr().err
     assert main(["register", str(source), str(source), "--model", str(tmp_path / "none.onnx")]) == 2
     assert "ugp export" in capsys.readouterr().err
+
+
+def test_a_model_that_is_not_ours_exits_2_naming_it(model_path, scan_files, tmp_path, capsys):
+    """Not an ONNX file, or an export whose confidence was calibrated with the earlier gate: a
+    message naming the file and what to do, no traceback."""
+    import onnx
+
+    source, _ = scan_files
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"not a model")
+    assert main(["register", str(source), str(source), "--model", str(junk)]) == 2
+    assert "junk.onnx: onnxruntime cannot load it" in capsys.readouterr().err
+    proto = onnx.load(str(model_path))
+    kept = [(p.key, p.value) for p in proto.metadata_props if p.key != "confidence"]
+    del proto.metadata_props[:]
+    for key, value in kept:
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    gate = {"intercept": 0.0, "weights": [1.0, 1.0, 1.0], "threshold": 0.5, "calibrated": True}
+    gate |= {"provenance": "old", "min_alignment_sharpness": 0.05}
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = "confidence", json.dumps({"ransac": gate})
+    old = tmp_path / "old_gate.onnx"
+    onnx.save(proto, str(old))
+    assert main(["register", str(source), str(source), "--model", str(old)]) == 2
+    err = capsys.readouterr().err
+    assert "old_gate.onnx: confidence metadata" in err and "calibrate_confidence" in err

@@ -83,6 +83,10 @@ def run(args: argparse.Namespace) -> int:
         # One-shot runs on scans: there the encoder's arena is faster and peaks lower
         # (ugp_core.pipeline.onnx_encoder.OnnxEncoder); the service keeps it off.
         registrar = Registrar(args.model, num_threads=args.threads, memory_arena=True)
+    except (FileNotFoundError, ValueError) as exc:  # a missing model or one that is not ours
+        print(f"ugp register: {exc}", file=sys.stderr)
+        return 2
+    try:
         result = registrar.register(
             args.source, args.target, estimator=args.estimator, fallback=not args.no_fallback
         )

@@ -111,6 +111,13 @@ class ModelMetadata:
             raise ValueError(
                 f"{source}: model format {values[KEY_FORMAT]!r}, expected {ONNX_MODEL_FORMAT!r}"
             )
+        try:
+            confidence = {
+                estimator: ConfidenceModel.from_dict(params)
+                for estimator, params in values.get(KEY_CONFIDENCE, {}).items()
+            }
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: confidence metadata: {exc}") from exc
         return cls(
             config=UGPConfig.from_dict(values[KEY_CONFIG]),
             dustbin_score=float(values[KEY_DUSTBIN]),
@@ -118,9 +125,6 @@ class ModelMetadata:
             output_names=tuple(values[KEY_OUTPUT_NAMES]),
             name=str(values[KEY_MODEL_NAME]),
             version=str(values[KEY_MODEL_VERSION]),
-            confidence={
-                estimator: ConfidenceModel.from_dict(params)
-                for estimator, params in values.get(KEY_CONFIDENCE, {}).items()
-            },
+            confidence=confidence,
             values=values,
         )

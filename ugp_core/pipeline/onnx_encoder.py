@@ -5,9 +5,11 @@ from __future__ import annotations
 import os
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
+from onnxruntime.capi import onnxruntime_pybind11_state as ort_errors
 
 from ugp_core.pipeline.model_metadata import ModelMetadata
 from ugp_core.preprocess import CloudInputs, named_encoder_arrays
@@ -38,6 +40,17 @@ THREADS_ENV = "UGP_ORT_THREADS"  # intra-op threads of sessions whose caller set
 ENCODER_BYTES_PER_SUPERPOINT_PAIR = 1200
 ENCODER_BYTES_PER_NEIGHBOR_ENTRY = 124
 ENCODER_BASE_BYTES = 30 * 2**20
+
+
+# What onnxruntime raises for a file that is not a loadable model (they derive from Exception).
+_LOAD_ERRORS = (
+    ort_errors.Fail,
+    ort_errors.InvalidArgument,
+    ort_errors.InvalidGraph,
+    ort_errors.InvalidProtobuf,
+    ort_errors.NoSuchFile,
+    ort_errors.NotImplemented,
+)
 
 
 def widest_stage_neighbors(inputs: CloudInputs) -> tuple[int, int]:
@@ -122,7 +135,12 @@ def _session(
     # pays; with the arena its block outlived the run's shrinkage (RSS 448 MB after a sample
     # target run that started at 158 MB; 168 MB without the pattern, peak 512 -> 477 MB).
     options.enable_mem_pattern = not memory_arena
-    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path}: no such model file")
+    try:
+        return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    except _LOAD_ERRORS as exc:
+        raise ValueError(f"{path}: onnxruntime cannot load it as a model: {exc}") from None
 
 
 class OnnxEncoder:
