@@ -25,9 +25,9 @@ import numpy as np
 from tqdm import tqdm
 
 import ugp_core.pipeline.registrar as registrar_module
-from ugp_core.data.pairs import PairDataset, evenly_spaced
+from ugp_core.data.pairs import PairDataset
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
-from ugp_core.evaluation.pose_check import usable_items
+from ugp_core.evaluation.pose_check import evaluated_items
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Registrar
 
@@ -63,9 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     searched_ms: dict[str, list[float]] = {name: [] for name in SETTINGS}
     for distance in args.distances:
         dataset = PairDataset(data.sequences, distance)
-        usable = usable_items(dataset)
-        for k in tqdm(evenly_spaced(len(usable), args.max_pairs), desc=f"{distance:g} m"):
-            pair = dataset[usable[k]]
+        items, _ = evaluated_items(dataset, args.max_pairs)
+        for item in tqdm(items, desc=f"{distance:g} m"):
+            pair = dataset[item]
             source, target = registrar.encode(pair.source), registrar.encode(pair.target)
             answers: dict[str, Any] = {}
             times: dict[str, list[float]] = {name: [] for name in SETTINGS}

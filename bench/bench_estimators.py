@@ -18,13 +18,11 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from dataclasses import replace
 
 import numpy as np
 from tqdm import tqdm
 
-from export.calibration_samples import SYNTHETIC_WORLD_SEEDS
-from ugp_core.data.synthetic_pairs import HELD_OUT_SENSORS, SyntheticPairConfig, SyntheticPairs
+from export.calibration_samples import synthetic_stream
 from ugp_core.estimators import ESTIMATORS
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Registrar
@@ -44,14 +42,7 @@ def main(argv: list[str] | None = None) -> int:
 
     registrar = Registrar(num_threads=args.threads)
     matching = registrar.config.matching
-    base = SyntheticPairConfig()
-    stream = SyntheticPairs(
-        replace(
-            base,
-            sensors=base.sensors + HELD_OUT_SENSORS,
-            world_seed_base=SYNTHETIC_WORLD_SEEDS["val"] + OFFSET,
-        )
-    )
+    stream = synthetic_stream("val", OFFSET)
     rows: dict[str, list[tuple[float, bool]]] = {e: [] for e in ESTIMATORS}
     times: dict[str, list[float]] = {e: [] for e in ESTIMATORS}
     beyond_consensus = {e: 0 for e in ESTIMATORS}

@@ -23,9 +23,10 @@ from collections.abc import Iterator
 import numpy as np
 from tqdm import tqdm
 
-from ugp_core.data.pairs import PairDataset, evenly_spaced
+from export.calibration_samples import synthetic_stream
+from ugp_core.data.pairs import PairDataset
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
-from ugp_core.evaluation.pose_check import usable_items
+from ugp_core.evaluation.pose_check import evaluated_items
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Registrar
 from ugp_core.pipeline.confidence import MIN_FACING_SHARPNESS
@@ -35,26 +36,13 @@ def _drive_pairs(args: argparse.Namespace) -> Iterator[tuple[np.ndarray, np.ndar
     data = select_test_data(open_test_data(args.data), None, args.sensor)
     for distance in args.distances:
         dataset = PairDataset(data.sequences, distance)
-        usable = usable_items(dataset)
-        for k in evenly_spaced(len(usable), args.max_pairs):
-            pair = dataset[usable[k]]
+        for item in evaluated_items(dataset, args.max_pairs)[0]:
+            pair = dataset[item]
             yield pair.source, pair.target, pair.transform
 
 
 def _synthetic_pairs(num_pairs: int) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    from dataclasses import replace
-
-    from export.calibration_samples import SYNTHETIC_WORLD_SEEDS
-    from ugp_core.data.synthetic_pairs import HELD_OUT_SENSORS, SyntheticPairConfig, SyntheticPairs
-
-    base = SyntheticPairConfig()
-    stream = SyntheticPairs(
-        replace(
-            base,
-            sensors=base.sensors + HELD_OUT_SENSORS,
-            world_seed_base=SYNTHETIC_WORLD_SEEDS["val"],
-        )
-    )
+    stream = synthetic_stream("val")
     for k in range(num_pairs):
         pair = stream[k]
         yield pair.source, pair.target, pair.transform

@@ -24,9 +24,9 @@ from tqdm import tqdm
 from bench.peers import PEER_FACTORIES
 from ugp_core.batch.registrar_spec import RegistrarSpec
 from ugp_core.config import DEFAULT_ESTIMATOR
-from ugp_core.data.pairs import PairDataset, evenly_spaced
+from ugp_core.data.pairs import PairDataset
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
-from ugp_core.evaluation.pose_check import usable_items
+from ugp_core.evaluation.pose_check import evaluated_items
 from ugp_core.evaluation.protocols import PAPER_DISTANCES, Condition
 from ugp_core.evaluation.runner import evaluation_record
 from ugp_core.evaluation.tables import build_table, distance_label, render_markdown
@@ -92,9 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     jobs, dropped = [], {}
     for distance in args.distances:
         dataset = PairDataset(data.sequences, distance)
-        usable = usable_items(dataset)
-        dropped[distance] = len(dataset) - len(usable)
-        jobs += [(distance, dataset, usable[k]) for k in evenly_spaced(len(usable), args.max_pairs)]
+        items, dropped[distance] = evaluated_items(dataset, args.max_pairs)
+        jobs += [(distance, dataset, item) for item in items]
     records, seconds = [], {name: [] for name in methods}
     for distance, dataset, item in tqdm(jobs, desc="peers", unit="pair"):
         pair = dataset[item]

@@ -20,8 +20,9 @@ labelled by its own errors.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
@@ -34,6 +35,9 @@ from ugp_core.pipeline import Encoding, Registrar, Registration
 from ugp_core.pipeline.confidence import RELOCATED
 from ugp_core.pipeline.fallback import DEFAULT_ALTERNATIVES
 from ugp_core.pipeline.refine import verification_icp
+
+if TYPE_CHECKING:
+    from ugp_core.data.synthetic_pairs import SyntheticPairs
 
 
 @dataclass
@@ -188,6 +192,22 @@ def collect(
 SYNTHETIC_WORLD_SEEDS = {"val": 30_000_000, "test": 40_000_000}
 
 
+def synthetic_stream(split: str, seed_offset: int = 0) -> SyntheticPairs:
+    """The calibration's simulated pairs of `split` (a SYNTHETIC_WORLD_SEEDS key): every training
+    sensor and the held-out hdl32 at 5-40 m, pair k in world SYNTHETIC_WORLD_SEEDS[split] +
+    seed_offset + k."""
+    from ugp_core.data.synthetic_pairs import HELD_OUT_SENSORS, SyntheticPairConfig, SyntheticPairs
+
+    base = SyntheticPairConfig()
+    return SyntheticPairs(
+        replace(
+            base,
+            sensors=base.sensors + HELD_OUT_SENSORS,
+            world_seed_base=SYNTHETIC_WORLD_SEEDS[split] + seed_offset,
+        )
+    )
+
+
 def collect_synthetic(
     registrar: Registrar,
     split: str,
@@ -201,19 +221,11 @@ def collect_synthetic(
     sensor (the training ones and the held-out hdl32) at 5-40 m (each with `alternatives`
     alternative hypotheses); a negative pairs the source of pair k with the target of pair k + 1
     (other worlds)."""
-    from dataclasses import replace
-
-    from ugp_core.data.synthetic_pairs import HELD_OUT_SENSORS, SyntheticPairConfig, SyntheticPairs
-
     if split not in SYNTHETIC_WORLD_SEEDS:
         raise SystemExit(
             f"synthetic calibration has splits {sorted(SYNTHETIC_WORLD_SEEDS)}, not {split!r}"
         )
-    base = SyntheticPairConfig()
-    config = replace(
-        base, sensors=base.sensors + HELD_OUT_SENSORS, world_seed_base=SYNTHETIC_WORLD_SEEDS[split]
-    )
-    stream = SyntheticPairs(config)
+    stream = synthetic_stream(split)
     samples = _empty_samples(estimators, relocations)
     count = max(num_pairs, num_negative + 1)
     encodings = []

@@ -13,7 +13,7 @@ from ugp_core.data import RegistrationPair
 from ugp_core.data.pairs import PairDataset
 from ugp_core.data.scan_folder import ScanFolderSequence, read_pose_rows
 from ugp_core.evaluation.datasets import open_test_data
-from ugp_core.evaluation.pose_check import check_ground_truth, usable_items
+from ugp_core.evaluation.pose_check import check_ground_truth, evaluated_items, usable_items
 from ugp_core.evaluation.protocols import PROTOCOLS
 from ugp_core.evaluation.runner import EvaluationConfig, ProtocolEvaluation
 from ugp_core.geometry.se3 import (
@@ -136,11 +136,14 @@ def test_evaluation_leaves_out_pairs_with_a_wrong_pose(tmp_path, world, capsys):
         == 0
     )
     assert "left out: their ground truth failed the ICP pose check" in capsys.readouterr().out
-    # bench/bench_peers.py takes the same usable pairs (usable_items), evenly spaced.
+    # The benchmarks take the same pairs (evaluated_items), and count the same ones out.
     (data,) = found.values()
-    usable = usable_items(PairDataset(data.sequences, 4.0))
     dataset = PairDataset(data.sequences, 4.0)
-    assert {dataset.index[k][1:] for k in usable} == used
+    items, dropped = evaluated_items(dataset, None)
+    assert {dataset.index[k][1:] for k in items} == used
+    assert dropped == evaluation.dropped_pairs[4.0]
+    assert items == usable_items(dataset)
+    assert evaluated_items(dataset, 2)[0] == [items[0], items[-1]]  # evenly spaced, ends kept
 
 
 def _walk(poses, distance):

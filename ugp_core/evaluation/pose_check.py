@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ugp_core.data.pairs import PairDataset
+from ugp_core.data.pairs import PairDataset, evenly_spaced
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.geometry import grid_subsample
 from ugp_core.matching.refinement import point_to_plane_icp
@@ -72,3 +72,14 @@ def usable_items(
                 continue
         items.append(item)
     return items
+
+
+def evaluated_items(
+    dataset: PairDataset,
+    max_pairs: int | None,
+    verdicts: dict[tuple[str, int, int], bool] | None = None,
+) -> tuple[list[int], int]:
+    """The items `ugp eval` takes of `dataset`: the usable ones (usable_items), at most
+    `max_pairs` of them evenly spaced (None: all); and how many items were not usable."""
+    usable = usable_items(dataset, verdicts)
+    return [usable[k] for k in evenly_spaced(len(usable), max_pairs)], len(dataset) - len(usable)

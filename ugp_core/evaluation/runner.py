@@ -26,10 +26,10 @@ import numpy as np
 from tqdm import tqdm
 
 from ugp_core.batch.results import RUN_FIELD, ResultsFile
-from ugp_core.data.pairs import PairDataset, evenly_spaced
+from ugp_core.data.pairs import PairDataset
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.evaluation.datasets import TestData, select_test_data
-from ugp_core.evaluation.pose_check import usable_items
+from ugp_core.evaluation.pose_check import evaluated_items
 from ugp_core.evaluation.protocols import Condition, Protocol
 from ugp_core.evaluation.tables import distance_label
 from ugp_core.io import PointCloudError
@@ -173,9 +173,9 @@ class ProtocolEvaluation:
                 dataset = PairDataset(
                     data.sequences, distance, variant=condition.variant, seed=self.config.seed
                 )
-                usable = usable_items(dataset, self._ground_truth_ok)
-                self.dropped_pairs[distance] = len(dataset) - len(usable)
-                items = [usable[k] for k in evenly_spaced(len(usable), self.config.max_pairs)]
+                items, self.dropped_pairs[distance] = evaluated_items(
+                    dataset, self.config.max_pairs, self._ground_truth_ok
+                )
                 jobs += [(condition, distance, data.name, dataset, item) for item in items]
         return jobs
 

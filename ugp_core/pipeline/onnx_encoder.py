@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
@@ -135,8 +134,6 @@ def _session(
     # pays; with the arena its block outlived the run's shrinkage (RSS 448 MB after a sample
     # target run that started at 158 MB; 168 MB without the pattern, peak 512 -> 477 MB).
     options.enable_mem_pattern = not memory_arena
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"{path}: no such model file")
     try:
         return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     except _LOAD_ERRORS as exc:

@@ -54,8 +54,9 @@ if TYPE_CHECKING:
 # 0.95-1.05.
 SHARPNESS_SHIFT = 1.0
 # On MulRan the wrong answers reached at most 0.065 and the right ones at least 0.161
-# (bench/bench_facing_sharpness.py, 40 pairs), and simulated right answers dip to 0.03-0.08 (the
-# search keeps them: their structure overlap is already the best along the road).
+# (bench/bench_facing_sharpness.py, 40 pairs); simulated right answers go as low as -0.008 (60
+# synthetic pairs, 15 of 49 right ones below 0.1: the search keeps them, their structure overlap
+# is already the best along the road, and facing_sharpness judges them).
 CORRIDOR_TRIGGER = 0.1
 # A surface faces the weakest direction when its normal is within 60 deg of it.
 FACING_COSINE = 0.5
