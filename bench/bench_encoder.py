@@ -13,7 +13,8 @@ Measures, in this order:
      Variants: fp32 with OnnxEncoder's options at --threads (the baseline); fp32 with the "all"
      level (layout transforms for this CPU); fp32 with 1 intra-op thread; fp32 in onnxruntime's
      parallel execution mode (2 inter-op threads of 1 intra-op thread); --baseline-model (e.g.
-     `git show REV:ugp_core/assets/ugp_compact.onnx`) as OnnxEncoder serves it; unless --no-int8,
+     `git show REV:ugp_core/assets/ugp_compact.onnx`) as OnnxEncoder serves it, on the clouds
+     preprocessed with its own settings (its neighbour limits may differ); unless --no-int8,
      the int8 variants of bench/int8_variants.py ("all" level, so that onnxruntime fuses the
      quantised nodes into its int8 kernels), calibrated on --calibration-scans simulated scans of
      each of its sensors
@@ -191,14 +192,20 @@ def main(argv: list[str] | None = None) -> int:
                 args.model, ort.GraphOptimizationLevel.ORT_DISABLE_ALL, 1, inter_op=2
             ),
         }
+        # Every session runs on the inputs of the model it was given; only a baseline model may
+        # preprocess differently (other neighbour limits: other input shapes).
+        inputs = {name: feeds for name in sessions}
         if args.baseline_model is not None:
-            sessions["--baseline-model"] = OnnxEncoder(args.baseline_model, args.threads).session
+            baseline = OnnxEncoder(args.baseline_model, args.threads)
+            sessions["--baseline-model"] = baseline.session
+            inputs["--baseline-model"] = _feeds(baseline, clouds)
         if not args.no_int8:
             for name, path in _int8_models(
                 args.model, encoder, scratch, args.calibration_scans
             ).items():
                 sessions[name] = _session(path, level_all, args.threads)
-        single = {name: _encode_each(session, feeds) for name, session in sessions.items()}
+                inputs[name] = feeds
+        single = {name: _encode_each(session, inputs[name]) for name, session in sessions.items()}
         _print_ratios(
             f"encode of the 2 sample clouds, one after the other, {args.threads} threads unless "
             "named",
@@ -227,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         references = [encoder.session.run(None, feed)[0] for feed in feeds]
         print("\nsuperpoint feature cosine against fp32, both sample clouds")
         for name, session in sessions.items():
-            pairs = zip(feeds, references, strict=True)
+            pairs = zip(inputs[name], references, strict=True)
             cosine = np.concatenate([_cosines(session.run(None, f)[0], r) for f, r in pairs])
             print(f"  {name:34s} mean {cosine.mean():.5f}  min {cosine.min():.5f}")
         if args.sensitivity:

@@ -151,3 +151,25 @@ def test_threshold_keeps_target_recall_of_positives(seed, num_positive, num_nega
     kept_positive = np.sort(confidences[labels])[int(np.floor(0.05 * num_positive))]
     assert threshold <= kept_positive
     assert np.all(confidences[~labels & (confidences >= kept_positive)] >= threshold)
+
+
+@settings(max_examples=50, deadline=None)
+@given(seeds, st.integers(1, 80), st.integers(1, 40))
+def test_threshold_cuts_the_gap_when_no_negative_reaches_the_recall_point(
+    seed, num_positive, num_negative
+):
+    rng = np.random.default_rng(seed)
+    # Separated: negatives in [0, 0.4), positives in [0.5, 1) but for a few stragglers below.
+    positives = rng.uniform(0.5, 1.0, num_positive)
+    positives[: num_positive // 25] = rng.uniform(0.0, 0.4, num_positive // 25)
+    negatives = rng.uniform(0.0, 0.4, num_negative)
+    confidences = np.concatenate([positives, negatives])
+    labels = np.arange(len(confidences)) < num_positive
+    kept_positive = np.sort(positives)[int(np.floor(0.05 * num_positive))]
+    threshold = choose_threshold(confidences, labels, target_recall=0.95)
+    if negatives.max() >= kept_positive:  # a straggler put the recall point among negatives
+        return
+    lowest_above = positives[positives > negatives.max()].min()
+    assert negatives.max() < threshold < lowest_above
+    assert threshold == pytest.approx((negatives.max() + lowest_above) / 2.0)
+    assert np.all(positives[positives > negatives.max()] >= threshold)

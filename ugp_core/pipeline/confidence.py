@@ -246,8 +246,13 @@ def fit_logistic(features: np.ndarray, labels: np.ndarray) -> tuple[float, tuple
 def choose_threshold(
     confidences: np.ndarray, labels: np.ndarray, target_recall: float = TARGET_RECALL
 ) -> float:
-    """Largest threshold keeping >= target_recall of the positives ok (ok = confidence >= t),
-    moved down to halfway towards the highest negative below it for margin on unseen pairs.
+    """The ok threshold (ok = confidence >= t) of calibration samples.
+
+    Where negatives reach the target_recall point of the positives (the largest threshold keeping
+    >= target_recall of them ok), that point moved down halfway towards the highest negative below
+    it, for margin on unseen pairs. Where every negative sits below that point, the middle of the
+    gap between the highest negative and the lowest positive above it: the recall point would
+    refuse positives that no negative comes near, so the margin is half the gap on either side.
 
     confidences: (P,) float, labels: (P,) bool with at least one positive."""
     confidences = np.asarray(confidences, dtype=np.float64)
@@ -255,5 +260,9 @@ def choose_threshold(
     positives = np.sort(confidences[labels])
     allowed_misses = int(math.floor((1.0 - target_recall) * len(positives)))
     threshold = positives[allowed_misses]
-    below = confidences[~labels & (confidences < threshold)]
+    negatives = confidences[~labels]
+    if negatives.size and negatives.max() < threshold:
+        highest = negatives.max()
+        return float((highest + positives[positives > highest].min()) / 2.0)
+    below = negatives[negatives < threshold]
     return float((threshold + below.max()) / 2.0) if below.size else float(threshold)
