@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from ugp_core.geometry import apply_transform, make_transform, random_rotation
@@ -167,8 +167,7 @@ def test_threshold_cuts_the_gap_when_no_negative_reaches_the_recall_point(
     labels = np.arange(len(confidences)) < num_positive
     kept_positive = np.sort(positives)[int(np.floor(0.05 * num_positive))]
     threshold = choose_threshold(confidences, labels, target_recall=0.95)
-    if negatives.max() >= kept_positive:  # a straggler put the recall point among negatives
-        return
+    assume(negatives.max() < kept_positive)  # not a straggler at the recall point
     lowest_above = positives[positives > negatives.max()].min()
     assert negatives.max() < threshold < lowest_above
     assert threshold == pytest.approx((negatives.max() + lowest_above) / 2.0)
