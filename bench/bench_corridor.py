@@ -25,9 +25,8 @@ import numpy as np
 from tqdm import tqdm
 
 import ugp_core.pipeline.registrar as registrar_module
-from ugp_core.data.pairs import PairDataset
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
-from ugp_core.evaluation.pose_check import evaluated_items
+from ugp_core.evaluation.pose_check import evaluated_pairs
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Registrar
 
@@ -61,31 +60,29 @@ def main(argv: list[str] | None = None) -> int:
         lambda: {"pairs": 0, "registered": 0, "ok_right": 0, "ok_wrong": 0, "moved": 0}
     )
     searched_ms: dict[str, list[float]] = {name: [] for name in SETTINGS}
-    for distance in args.distances:
-        dataset = PairDataset(data.sequences, distance)
-        items, _ = evaluated_items(dataset, args.max_pairs)
-        for item in tqdm(items, desc=f"{distance:g} m"):
-            pair = dataset[item]
-            source, target = registrar.encode(pair.source), registrar.encode(pair.target)
-            answers: dict[str, Any] = {}
-            times: dict[str, list[float]] = {name: [] for name in SETTINGS}
-            for _ in range(args.rounds):
-                for name, trigger in SETTINGS.items():
-                    answers[name] = _match(registrar, source, target, trigger)
-                    stages = answers[name].timings_ms
-                    times[name].append(sum(stages[s] for s in ("match", "estimate", "refine")))
-            # The search ran where the answer without it was loose along its weakest direction.
-            searched = answers["search off"].alignment_sharpness < SETTINGS["search on"]
-            for name, answer in answers.items():
-                row = rows[(distance, name)]
-                right = bool(is_registered(*registration_errors(answer.transform, pair.transform)))
-                row["pairs"] += 1
-                row["registered"] += right
-                row["ok_right"] += answer.ok and right
-                row["ok_wrong"] += answer.ok and not right
-                row["moved"] += answer.corridor_shift != 0.0
-                if searched:
-                    searched_ms[name].append(statistics.median(times[name]))
+    jobs, _ = evaluated_pairs(data.sequences, args.distances, args.max_pairs)
+    for distance, dataset, item in tqdm(jobs, desc="pairs", unit="pair"):
+        pair = dataset[item]
+        source, target = registrar.encode(pair.source), registrar.encode(pair.target)
+        answers: dict[str, Any] = {}
+        times: dict[str, list[float]] = {name: [] for name in SETTINGS}
+        for _ in range(args.rounds):
+            for name, trigger in SETTINGS.items():
+                answers[name] = _match(registrar, source, target, trigger)
+                stages = answers[name].timings_ms
+                times[name].append(sum(stages[s] for s in ("match", "estimate", "refine")))
+        # The search ran where the answer without it was loose along its weakest direction.
+        searched = answers["search off"].alignment_sharpness < SETTINGS["search on"]
+        for name, answer in answers.items():
+            row = rows[(distance, name)]
+            right = bool(is_registered(*registration_errors(answer.transform, pair.transform)))
+            row["pairs"] += 1
+            row["registered"] += right
+            row["ok_right"] += answer.ok and right
+            row["ok_wrong"] += answer.ok and not right
+            row["moved"] += answer.corridor_shift != 0.0
+            if searched:
+                searched_ms[name].append(statistics.median(times[name]))
     print(
         "| distance | setting | RR | ok and right | ok and wrong | moved |\n"
         "| --- | --- | --- | --- | --- | --- |"

@@ -24,9 +24,8 @@ import numpy as np
 from tqdm import tqdm
 
 from export.calibration_samples import synthetic_stream
-from ugp_core.data.pairs import PairDataset
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
-from ugp_core.evaluation.pose_check import evaluated_items
+from ugp_core.evaluation.pose_check import evaluated_pairs
 from ugp_core.metrics import is_registered, registration_errors
 from ugp_core.pipeline import Registrar
 from ugp_core.pipeline.confidence import MIN_FACING_SHARPNESS
@@ -34,11 +33,9 @@ from ugp_core.pipeline.confidence import MIN_FACING_SHARPNESS
 
 def _drive_pairs(args: argparse.Namespace) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     data = select_test_data(open_test_data(args.data), None, args.sensor)
-    for distance in args.distances:
-        dataset = PairDataset(data.sequences, distance)
-        for item in evaluated_items(dataset, args.max_pairs)[0]:
-            pair = dataset[item]
-            yield pair.source, pair.target, pair.transform
+    for _, dataset, item in evaluated_pairs(data.sequences, args.distances, args.max_pairs)[0]:
+        pair = dataset[item]
+        yield pair.source, pair.target, pair.transform
 
 
 def _synthetic_pairs(num_pairs: int) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:

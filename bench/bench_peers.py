@@ -24,9 +24,8 @@ from tqdm import tqdm
 from bench.peers import PEER_FACTORIES
 from ugp_core.batch.registrar_spec import RegistrarSpec
 from ugp_core.config import DEFAULT_ESTIMATOR
-from ugp_core.data.pairs import PairDataset
 from ugp_core.evaluation.datasets import open_test_data, select_test_data
-from ugp_core.evaluation.pose_check import evaluated_items
+from ugp_core.evaluation.pose_check import evaluated_pairs
 from ugp_core.evaluation.protocols import PAPER_DISTANCES, Condition
 from ugp_core.evaluation.runner import evaluation_record
 from ugp_core.evaluation.tables import build_table, distance_label, render_markdown
@@ -89,11 +88,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # The pairs `ugp eval` takes: on a drive with estimated poses, those whose ground truth
     # passes the ICP check, evenly spaced.
-    jobs, dropped = [], {}
-    for distance in args.distances:
-        dataset = PairDataset(data.sequences, distance)
-        items, dropped[distance] = evaluated_items(dataset, args.max_pairs)
-        jobs += [(distance, dataset, item) for item in items]
+    jobs, dropped = evaluated_pairs(data.sequences, args.distances, args.max_pairs)
     records, seconds = [], {name: [] for name in methods}
     for distance, dataset, item in tqdm(jobs, desc="peers", unit="pair"):
         pair = dataset[item]

@@ -13,7 +13,12 @@ from ugp_core.data import RegistrationPair
 from ugp_core.data.pairs import PairDataset
 from ugp_core.data.scan_folder import ScanFolderSequence, read_pose_rows
 from ugp_core.evaluation.datasets import open_test_data
-from ugp_core.evaluation.pose_check import check_ground_truth, evaluated_items, usable_items
+from ugp_core.evaluation.pose_check import (
+    check_ground_truth,
+    evaluated_items,
+    evaluated_pairs,
+    usable_items,
+)
 from ugp_core.evaluation.protocols import PROTOCOLS
 from ugp_core.evaluation.runner import EvaluationConfig, ProtocolEvaluation
 from ugp_core.geometry.se3 import (
@@ -144,6 +149,9 @@ def test_evaluation_leaves_out_pairs_with_a_wrong_pose(tmp_path, world, capsys):
     assert dropped == evaluation.dropped_pairs[4.0]
     assert items == usable_items(dataset)
     assert evaluated_items(dataset, 2)[0] == [items[0], items[-1]]  # evenly spaced, ends kept
+    jobs, dropped_by_distance = evaluated_pairs(data.sequences, [4.0], None)
+    assert [item for _, _, item in jobs] == items and dropped_by_distance == {4.0: dropped}
+    assert {distance for distance, _, _ in jobs} == {4.0}
 
 
 def _walk(poses, distance):

@@ -11,11 +11,12 @@ either wrong or cannot be confirmed, and neither can score a registration.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from ugp_core.data.pairs import PairDataset, evenly_spaced
+from ugp_core.data.pairs import LidarSequence, PairDataset, evenly_spaced
 from ugp_core.data.registration_pair import RegistrationPair
 from ugp_core.geometry import grid_subsample
 from ugp_core.matching.refinement import point_to_plane_icp
@@ -83,3 +84,18 @@ def evaluated_items(
     `max_pairs` of them evenly spaced (None: all); and how many items were not usable."""
     usable = usable_items(dataset, verdicts)
     return [usable[k] for k in evenly_spaced(len(usable), max_pairs)], len(dataset) - len(usable)
+
+
+def evaluated_pairs(
+    sequences: Sequence[LidarSequence], distances: Sequence[float], max_pairs: int | None
+) -> tuple[list[tuple[float, PairDataset, int]], dict[float, int]]:
+    """What `ugp eval` takes of a drive's sequences at each of `distances` (evaluated_items of
+    its PairDataset there): (distance, dataset, item) jobs in distance order, and per distance
+    how many pairs were not usable. sequences: as PairDataset takes them."""
+    jobs: list[tuple[float, PairDataset, int]] = []
+    dropped: dict[float, int] = {}
+    for distance in distances:
+        dataset = PairDataset(sequences, distance)
+        items, dropped[distance] = evaluated_items(dataset, max_pairs)
+        jobs += [(distance, dataset, item) for item in items]
+    return jobs, dropped
