@@ -82,13 +82,13 @@ class ModelConfig:
     channels, stage s (0-based) outputs `init_dim * 2**(s+1)`; residual blocks bottleneck to a
     quarter of their output width. Decoder: stage 3 -> 16*init_dim, stage 2 -> 8*init_dim, stage 1
     (fine level) -> `fine_dim`. KPConv radius of stage s comes from the pyramid (radius_scale x
-    voxel(s)) so the network can never disagree with its neighbour indices; sigma = sigma_scale x
-    voxel(s).
+    scale(s)) so the network can never disagree with its neighbour indices; sigma = sigma_scale x
+    scale(s).
     """
 
     input_dim: int = 1  # constant-one input feature per point (GeoTransformer KITTI)
     kernel_size: int = 15  # KPConv kernel points, one of them at the centre
-    sigma_scale: float = 2.0  # KPConv influence radius = sigma_scale * voxel(s)
+    sigma_scale: float = 2.0  # KPConv influence radius = sigma_scale * scale(s)
     init_dim: int = 64
     group_norm: int = 32  # GroupNorm groups in every KPConv/unary block
     fine_dim: int = 256  # dense (stage-1) feature width for point matching

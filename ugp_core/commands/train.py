@@ -60,6 +60,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "calibrate_neighbor_limits); inference takes them from the exported model",
     )
     parser.add_argument(
+        "--input-voxel-size",
+        type=float,
+        metavar="M",
+        help="a new run's input grid (m; stage-0 points), coarser than the 0.3 m stage scale for "
+        "a cheaper first stage; radii and KPConv sigmas keep the stage scale",
+    )
+    parser.add_argument(
         "--resume",
         action="store_true",
         help="continue RUN_DIR/last.pt (config and data root come from it)",
@@ -130,9 +137,10 @@ def _export(checkpoint: str, out: str) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.export_weights:
         return _export(*args.export_weights)
-    if args.resume and args.neighbor_limits:
+    if args.resume and (args.neighbor_limits or args.input_voxel_size is not None):
         print(
-            "ugp train: --neighbor-limits is for a new run; a resumed run keeps its own",
+            "ugp train: --neighbor-limits and --input-voxel-size are for a new run; a resumed run "
+            "keeps its own",
             file=sys.stderr,
         )
         return 2
@@ -161,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
         recipe=args.recipe,
         init_weights=args.init_weights,
         neighbor_limits=tuple(args.neighbor_limits) if args.neighbor_limits else None,
+        input_voxel_size=args.input_voxel_size,
     )
     best = result.progress.best_validation
     best_text = f", best val RR {100 * best['RR']:.1f} % at it {best['iteration']}" if best else ""

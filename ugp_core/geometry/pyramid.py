@@ -42,10 +42,14 @@ _UPSAMPLING_SLACK = 1.01
 
 @dataclass(frozen=True)
 class PyramidConfig:
-    voxel_size: float = 0.3  # stage-0 voxel (m); stage s: voxel_size * 2**s
+    voxel_size: float = 0.3  # stage scale (m): stage s has scale(s) = voxel_size * 2**s
     num_stages: int = 5
-    radius_scale: float = 4.25  # neighbour radius of stage s = radius_scale * voxel_size * 2**s
+    radius_scale: float = 4.25  # neighbour radius of stage s = radius_scale * scale(s)
     neighbor_limits: tuple[int, ...] = DEFAULT_NEIGHBOR_LIMITS  # one per stage (80th percentile)
+    # Grid of the input cloud (stage-0 points), m; None = voxel_size. A coarser input grid gives
+    # fewer, sparser stage-0 points (the encoder's costliest stage) while every radius and KPConv
+    # sigma still follows scale(s), so weights trained at voxel_size carry over.
+    input_voxel_size: float | None = None
 
     def __post_init__(self) -> None:
         if not self.voxel_size > 0:
@@ -59,14 +63,29 @@ class PyramidConfig:
             )
         if any(int(k) < 1 for k in self.neighbor_limits):
             raise ValueError(f"neighbor_limits must be >= 1, got {self.neighbor_limits}")
+        if self.input_voxel_size is not None and not (
+            0 < self.input_voxel_size < 2.0 * self.voxel_size
+        ):
+            # Stage 1 is grid_subsample(stage 0, 2 * voxel_size): a coarser input grid than that
+            # would leave stage 1 no coarser than stage 0.
+            raise ValueError(
+                f"input_voxel_size must be in (0, {2.0 * self.voxel_size:g}) m (under twice "
+                f"voxel_size), got {self.input_voxel_size}"
+            )
+
+    def scale(self, s: int) -> float:
+        """Length scale (m) of stage s, which its radius and KPConv sigma follow."""
+        return self.voxel_size * 2.0**s
 
     def voxel(self, s: int) -> float:
-        """Voxel size (m) of stage s."""
-        return self.voxel_size * 2.0**s
+        """Grid size (m) of stage s: scale(s), but input_voxel_size at stage 0 when set."""
+        if s == 0 and self.input_voxel_size is not None:
+            return self.input_voxel_size
+        return self.scale(s)
 
     def radius(self, s: int) -> float:
         """Neighbour radius (m) of stage s."""
-        return self.radius_scale * self.voxel(s)
+        return self.radius_scale * self.scale(s)
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,8 @@ Layout of GeoTransformer's KITTI backbone, widths from ModelConfig (c = init_dim
     stage s:  strided ResidualBlock(D_{s-1} -> D_{s-1}) from stage s-1 onto stage s (its radius is
               stage s-1's, matching Pyramid.subsampling[s-1]), ResidualBlock(D_{s-1} -> D_s),
               ResidualBlock(D_s -> D_s)
-KPConv radius of stage s = pyramid radius(s) (radius_scale x voxel(s)),
-       sigma = sigma_scale x voxel(s).
+KPConv radius of stage s = pyramid radius(s) (radius_scale x scale(s)),
+       sigma = sigma_scale x scale(s).
 
 Decoder (the paper's change to GeoTransformer): it starts from the ATTENTION output at the coarse
 level instead of the raw stage-4 features, then three nearest-upsampling steps
@@ -34,7 +34,7 @@ class KPConvFPNEncoder(nn.Module):
         dims = model.encoder_dims()
         k, g = model.kernel_size, model.group_norm
         self.kernels = nn.ModuleList(
-            KernelGeometry(k, pyramid.radius(s), model.sigma_scale * pyramid.voxel(s))
+            KernelGeometry(k, pyramid.radius(s), model.sigma_scale * pyramid.scale(s))
             for s in range(NUM_ENCODER_STAGES)
         )
         self.stem = nn.ModuleList(

@@ -83,11 +83,13 @@ def launch_training(
     recipe: str = "paper",
     init_weights: str | os.PathLike | None = None,
     neighbor_limits: tuple[int, ...] | None = None,
+    input_voxel_size: float | None = None,
 ) -> TrainingResult:
     """Train `config_name` (model preset + its TrainConfig for `recipe`, with `overrides`) into
     run_dir; a new run may start from the weights (and config) of a shipping file, init_weights.
     neighbor_limits: a new run's per-stage KPConv neighbour limits, replacing those of its config
-    (the weights do not depend on them: a KPConv sums over however many neighbours it gets).
+    (the weights do not depend on them: a KPConv sums over however many neighbours it gets);
+    input_voxel_size: a new run's input grid (PyramidConfig.input_voxel_size), likewise.
 
     resume=True continues run_dir/last.pt; config and data root then default to the checkpoint's.
     """
@@ -111,12 +113,17 @@ def launch_training(
         package = load_weights(init_weights)
         config, initial_state = UGPConfig.from_dict(package["ugp_config"]), package["state_dict"]
         data_info["init_weights"] = str(init_weights)
+    pyramid_changes: dict[str, Any] = {}
     if neighbor_limits is not None:
+        pyramid_changes["neighbor_limits"] = tuple(int(k) for k in neighbor_limits)
+    if input_voxel_size is not None:
+        pyramid_changes["input_voxel_size"] = float(input_voxel_size)
+    if pyramid_changes:
         if checkpoint is not None or config is None:
-            raise ValueError("neighbor_limits applies to a new run; a resumed run keeps its own")
-        pyramid = dataclasses.replace(
-            config.preprocess.pyramid, neighbor_limits=tuple(int(k) for k in neighbor_limits)
-        )
+            raise ValueError(
+                f"{', '.join(pyramid_changes)} applies to a new run; a resumed run keeps its own"
+            )
+        pyramid = dataclasses.replace(config.preprocess.pyramid, **pyramid_changes)
         config = config.replace(preprocess=dataclasses.replace(config.preprocess, pyramid=pyramid))
     trainer = Trainer(
         config,
