@@ -85,6 +85,24 @@ def test_default_config_matches_spec():
     assert len(config.neighbor_limits) == config.num_stages == 5
 
 
+def test_input_grid_coarsens_stage_zero_alone():
+    config = PyramidConfig(input_voxel_size=0.5)
+    assert [config.voxel(s) for s in range(5)] == pytest.approx([0.5, 0.6, 1.2, 2.4, 4.8])
+    # Radii (and the KPConv sigmas, from scale) keep the stage scale, so weights carry over.
+    assert [config.radius(s) for s in range(5)] == pytest.approx(
+        [PyramidConfig().radius(s) for s in range(5)]
+    )
+    rng = np.random.default_rng(3)
+    cloud = (rng.random((20000, 3)) * [10.0, 10.0, 1.0]).astype(np.float32)
+    coarse, fine = build_pyramid(cloud, config), build_pyramid(cloud, PyramidConfig())
+    assert len(coarse.points[0]) < 0.5 * len(fine.points[0])
+    keys = np.unique(np.floor(coarse.points[0] / 0.5), axis=0)
+    assert len(keys) == len(coarse.points[0])  # one point per 0.5 m voxel
+    for bad in (0.0, 0.6, 1.0):
+        with pytest.raises(ValueError, match="input_voxel_size"):
+            PyramidConfig(input_voxel_size=bad)
+
+
 def test_config_rejects_wrong_number_of_limits():
     with pytest.raises(ValueError, match="one entry per stage"):
         PyramidConfig(neighbor_limits=(10, 10))

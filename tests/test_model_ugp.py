@@ -1,5 +1,6 @@
 """The assembled UGP model: shapes, gradients, per-cloud independence, export wrapper, configs."""
 
+import dataclasses
 import json
 
 import pytest
@@ -111,3 +112,14 @@ def test_config_round_trip_and_preset_sizes():
     assert compact * 4 <= 20e6  # shipped float32 weights <= 20 MB
     with pytest.raises(ValueError):
         UGPConfig.from_dict({**CONFIGS["compact"].to_dict(), "model": {"bogus": 1}})
+
+
+def test_kernels_follow_the_stage_scale_not_the_input_grid():
+    base = CONFIGS["compact"]
+    pyramid = dataclasses.replace(base.preprocess.pyramid, input_voxel_size=0.5)
+    coarse = base.replace(preprocess=dataclasses.replace(base.preprocess, pyramid=pyramid))
+    assert UGPConfig.from_dict(json.loads(json.dumps(coarse.to_dict()))) == coarse
+    for a, b in zip(UGP(base).encoder.kernels, UGP(coarse).encoder.kernels, strict=True):
+        assert (a.radius, a.sigma) == (b.radius, b.sigma)
+        torch.testing.assert_close(a.kernel, b.kernel)
+    assert UGP(coarse).encoder.kernels[0].sigma == pytest.approx(base.model.sigma_scale * 0.3)

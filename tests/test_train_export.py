@@ -101,7 +101,7 @@ def test_cli_trains_resumes_and_exports(tmp_path, root):
     assert load_weights(out)["summary"]["best_validation"]["num_pairs"] == 1
 
 
-def test_cli_starts_a_run_from_weights_with_new_neighbor_limits(tmp_path, root):
+def test_cli_starts_a_run_from_weights_with_new_pyramid(tmp_path, root):
     trainer = _checkpointed_trainer(tmp_path / "first", root, get_config("compact"))
     weights = tmp_path / "first.pt"
     export_weights(tmp_path / "first" / "last.pt", weights)
@@ -111,16 +111,17 @@ def test_cli_starts_a_run_from_weights_with_new_neighbor_limits(tmp_path, root):
     common = ["--val-pairs", "1", "--num-workers", "0", "--threads", "1", "--no-progress"]
     argv = ["train", "--config", "compact", "--data", str(root), "--out", str(run)]
     argv += ["--distance", str(PAIR_DISTANCE), "--init-weights", str(weights)]
-    assert (
-        main([*argv, "--neighbor-limits", *map(str, limits), "--max-iterations", "1", *common]) == 0
-    )
+    argv += ["--neighbor-limits", *map(str, limits), "--input-voxel-size", "0.45"]
+    assert main([*argv, "--max-iterations", "1", *common]) == 0
     checkpoint = load_checkpoint(run / "last.pt")
-    assert checkpoint["ugp_config"]["preprocess"]["pyramid"]["neighbor_limits"] == limits
+    pyramid = checkpoint["ugp_config"]["preprocess"]["pyramid"]
+    assert pyramid["neighbor_limits"] == limits and pyramid["input_voxel_size"] == 0.45
     # The rest of the config is the weights' own.
     expected = get_config("compact").to_dict()
-    expected["preprocess"]["pyramid"]["neighbor_limits"] = limits
+    expected["preprocess"]["pyramid"].update(neighbor_limits=limits, input_voxel_size=0.45)
     assert checkpoint["ugp_config"] == expected
-    # A resumed run keeps its limits: the option is refused there, and nothing is trained.
-    resumed = ["train", "--out", str(run), "--resume", "--neighbor-limits", *map(str, limits)]
-    assert main(resumed) == 2
+    # A resumed run keeps its pyramid: either option is refused there, and nothing is trained.
+    resumed = ["train", "--out", str(run), "--resume"]
+    assert main([*resumed, "--neighbor-limits", *map(str, limits)]) == 2
+    assert main([*resumed, "--input-voxel-size", "0.4"]) == 2
     assert load_checkpoint(run / "last.pt")["iteration"] == 1
