@@ -47,7 +47,7 @@ def build_metadata(
     return {
         keys.KEY_FORMAT: keys.ONNX_MODEL_FORMAT,
         keys.KEY_CONFIG: config.to_dict(),
-        keys.KEY_VOXEL_SIZE: pyramid.voxel_size,
+        keys.KEY_VOXEL_SIZE: pyramid.voxel(0),
         keys.KEY_NEIGHBOR_LIMITS: list(pyramid.neighbor_limits),
         keys.KEY_DUSTBIN: dustbin_score,
         keys.KEY_MATCHING: config.matching.to_dict(),

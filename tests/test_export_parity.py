@@ -136,7 +136,7 @@ def test_metadata_rebuilds_the_model_configuration(model, exported, metadata):
     checkpoint, out = exported
     assert UGPConfig.from_dict(metadata["ugp_config"]) == model.config
     pyramid = model.config.preprocess.pyramid
-    assert metadata["voxel_size"] == pyramid.voxel_size
+    assert metadata["voxel_size"] == pyramid.voxel(0)
     assert metadata["neighbor_limits"] == list(pyramid.neighbor_limits)
     assert metadata["dustbin_score"] == pytest.approx(model.dustbin_score)
     assert metadata["matching"] == model.config.matching.to_dict()

@@ -19,7 +19,7 @@ ONNX_MODEL_FORMAT = "ugp-onnx-encoder-v1"
 
 KEY_FORMAT = "format"
 KEY_CONFIG = "ugp_config"  # the full UGPConfig.to_dict()
-KEY_VOXEL_SIZE = "voxel_size"  # stage-0 voxel (m), copy of the config for quick reading
+KEY_VOXEL_SIZE = "voxel_size"  # input grid (stage-0 voxel, m), from the config for quick reading
 KEY_NEIGHBOR_LIMITS = "neighbor_limits"  # per-stage limits, copy of the config
 KEY_DUSTBIN = "dustbin_score"  # learned Sinkhorn dustbin score
 KEY_MATCHING = "matching"  # MatchingConfig.to_dict(), copy of the config
