@@ -10,15 +10,16 @@ x L cells 5 m apart, 8 points each: many superpoints, few neighbours), `uniform:
 uniform over 2H x 2H x T m, default 8: a dense volume), `sample:source|target` (the bundled
 pair), `analytic:BEAMS:AZIMUTHS` (ugp_core.data.analytic_scan).
 
-Measured on the shared 2-core dev box (MiB, peak increment / estimate):
-    sample source 392/396, sample target 476/479, analytic 64x2000 470/502,
-    analytic 128x2000 391/645, analytic 128x4000 391/678, lattice 19 193/191, 27 309/316,
-    20x20x2 680/734, 22x22x2 904/917, 20x20x3 1622/1581, 24x24x3 2167/2489,
-    uniform 84 x 84 x 8 m: 20k 568/751, 50k 963/1095, 100k 1374/1622, 200k 2311/2547,
-    350k 3400/3691, 500k 4260/4641; 50 x 50 m: 100k 1100/1081, 300k 2115/2212;
-    20 x 20 m 200k 746/738, 24 x 24 m 400k 1146/1131, 40 x 40 m 500k 2370/2381.
-The constants in onnx_encoder are the smallest round ones (grid search over a, b, c) for which
-estimate >= 0.97 x measured on all 24 cases.
+Measured on the shared 2-core dev box, the bundled model (stage 6: 0.5 m input grid, neighbour
+limits 17 / 39 / 48 / 52 / 56), MiB, peak increment / estimate:
+    sample source 253/288, sample target 303/361, analytic 64x2000 337/382,
+    analytic 128x2000 407/477, analytic 128x4000 417/483, lattice 19 163/180, 27 289/298,
+    20x20x2 664/708, 22x22x2 841/887, 20x20x3 1468/1540, 24x24x3 2324/2403,
+    uniform 84 x 84 x 8 m: 20k 539/699, 50k 600/910, 100k 925/1165, 200k 1374/1512,
+    350k 1600/1834, 500k 1579/2030; 50 x 50 m: 100k 524/552, 300k 770/755;
+    20 x 20 m 200k 148/155, 24 x 24 m 400k 178/206, 40 x 40 m 500k 551/538.
+The constants in onnx_encoder are the smallest round ones (grid search over the superpoint-pair,
+neighbour-entry and fine-point bytes) for which estimate >= 0.97 x measured on all 24 cases.
 """
 
 from __future__ import annotations

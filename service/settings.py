@@ -79,13 +79,13 @@ class Settings(BaseSettings):
     )
     max_encoder_memory_mb: float = Field(
         # Both clouds of a request may encode at once: 2 x 768 MiB plus the idle process stays
-        # under 2 GB (the estimate bounds the measured peak). Scans estimate 110-680 MiB (the
-        # sample pair, MulRan OS1-64, simulated 64/128-beam); 768 MiB admits about 800
-        # superpoints, or 5.9M neighbour entries in one pyramid stage.
+        # under 2 GB (the estimate bounds the measured peak). Scans estimate 290-480 MiB (the
+        # sample pair, simulated 64/128-beam); 768 MiB admits about 800 superpoints.
         default=768.0,
         gt=0,
         description="Most MiB the encoder may be estimated to need for one cloud (grows with the "
-        "square of its superpoints and with the neighbour entries of its widest pyramid stage); "
+        "square of its superpoints, the neighbour entries of its widest pyramid stage and the "
+        "points of its two finest stages); "
         "checked before the encoder runs (422 beyond).",
     )
     max_concurrent_inferences: int = Field(

@@ -341,8 +341,8 @@ def test_encoder_memory_estimate_grows_with_the_pyramids_neighbours_not_only_sup
     registrar,
 ):
     """Denser volumes of the same extent form the same superpoints yet estimate more (their
-    stage-0 influences dominate, as measured: 568 / 963 / 1374 MiB for 20k / 50k / 100k points,
-    bench/bench_encoder_memory.py); the sample scans stay under the default bound."""
+    fine stages dominate: the bundled model measured 539 / 600 / 925 MiB for 20k / 50k / 100k
+    points, bench/bench_encoder_memory.py); the sample scans stay under the default bound."""
     from service.settings import Settings
     from ugp_core.assets import sample_pair
     from ugp_core.io import read_points

@@ -24,20 +24,23 @@ GRAPH_OPTIMIZATION_LEVELS = {
 }
 GRAPH_OPTIMIZATION_ENV = "UGP_ORT_GRAPH_OPTIMIZATION"
 THREADS_ENV = "UGP_ORT_THREADS"  # intra-op threads of sessions whose caller sets none
-# Peak memory of one encoder run has two parts. The attention's M x M x 64 geometric embedding and
-# scores grow with the square of the superpoints M. The KPConv influences of a pyramid stage s are
-# (N_s x K_s + N_{s+1} x K_s) x 15 floats (its neighbour and subsampling sets, both at its radius)
-# with their gathered neighbours and intermediates; stages run one after another, so the widest
-# stage counts, not their sum. A dense volume of points (500k spread over 84 x 84 x 8 m) keeps
-# 445k stage-0 points x 52 neighbours while forming only 648 superpoints: the second part
-# dominates (4.2 GB).
+# Peak memory of one encoder run has three parts. The attention's M x M x 64 geometric embedding
+# and scores grow with the square of the superpoints M. The KPConv influences of a pyramid stage s
+# are (N_s x K_s + N_{s+1} x K_s) x 15 floats (its neighbour and subsampling sets, both at its
+# radius) with their gathered neighbours and intermediates; stages run one after another, so the
+# widest stage counts, not their sum. And the per-point features of the two finest stages, which
+# the decoder keeps for its skip connections, count once per point of stages 0 and 1: with few
+# neighbours a point (the 0.5 m input grid's 17 at stage 0) they are a large share. A dense volume
+# (300k points spread over 50 x 50 x 8 m: 136k stage-0 points, 288 superpoints) is dominated by
+# the last two.
 # Measured: VmHWM increment of one run, bundled model, 1 thread, arena off, 24 clouds (lattices
-# M=353-1442, uniform boxes of 20k-500k points with M=72-648, the sample pair, analytic 64- and
+# M=353-1431, uniform boxes of 20k-500k points with M=72-648, the sample pair, analytic 64- and
 # 128-beam scans): `python -m bench.bench_encoder_memory` (figures in its docstring). These are the
-# smallest round constants whose estimate bounds every measured cloud within 3 %; it exceeds the
-# measurement by up to 1.3x for dense boxes and lattices and 1.7x for the 128-beam scans.
+# smallest round constants (grid search) whose estimate bounds every measured cloud within 3 %; it
+# exceeds the measurement by up to 1.5x for dense boxes and 1.2x for scans.
 ENCODER_BYTES_PER_SUPERPOINT_PAIR = 1200
-ENCODER_BYTES_PER_NEIGHBOR_ENTRY = 124
+ENCODER_BYTES_PER_NEIGHBOR_ENTRY = 120
+ENCODER_BYTES_PER_FINE_POINT = 1000
 ENCODER_BASE_BYTES = 30 * 2**20
 
 
@@ -64,6 +67,11 @@ def widest_stage_neighbors(inputs: CloudInputs) -> tuple[int, int]:
     return widest, int(entries[widest])
 
 
+def fine_stage_points(inputs: CloudInputs) -> int:
+    """Points of pyramid stages 0 and 1 (of stage 0 alone for a one-stage pyramid)."""
+    return sum(points.shape[0] for points in inputs.pyramid.points[:2])
+
+
 def encoder_memory_estimate(inputs: CloudInputs) -> int:
     """Bytes one encoder run is estimated to need for the preprocessed cloud `inputs`."""
     num_superpoints = inputs.superpoints.shape[0]
@@ -72,6 +80,7 @@ def encoder_memory_estimate(inputs: CloudInputs) -> int:
         ENCODER_BASE_BYTES
         + ENCODER_BYTES_PER_SUPERPOINT_PAIR * num_superpoints * num_superpoints
         + ENCODER_BYTES_PER_NEIGHBOR_ENTRY * entries
+        + ENCODER_BYTES_PER_FINE_POINT * fine_stage_points(inputs)
     )
 
 
