@@ -59,12 +59,12 @@ REQUESTS = {
         "encoder memory",
     ),
     # UGP_MAX_POINTS per cloud over 84 x 84 x 8 m: ~650 superpoints each, under every superpoint
-    # bound, but 445k stage-0 points x 52 neighbours each (4.2 GB measured for one encoder run):
-    # refused by the estimate's neighbour term.
+    # bound, but 303k stage-0 and 199k stage-1 points each (1.6 GB measured for one encoder run):
+    # refused by the estimate's point terms, which name the input grid to coarsen.
     "dense_volume_at_max_points": (
         lambda: _uniform_json_pair(Settings().max_points, 42.0),
         422,
-        "coarser than 0.3 m",
+        "voxelise the cloud coarser than",
     ),
     # 20k points over 84 x 84 m: ~650 superpoints each, encoded in full, from a 0.85 MB body
     # (under the 1 MiB after which the middleware collects and trims).
