@@ -14,11 +14,8 @@ from dataclasses import dataclass
 from ugp_core.pipeline.errors import InvalidPointCloud
 from ugp_core.pipeline.onnx_encoder import (
     ENCODER_BASE_BYTES,
-    ENCODER_BYTES_PER_FINE_POINT,
-    ENCODER_BYTES_PER_NEIGHBOR_ENTRY,
     ENCODER_BYTES_PER_SUPERPOINT_PAIR,
     encoder_memory_estimate,
-    fine_stage_points,
     widest_stage_neighbors,
 )
 from ugp_core.preprocess import CloudInputs
@@ -85,11 +82,8 @@ class EncoderLimits:
         num_points = inputs.pyramid.points[stage].shape[0]
         limit = f"at most {most_bytes / MIB:.0f} MiB"
         by_superpoints = ENCODER_BYTES_PER_SUPERPOINT_PAIR * num_superpoints**2
-        by_points = (
-            ENCODER_BYTES_PER_NEIGHBOR_ENTRY * entries
-            + ENCODER_BYTES_PER_FINE_POINT * fine_stage_points(inputs)
-        )
-        if by_points > by_superpoints:
+        # The rest of the estimate: the pyramid's neighbour entries and fine-stage points.
+        if estimate - ENCODER_BASE_BYTES - by_superpoints > by_superpoints:
             # Stage voxels already thin the points, so only a volume filled with points (not
             # the surfaces a LiDAR samples) keeps this many: coarser voxels or a crop help.
             allowed = f"{limit} (voxelise the cloud coarser than {self.fine_voxel:g} m, or crop it)"
