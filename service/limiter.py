@@ -22,8 +22,8 @@ from contextlib import asynccontextmanager
 from typing import TypeVar
 
 from service.errors import ApiError
-from service.memory import trim_heap
 from service.monitoring import ServiceMetrics
+from ugp_core.pipeline.heap import trim_heap
 
 T = TypeVar("T")
 

@@ -1,8 +1,9 @@
 """Give freed heap memory back to the OS after each large request (glibc's malloc_trim).
 
-Decoding an upload frees tens of MB of numpy temporaries; glibc keeps freed blocks in its heap
-(its mmap threshold rises after the first large free), so without a trim a process that served
-one large request stays that large. A refused request's clouds are often still held by the
+Decoding an upload frees tens of MB of numpy temporaries, and an encoder run up to its peak;
+glibc keeps freed blocks in its heap (the registrar raises its thresholds so that the next cloud
+reuses them: ugp_core.pipeline.heap), so without a trim a process that served one large request
+stays that large. A refused request's clouds are often still held by the
 reference cycle of its exception's traceback, so a garbage collection runs first. Both cost
 milliseconds (measured in bench/soak_service.py: a refused 500k-point JSON pair left the process
 at 1148 MB until the next request without the collection).
@@ -10,28 +11,11 @@ at 1148 MB until the next request without the collection).
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import gc
-from collections.abc import Callable
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-
-def _heap_trim() -> Callable[[], None]:
-    """malloc_trim(0) of the C library; a no-op where there is none (musl, macOS). ctypes drops
-    the GIL for the call, so a trim on a pool thread does not hold up the event loop."""
-    name = ctypes.util.find_library("c")
-    try:
-        trim = ctypes.CDLL(name).malloc_trim if name else None
-    except (OSError, AttributeError):
-        trim = None
-    if trim is None:
-        return lambda: None
-    return lambda: trim(0)
-
-
-trim_heap = _heap_trim()
+from ugp_core.pipeline.heap import trim_heap
 
 
 def release_freed_memory() -> None:

@@ -41,6 +41,7 @@ from ugp_core.pipeline.confidence import ConfidenceModel
 from ugp_core.pipeline.encoder_limits import MAX_SUPERPOINTS, EncoderLimits
 from ugp_core.pipeline.encoding import Encoding
 from ugp_core.pipeline.fallback import DEFAULT_FALLBACK, ChainStep, FallbackConfig, run_chain
+from ugp_core.pipeline.heap import retain_freed_memory
 from ugp_core.pipeline.onnx_encoder import OnnxEncoder
 from ugp_core.pipeline.refine import (
     CORRIDOR_TRIGGER,
@@ -82,6 +83,10 @@ class Registrar:
     (ugp_core.pipeline.fallback; None: every answer comes from the requested estimator alone);
     memory_arena: run the encoder on onnxruntime's CPU arena, shrunk after every run (faster and
     lower-peaked on LiDAR scans, above the memory estimate on dense volumes: see OnnxEncoder).
+    Creating one calls ugp_core.pipeline.heap.retain_freed_memory: from then on the process keeps
+    freed blocks (up to $UGP_HEAP_RETAIN_MB, default 1024) for the next encoder run instead of
+    faulting them in again (a cold pair 1.4x faster, measured there); UGP_HEAP_RETAIN_MB=0 leaves
+    glibc's thresholds alone.
     Attributes: metadata (dict, every decoded ONNX metadata key), config (UGPConfig),
     min_points (smallest point count that can form the superpoint level), limits (EncoderLimits:
     what a preprocessed cloud may be), model_path.
@@ -102,6 +107,7 @@ class Registrar:
                 f"{path}: no model file (write one with `ugp export CHECKPOINT --out {path}`)"
             )
         self.model_path = path
+        retain_freed_memory()
         # scipy.spatial (every KD-tree) takes 0.15-0.45 s to import, mostly Python under the GIL,
         # while onnxruntime builds its session with the GIL released: importing it meanwhile
         # takes it off a one-shot run's critical path (`ugp register`; bench/bench_startup.py).
