@@ -30,7 +30,7 @@ def test_arena_is_opt_in_and_changes_no_output(model_path):
     assert not plain_options.enable_cpu_mem_arena and plain_options.enable_mem_pattern
     assert arena_options.enable_cpu_mem_arena and not arena_options.enable_mem_pattern
     inputs = preprocess_cloud(read_points(sample_pair().source), plain.metadata.config.preprocess)
-    for _ in range(2):  # the second run starts from the arena the first one shrank
+    for _ in range(2):  # the second run reuses the arena the first one grew
         for expected, got in zip(plain.run(inputs), arena.run(inputs), strict=True):
             np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
 

@@ -98,16 +98,6 @@ def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLe
     return GRAPH_OPTIMIZATION_LEVELS[name]
 
 
-def _arena_shrinkage() -> ort.RunOptions:
-    """Run options that free the CPU arena's unused regions when a run ends."""
-    options = ort.RunOptions()
-    options.add_run_config_entry("memory.enable_memory_arena_shrinkage", "cpu:0")
-    return options
-
-
-ARENA_SHRINKAGE = _arena_shrinkage()
-
-
 def available_cpus() -> int:
     """CPUs this process may run on (its affinity mask, which containers narrow)."""
     try:
@@ -136,11 +126,11 @@ def _session(
     # Without the arena, tensors go back to malloc after each run, and the memory bound
     # (encoder_memory_estimate) was measured that way. A plain arena keeps the peak of the
     # largest request for the life of the process (7-16 GB after one hostile cloud; M=726
-    # superpoints leaves RSS at 794 MB with it, 197 MB without); see OnnxEncoder for the
-    # arena with shrinkage that memory_arena turns on.
+    # superpoints leaves RSS at 794 MB with it, 197 MB without): memory_arena turns it on
+    # for processes that run one pair (see OnnxEncoder).
     options.enable_cpu_mem_arena = memory_arena
     # A memory pattern is planned per input shape and every cloud has new shapes, so it never
-    # pays; with the arena its block outlived the run's shrinkage (RSS 448 MB after a sample
+    # pays; with the arena its block comes on top of the arena's (RSS 448 MB after a sample
     # target run that started at 158 MB; 168 MB without the pattern, peak 512 -> 477 MB).
     options.enable_mem_pattern = not memory_arena
     try:
@@ -165,8 +155,11 @@ class OnnxEncoder:
         (None: $UGP_ORT_THREADS, else onnxruntime's default, one per physical core);
         graph_optimization: a key of GRAPH_OPTIMIZATION_LEVELS (None: $UGP_ORT_GRAPH_OPTIMIZATION,
         else "disable" for a graph export/cpu_graph.py saved optimised, whose passes are done,
-        and "all" for any other); memory_arena: run on onnxruntime's CPU arena, shrunk back at
-        the end of every run. It saves the page faults of fresh allocations (one process, 2
+        and "all" for any other); memory_arena: run on onnxruntime's CPU arena, kept for the
+        life of the session, so a second cloud reuses the first one's regions (`ugp register`,
+        training paused, 2-core VM, 3 runs each: register() 996-1050 ms shrinking the arena after
+        each run, 802-1057 ms keeping it; peak RSS 511 -> 478 MB). It saves the page faults of
+        fresh allocations (one process, 2
         threads, loaded 2-core host, off -> on: encode CPU 1.61 -> 0.95 s for the sample source,
         2.12 -> 1.17 s for the target; peak RSS 534 -> 463 and 641 -> 514 MB), but its
         power-of-two regions overshoot on dense volumes (bench/bench_encoder_memory.py, 1 thread:
@@ -221,9 +214,7 @@ class OnnxEncoder:
         feed = {name: named[name] for name in self.metadata.input_names}
         with self._turns:
             start = time.perf_counter()
-            superpoint_features, fine_features = self.session.run(
-                self._output_names, feed, ARENA_SHRINKAGE if self.memory_arena else None
-            )
+            superpoint_features, fine_features = self.session.run(self._output_names, feed)
             if timings is not None:
                 elapsed_ms = 1e3 * (time.perf_counter() - start)
                 timings["encode"] = timings.get("encode", 0.0) + elapsed_ms

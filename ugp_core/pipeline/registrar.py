@@ -81,8 +81,9 @@ class Registrar:
     such bound);
     fallback: the chain of further estimators tried when an answer is not ok
     (ugp_core.pipeline.fallback; None: every answer comes from the requested estimator alone);
-    memory_arena: run the encoder on onnxruntime's CPU arena, shrunk after every run (faster and
-    lower-peaked on LiDAR scans, above the memory estimate on dense volumes: see OnnxEncoder).
+    memory_arena: run the encoder on onnxruntime's CPU arena, kept for the process's life (for a
+    process that registers one pair: faster and lower-peaked on LiDAR scans, above the memory
+    estimate on dense volumes; see OnnxEncoder).
     Creating one calls ugp_core.pipeline.heap.retain_freed_memory: from then on the process keeps
     freed blocks (up to $UGP_HEAP_RETAIN_MB, default 1024) for the next encoder run instead of
     faulting them in again (a cold pair 1.4x faster, measured there); UGP_HEAP_RETAIN_MB=0 leaves
