@@ -4,7 +4,7 @@
 settings and loads the bundled model; tests pass settings and a registrar directly.
 
 Middleware, outermost first: metrics (counts every answer, including 413s), body size limit,
-heap trim after each POST.
+memory release once idle (service.memory).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from service.body_limit import BodySizeLimitMiddleware
 from service.errors import install_error_handlers
 from service.lifecycle import ServiceState
 from service.limiter import InferenceLimiter
-from service.memory import ReleaseMemoryMiddleware
+from service.memory import IdleRelease, ReleaseMemoryMiddleware
 from service.monitoring import MetricsMiddleware, ServiceMetrics
 from service.openapi import install_openapi
 from service.parsing import ALLOWED_BY_FIELD
@@ -49,6 +49,7 @@ def create_app(
     cache_: EncodingCache[EncodingLike] = EncodingCache(settings.cache_max_bytes)
     metrics = ServiceMetrics(cache_.stats)
     state = ServiceState(settings=settings, metrics=metrics, cache=cache_)
+    idle_release = IdleRelease(settings.memory_release_idle_s)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -57,6 +58,7 @@ def create_app(
             settings.max_queued_requests,
             settings.queue_wait_limit_s,
             metrics,
+            idle_release,
         )
         state.parse_limiter = anyio.CapacityLimiter(settings.max_concurrent_parses)
         state.body_budget = BodyBudget(settings.max_body_bytes_in_flight, metrics)
@@ -92,7 +94,7 @@ def create_app(
         [route.path for router in routers for route in router.routes if isinstance(route, Route)]
         + [url for url in (app.openapi_url, app.docs_url, app.redoc_url) if url]
     )
-    app.add_middleware(ReleaseMemoryMiddleware)
+    app.add_middleware(ReleaseMemoryMiddleware, idle_release=idle_release)
     app.add_middleware(BodySizeLimitMiddleware, max_body_bytes=settings.max_request_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics, known_paths=known_paths)
     return app

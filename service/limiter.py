@@ -12,7 +12,6 @@ Create it inside the running event loop (the app's lifespan): its semaphore belo
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import time
 import traceback
@@ -22,8 +21,8 @@ from contextlib import asynccontextmanager
 from typing import TypeVar
 
 from service.errors import ApiError
+from service.memory import IdleRelease
 from service.monitoring import ServiceMetrics
-from ugp_core.pipeline.heap import trim_heap
 
 T = TypeVar("T")
 
@@ -49,8 +48,16 @@ class Overloaded(ApiError):
 
 class InferenceLimiter:
     def __init__(
-        self, max_concurrent: int, max_queued: int, queue_wait_s: float, metrics: ServiceMetrics
+        self,
+        max_concurrent: int,
+        max_queued: int,
+        queue_wait_s: float,
+        metrics: ServiceMetrics,
+        idle_release: IdleRelease,
     ) -> None:
+        """idle_release: held while each job runs; a job that ran the encoder freed up to its
+        peak (a 0.85 MB JSON pair of 650 superpoints: +260 MB left in glibc's free lists
+        without a trim, measured), so every job marks it dirty."""
         self._max_admitted = max_concurrent + max_queued
         self._queue_wait_s = queue_wait_s
         self._slots = asyncio.Semaphore(max_concurrent)
@@ -65,6 +72,7 @@ class InferenceLimiter:
         self._admitted = 0  # touched only on the event loop thread
         self._last_inference_s = 0.0
         self._metrics = metrics
+        self._idle_release = idle_release
 
     @property
     def retry_after_s(self) -> int:
@@ -102,20 +110,12 @@ class InferenceLimiter:
         waited_s = time.perf_counter() - start
         loop = asyncio.get_running_loop()
         self._metrics.inferences_running.inc()
+        self._idle_release.hold()
         future = self._executor.submit(self._timed, work)
         # Free the slot when the work really ends, even if the request is cancelled meanwhile
         # (a client that disconnects cannot make the pool run more than max_concurrent jobs).
         future.add_done_callback(lambda _: _call_soon_if_open(loop, self._release))
-        future.add_done_callback(self._trim_after)
         return await asyncio.wrap_future(future), waited_s
-
-    def _trim_after(self, _: object) -> None:
-        """Queue a heap trim on the pool thread once a job ends: whatever its body's size, a job
-        that ran the encoder freed up to its peak (a 0.85 MB JSON pair of 650 superpoints: +260
-        MB left in glibc's free lists without it, measured). The trim runs after the answer is
-        on its way and with the GIL released (15-45 ms measured), ahead of the next job."""
-        with contextlib.suppress(RuntimeError):  # the pool shut down meanwhile
-            self._executor.submit(trim_heap)
 
     def beside(self, work: Callable[[], T]) -> Future[T]:
         """Start `work()` on a companion thread; only for a job running in the pool, which must
@@ -132,6 +132,7 @@ class InferenceLimiter:
     def _release(self) -> None:
         self._metrics.inferences_running.dec()
         self._slots.release()
+        self._idle_release.let_go(dirty=True)
 
     def close(self) -> None:
         self._executor.shutdown(wait=False, cancel_futures=True)

@@ -103,6 +103,13 @@ class Settings(BaseSettings):
         gt=0,
         description="Longest wait for a pool slot before answering 503 with Retry-After.",
     )
+    memory_release_idle_s: float = Field(
+        default=1.0,
+        ge=0,
+        description="Seconds without a POST or inference running after which freed memory goes "
+        "back to the OS (garbage collection, then malloc_trim); until then the next request "
+        "reuses it. 0: release as soon as the service is idle.",
+    )
     fallback: bool = Field(
         default=True,
         description="When the requested estimator's answer is not ok, try alternative "

@@ -28,6 +28,7 @@ from helpers.ci_guard import skip_outside_ci
 from helpers.live_service import json_body, served_process
 from service.errors import ApiError
 from service.limiter import InferenceLimiter
+from service.memory import IdleRelease
 from service.monitoring import ServiceMetrics
 from service.settings import Settings
 from ugp_core.assets import bundled_model_path
@@ -67,7 +68,7 @@ REQUESTS = {
         "voxelise the cloud coarser than",
     ),
     # 20k points over 84 x 84 m: ~650 superpoints each, encoded in full, from a 0.85 MB body
-    # (under the 1 MiB after which the middleware collects and trims).
+    # (under the 1 MiB after which the middleware marks the idle release dirty).
     "encoded_from_a_small_body": (lambda: _uniform_json_pair(20_000, 42.0), 200, "transform"),
 }
 
@@ -105,7 +106,7 @@ def _settled_rss(process: psutil.Process, most: int) -> int:
 def test_a_refusal_raised_from_the_encoders_error_holds_none_of_its_arrays():
     """The service answers an encoder refusal with an ApiError raised `from None` while handling
     it; the encoder's frames (its preprocessed clouds) must go although the error is still held."""
-    limiter = InferenceLimiter(1, 0, 1.0, ServiceMetrics(EncodingCache(0).stats))
+    limiter = InferenceLimiter(1, 0, 1.0, ServiceMetrics(EncodingCache(0).stats), IdleRelease(0.0))
     arrays: list[weakref.ref[np.ndarray]] = []
 
     def encode() -> None:
