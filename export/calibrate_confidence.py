@@ -85,7 +85,9 @@ def write_parameters(
     return json_path
 
 
-def _report(split: str, distances: str, samples: Samples) -> dict[str, int]:
+def _report(pairs: str, samples: Samples) -> dict[str, int]:
+    """Print what the samples hold (`pairs`: where their pairs come from) and return the count
+    of each kind."""
     counts = {k: samples.kinds.count(k) for k in ("correct", "wrong", "impossible")}
     own = [k for k, h in zip(samples.kinds, samples.hypotheses, strict=True) if h == 0]
     num_overlapping = sum(k != "impossible" for k in own)
@@ -94,7 +96,7 @@ def _report(split: str, distances: str, samples: Samples) -> dict[str, int]:
         k == "correct" for k, h in zip(samples.kinds, samples.hypotheses, strict=True) if h
     )
     print(
-        f"{split}: {num_overlapping} pairs at {distances}, "
+        f"{pairs}: {num_overlapping} pairs, "
         f"RR {100 * own.count('correct') / max(num_overlapping, 1):.1f} %; "
         f"{counts['impossible']} non-overlapping pairs; {num_alternatives} alternative "
         f"hypotheses ({alternatives_correct} correct)"
@@ -243,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     synthetic = args.data == "synthetic"
     registrar = Registrar(model_path, num_threads=args.threads)
     distances = "5-40 m, every sensor" if synthetic else f"{args.distance:g} m"
-    source = f"{Path(args.data).name}/{args.split} ({distances} pairs)"
+    source = f"{Path(args.data).name}/{args.split} ({distances} pairs)"  # as loaded, if loaded
     if args.load_samples:
         by_estimator, source = load_samples(args.load_samples, estimators)
     else:
@@ -254,11 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     for estimator, samples in by_estimator.items():
         print(f"\n== {estimator} ==")
         relocated = estimator == RELOCATED
-        counts = (
-            _report_relocations(args.split, samples)
-            if relocated
-            else _report(args.split, distances, samples)
-        )
+        counts = _report_relocations(args.split, samples) if relocated else _report(source, samples)
         if relocated and not (0 < samples.labels.sum() < len(samples.labels)):
             print("re-located answers: need both correct and wrong ones; no model fitted")
             continue

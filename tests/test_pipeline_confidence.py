@@ -128,6 +128,24 @@ def test_fit_logistic_recovers_the_ranking_of_a_known_model(seed):
     assert agree.mean() > 0.9
 
 
+@settings(max_examples=15, deadline=None)
+@given(seeds)
+def test_a_feature_that_would_take_a_negative_weight_gets_zero_and_the_rest_their_optimum(seed):
+    # The label falls with the second feature: an unconstrained fit weights it negatively.
+    rng = np.random.default_rng(seed)
+    features = np.column_stack(
+        [rng.uniform(0, 6, 400), rng.uniform(0, 1, 400), rng.uniform(0, 1, 400)]
+    )
+    true_logit = -4 + 1.2 * features[:, 0] - 3 * features[:, 1] + 2 * features[:, 2]
+    labels = rng.random(400) < 1 / (1 + np.exp(-true_logit))
+    intercept, weights = fit_logistic(features, labels)
+    assert weights[1] == 0.0 and weights[0] > 0 and weights[2] > 0
+    # Held at 0, the feature is as good as absent: the other weights are the optimum without it.
+    alone_intercept, alone_weights = fit_logistic(features[:, [0, 2]], labels)
+    np.testing.assert_allclose([weights[0], weights[2]], alone_weights, rtol=1e-6)
+    assert intercept == pytest.approx(alone_intercept, rel=1e-6, abs=1e-9)
+
+
 def test_fit_logistic_stays_finite_on_separable_data_and_needs_both_classes():
     features = np.array([[0.0, 0.0, 0.0], [1.0, 0.1, 0.1], [5.0, 0.8, 0.9], [6.0, 0.9, 0.95]])
     labels = np.array([False, False, True, True])

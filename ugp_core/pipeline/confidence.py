@@ -215,11 +215,20 @@ UNCALIBRATED_PRIOR = ConfidenceModel(
 
 
 def fit_logistic(features: np.ndarray, labels: np.ndarray) -> tuple[float, tuple[float, ...]]:
-    """Ridge-regularised logistic regression by Newton's method.
+    """Ridge-regularised logistic regression with non-negative weights, by active-set Newton.
+
+    Every confidence feature is built so that more means a likelier correct registration (more
+    and more consistent inliers, more overlap, a better-conditioned and sharper alignment). An
+    unconstrained fit on correlated features can still give one of them a negative weight (the
+    stage-6 RANSAC fit weighted overlap fitness -2.8 next to the inlier terms), and then a worse
+    overlap raises the confidence of an answer the calibration never saw: a wrong alternative
+    hypothesis of a real pair (BALM, 88 deg off, overlap 0.17) came out above a right one
+    (overlap 0.28). So weights are held at >= 0: a weight that would go negative is fixed at 0,
+    and freed again where the gradient asks it to grow.
 
     features: (P, F) float, labels: (P,) bool (True = correct registration), both classes present.
     Features are standardised for the fit and the coefficients mapped back to raw units.
-    Returns (intercept, weights (F,)).
+    Returns (intercept, weights (F,), each >= 0).
     """
     x = np.asarray(features, dtype=np.float64)
     y = np.asarray(labels, dtype=np.float64)
@@ -230,14 +239,31 @@ def fit_logistic(features: np.ndarray, labels: np.ndarray) -> tuple[float, tuple
     design = np.hstack([np.ones((len(x), 1)), (x - mean) / std])
     penalty = np.diag([0.0] + [_L2_PENALTY * len(x)] * x.shape[1])  # intercept unpenalised
     beta = np.zeros(design.shape[1])
-    for _ in range(_NEWTON_STEPS):
+    held = np.zeros(design.shape[1], bool)  # weights fixed at 0 (never the intercept)
+
+    def gradient_and_hessian() -> tuple[np.ndarray, np.ndarray]:
         p = 0.5 * (1.0 + np.tanh(0.5 * design @ beta))
         gradient = design.T @ (p - y) + penalty @ beta
-        hessian = (design * (p * (1 - p))[:, None]).T @ design + penalty
-        step = np.linalg.solve(hessian, gradient)
-        beta -= step
-        if np.abs(step).max() < 1e-10:
+        return gradient, (design * (p * (1 - p))[:, None]).T @ design + penalty
+
+    for _ in range(x.shape[1] + 1):  # each round frees at least one held weight, or ends
+        for _ in range(_NEWTON_STEPS):
+            gradient, hessian = gradient_and_hessian()
+            free = ~held
+            step = np.linalg.solve(hessian[np.ix_(free, free)], gradient[free])
+            beta[free] -= step
+            crossed = free & (beta < 0)
+            crossed[0] = False
+            beta[crossed] = 0.0
+            held |= crossed
+            if not crossed.any() and np.abs(step).max() < 1e-10:
+                break
+        gradient, _ = gradient_and_hessian()
+        # A held weight stays at 0 only while the loss would rise as it grows.
+        freed = held & (gradient < -1e-9)
+        if not freed.any():
             break
+        held &= ~freed
     weights = beta[1:] / std
     intercept = beta[0] - float(np.dot(weights, mean))
     return float(intercept), tuple(float(w) for w in weights)
