@@ -40,9 +40,12 @@ FALLBACK_ESTIMATORS = ("ransac", "sc2", "lgr")
 ALTERNATIVE_ESTIMATOR = "ransac"  # finds a consistent minority among many outliers
 DEFAULT_ALTERNATIVES = 2
 # One attempt (estimate + refine + score) on the bundled sample pair, 2-core box beside a training
-# run: RANSAC 230 ms, SC2 483 ms, LGR 266 ms. 1.5 s admits the whole chain there (~1 s) with room
-# for a slower box, and stops a pathological one.
-DEFAULT_BUDGET_MS = 1500.0
+# run: RANSAC 230 ms, SC2 483 ms, LGR 266 ms. The budget is a guard against a pathological pair or
+# host, not a working limit: where it cuts a chain short, the answer depends on the host's load.
+# At 1.5 s it did so in 16 of the 29 chains of the MulRan validation drive at 10-20 m (`ugp eval`
+# beside a training run, chains of 0.98-1.41 s stopped before their last step); at 3 s in 1 of 30
+# there, the longest chain 1.65 s (1.88 s on the 12-pair run).
+DEFAULT_BUDGET_MS = 3000.0
 # Attempt time relative to RANSAC's on the same pair, on a loaded 2-core box: the bundled sample
 # pair and the 15 non-overlapping pairs of two bench/bench_fallback.py runs that ran all three: SC2
 # 1.6-3.7x (median 2.5) and LGR 0.5-4.9x (median 2.9; slow where nothing overlaps, 1.15x on the
