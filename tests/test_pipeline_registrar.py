@@ -22,6 +22,7 @@ from export.sample_clouds import synthetic_scan_sample
 from helpers.random_compact import random_compact_model, shared_export
 from helpers.result_fields import RESULT_KEYS
 from ugp_core.geometry import apply_transform, inverse_transform, make_transform, rotation_about_z
+from ugp_core.matching.refinement import TargetIndex
 from ugp_core.model import register_pair_torch_detailed
 from ugp_core.pipeline import Encoding, InvalidPointCloud, Registrar, Registration
 from ugp_core.pipeline.encoding import TARGET_INDEX_BYTES_PER_POINT
@@ -103,6 +104,26 @@ def test_matching_cached_encodings_reproduces_register(registrar, registration, 
             registration.confidence,
         )
         assert set(result.timings_ms) == {"match", "estimate", "refine"}
+
+
+def test_register_builds_the_targets_index_before_matching_and_answers_as_match(
+    registrar, pair, monkeypatch
+):
+    built: list[int] = []
+    build = TargetIndex.build
+
+    def counted(cls, points):
+        built.append(len(points))
+        return build(points)
+
+    monkeypatch.setattr(TargetIndex, "build", classmethod(counted))
+    registered = registrar.register(*pair)
+    assert len(built) == 1  # the target's, before its encode; the match reused it
+    source, target = (registrar.encode(points) for points in pair)
+    matched = registrar.match(source, target)
+    assert len(built) == 2  # a plain encoding builds its index on first use
+    np.testing.assert_array_equal(registered.transform, matched.transform)
+    assert (registered.inliers, registered.confidence) == (matched.inliers, matched.confidence)
 
 
 def test_registration_fields(registrar, registration):
@@ -216,11 +237,11 @@ def test_a_refused_source_is_reported_once_the_target_work_has_ended(registrar, 
     ended = []
     encode = registrar._encode
 
-    def slow_target(points, field, timings):
+    def slow_target(points, field, timings, as_target=False):
         try:
             if field == "target":
                 time.sleep(0.3)  # the source is refused long before this ends
-            return encode(points, field, timings)
+            return encode(points, field, timings, as_target)
         finally:
             ended.append(field)
 

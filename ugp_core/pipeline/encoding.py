@@ -68,11 +68,17 @@ class Encoding:
 
     @classmethod
     def from_cloud_inputs(
-        cls, inputs: CloudInputs, superpoint_features: np.ndarray, fine_features: np.ndarray
+        cls,
+        inputs: CloudInputs,
+        superpoint_features: np.ndarray,
+        fine_features: np.ndarray,
+        target_index: TargetIndex | None = None,
     ) -> Encoding:
-        """Encoding of a preprocessed cloud and its encoder outputs ((M, d), (N1, df) float32)."""
+        """Encoding of a preprocessed cloud and its encoder outputs ((M, d), (N1, df) float32).
+        target_index: TargetIndex.build(inputs.fine_points) made beforehand, kept as the
+        encoding's `target_index` (None: built on first use)."""
         partition = inputs.partition
-        return cls(
+        encoding = cls(
             superpoints=np.ascontiguousarray(inputs.superpoints, dtype=np.float32),
             superpoint_features=np.ascontiguousarray(superpoint_features, dtype=np.float32),
             fine_points=np.ascontiguousarray(inputs.fine_points, dtype=np.float32),
@@ -81,6 +87,9 @@ class Encoding:
             knn_indices=np.ascontiguousarray(partition.knn_indices, dtype=np.int64),
             knn_masks=np.ascontiguousarray(partition.knn_masks, dtype=bool),
         )
+        if target_index is not None:
+            encoding.__dict__["target_index"] = target_index  # the cached_property's slot
+        return encoding
 
     def patches(
         self, nodes: np.ndarray, width: int | None = None

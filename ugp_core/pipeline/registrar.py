@@ -30,6 +30,7 @@ import numpy as np
 from ugp_core.assets import bundled_model_path
 from ugp_core.config import DEFAULT_ESTIMATOR, ESTIMATORS
 from ugp_core.io import read_points
+from ugp_core.matching.refinement import TargetIndex
 from ugp_core.pipeline.coarse_to_fine import (
     PairMatches,
     estimate_transform,
@@ -172,13 +173,26 @@ class Registrar:
         Raises InvalidPointCloud naming `field` for unusable input."""
         return self._encode(points, field, {})
 
-    def _encode(self, points: np.ndarray, field: str, timings: dict[str, float]) -> Encoding:
+    def _encode(
+        self,
+        points: np.ndarray,
+        field: str,
+        timings: dict[str, float],
+        as_target: bool = False,
+    ) -> Encoding:
+        """as_target: also build the encoding's target_index (refinement's KD-tree and normals)
+        before the encoder runs, timed as "preprocess": register() does so for its target, whose
+        encode waits for the source's (see OnnxEncoder), so the index costs the match nothing."""
         points = validate_points(points, field, self.min_points)
         with _timed(timings, "preprocess"):
             inputs = preprocess_cloud(points, self.config.preprocess)
         self.limits.check(inputs, field)
+        index = None
+        if as_target:
+            with _timed(timings, "preprocess"):
+                index = TargetIndex.build(inputs.fine_points)
         superpoint_features, fine_features = self._encoder.run(inputs, timings)
-        return Encoding.from_cloud_inputs(inputs, superpoint_features, fine_features)
+        return Encoding.from_cloud_inputs(inputs, superpoint_features, fine_features, index)
 
     def match(
         self,
@@ -400,7 +414,8 @@ class Registrar:
         The two clouds are read and preprocessed concurrently (two threads: numpy releases the
         GIL) and encoded as the encoder admits runs (one at a time with its default threads, see
         OnnxEncoder), so timings_ms read, preprocess and encode are sums over both clouds that
-        may overlap in time (encode: run time, not the wait for a turn); match, estimate, refine
+        may overlap in time (encode: run time, not the wait for a turn; preprocess includes the
+        target's refinement index, built while the source encodes); match, estimate, refine
         and total are wall times. refine, fallback: as for `match`. A bad source is reported
         before a bad target."""
         start = time.perf_counter()
@@ -410,7 +425,7 @@ class Registrar:
             if isinstance(cloud, (str, os.PathLike)):
                 with _timed(own, "read"):
                     cloud = read_points(cloud)
-            return self._encode(cloud, field, own), own
+            return self._encode(cloud, field, own, as_target=field == "target"), own
 
         futures = [
             self._cloud_pool.submit(prepare, f, c)
