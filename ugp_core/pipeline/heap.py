@@ -9,7 +9,7 @@ such blocks come from the heap and stay there for the next run. Measured on a 2-
 process, hdl64 scans at 10 m (`python -m bench.bench_peers --data data/sim/hdl64 --distances 10
 --max-pairs 6 --peers kiss`): median cold pair 1.034 -> 0.715 s, KISS-Matcher 0.758 / 0.742 s in
 the same runs. A process that must give memory back between requests (the service) calls
-trim_heap when a job ends.
+trim_heap once it falls idle (service.memory.IdleRelease).
 """
 
 from __future__ import annotations

@@ -182,7 +182,8 @@ class Registrar:
     ) -> Encoding:
         """as_target: also build the encoding's target_index (refinement's KD-tree and normals)
         before the encoder runs, timed as "preprocess": register() does so for its target, whose
-        encode waits for the source's (see OnnxEncoder), so the index costs the match nothing."""
+        encode waits for the source's (see OnnxEncoder), which takes the index off the match's
+        critical path."""
         points = validate_points(points, field, self.min_points)
         with _timed(timings, "preprocess"):
             inputs = preprocess_cloud(points, self.config.preprocess)
