@@ -244,11 +244,11 @@ def main(argv: list[str] | None = None) -> int:
     estimators = tuple(dict.fromkeys(args.estimator))
     synthetic = args.data == "synthetic"
     registrar = Registrar(model_path, num_threads=args.threads)
-    distances = "5-40 m, every sensor" if synthetic else f"{args.distance:g} m"
-    source = f"{Path(args.data).name}/{args.split} ({distances} pairs)"  # as loaded, if loaded
     if args.load_samples:
         by_estimator, source = load_samples(args.load_samples, estimators)
     else:
+        distances = "5-40 m, every sensor" if synthetic else f"{args.distance:g} m"
+        source = f"{Path(args.data).name}/{args.split} ({distances} pairs)"
         by_estimator = _register_samples(registrar, args, estimators, synthetic)
     if args.save_samples:
         save_samples(args.save_samples, by_estimator, source)

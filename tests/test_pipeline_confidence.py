@@ -110,15 +110,21 @@ def test_confidence_model_round_trips_and_rejects_other_features():
             ConfidenceModel.from_dict(bad)
 
 
+def _labelled_by(rng, intercept, weights, count=400):
+    """(count, 3) features (one in [0, 6], two in [0, 1]), their true logit and labels drawn from
+    the logistic model intercept + features . weights."""
+    features = np.column_stack(
+        [rng.uniform(0, 6, count), rng.uniform(0, 1, count), rng.uniform(0, 1, count)]
+    )
+    true_logit = intercept + features @ np.array(weights, dtype=float)
+    return features, true_logit, rng.random(count) < 1 / (1 + np.exp(-true_logit))
+
+
 @settings(max_examples=15, deadline=None)
 @given(seeds)
 def test_fit_logistic_recovers_the_ranking_of_a_known_model(seed):
     rng = np.random.default_rng(seed)
-    features = np.column_stack(
-        [rng.uniform(0, 6, 400), rng.uniform(0, 1, 400), rng.uniform(0, 1, 400)]
-    )
-    true_logit = -6 + 1.2 * features[:, 0] + 2 * features[:, 1] + 3 * features[:, 2]
-    labels = rng.random(400) < 1 / (1 + np.exp(-true_logit))
+    features, true_logit, labels = _labelled_by(rng, -6, (1.2, 2, 3))
     intercept, weights = fit_logistic(features, labels)
     assert all(w > 0 for w in weights)
     fitted = intercept + features @ np.array(weights)
@@ -132,12 +138,7 @@ def test_fit_logistic_recovers_the_ranking_of_a_known_model(seed):
 @given(seeds)
 def test_a_feature_that_would_take_a_negative_weight_gets_zero_and_the_rest_their_optimum(seed):
     # The label falls with the second feature: an unconstrained fit weights it negatively.
-    rng = np.random.default_rng(seed)
-    features = np.column_stack(
-        [rng.uniform(0, 6, 400), rng.uniform(0, 1, 400), rng.uniform(0, 1, 400)]
-    )
-    true_logit = -4 + 1.2 * features[:, 0] - 3 * features[:, 1] + 2 * features[:, 2]
-    labels = rng.random(400) < 1 / (1 + np.exp(-true_logit))
+    features, _, labels = _labelled_by(np.random.default_rng(seed), -4, (1.2, -3, 2))
     intercept, weights = fit_logistic(features, labels)
     assert weights[1] == 0.0 and weights[0] > 0 and weights[2] > 0
     # Held at 0, the feature is as good as absent: the other weights are the optimum without it.

@@ -15,7 +15,6 @@ trim_heap once it falls idle (service.memory.IdleRelease).
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import os
 from collections.abc import Callable
 
@@ -28,13 +27,11 @@ _M_MMAP_THRESHOLD = -3
 
 
 def _libc() -> ctypes.CDLL | None:
-    """glibc, or None where the C library is another (musl, macOS) or cannot be loaded."""
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name) if name else None
-    except OSError:
-        return None
-    if libc is None or not hasattr(libc, "mallopt") or not hasattr(libc, "malloc_trim"):
+    """glibc, or None where the C library is another (musl, macOS): the process's own symbols
+    (CDLL(None), no library search), which hold glibc's mallopt and malloc_trim when linked
+    against it."""
+    libc = ctypes.CDLL(None)
+    if not hasattr(libc, "mallopt") or not hasattr(libc, "malloc_trim"):
         return None
     return libc
 

@@ -159,9 +159,9 @@ class OnnxEncoder:
         life of the session, so a second cloud reuses the first one's regions (`ugp register`,
         training paused, 2-core VM, 3 runs each: register() 996-1050 ms shrinking the arena after
         each run, 802-1057 ms keeping it; peak RSS 511 -> 478 MB). It saves the page faults of
-        fresh allocations (one process, 2
-        threads, loaded 2-core host, off -> on: encode CPU 1.61 -> 0.95 s for the sample source,
-        2.12 -> 1.17 s for the target; peak RSS 534 -> 463 and 641 -> 514 MB), but its
+        fresh allocations (one process, 2 threads, loaded 2-core host, off -> on: encode CPU
+        1.61 -> 0.95 s for the sample source, 2.12 -> 1.17 s for the target; peak RSS 534 -> 463
+        and 641 -> 514 MB), but its
         power-of-two regions overshoot on dense volumes (bench/bench_encoder_memory.py, 1 thread:
         a 100k-point 84 x 84 x 8 m box peaks +1969 MiB against 1374 without, above
         encoder_memory_estimate's 1622; the sample scans +322 / +320 against 392 / 476): for
@@ -180,7 +180,6 @@ class OnnxEncoder:
         # A saved optimised graph needs no passes (~1 s of session start saved); whether the file
         # is one shows in its metadata, read from this first session.
         first = ort.GraphOptimizationLevel.ORT_DISABLE_ALL if level is None else level
-        self.memory_arena = memory_arena
         self.session = _session(path, first, num_threads, memory_arena)
         self.metadata = ModelMetadata.from_props(
             dict(self.session.get_modelmeta().custom_metadata_map), str(path)
