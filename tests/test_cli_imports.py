@@ -25,8 +25,9 @@ NOT_ON_REGISTER_PATH = (
     "matplotlib",
     "open3d",
     "kiss_matcher",
+    "scipy",  # 0.27-0.29 s to import; the KD-trees are pykdtree's (ugp_core.geometry.kdtree)
 )
-NOT_ON_HELP_PATH = (*NOT_ON_REGISTER_PATH, "numpy", "scipy", "onnxruntime")
+NOT_ON_HELP_PATH = (*NOT_ON_REGISTER_PATH, "numpy", "pykdtree", "onnxruntime")
 
 
 def _imported_packages(argv: list[str]) -> tuple[str, set[str]]:
@@ -65,7 +66,7 @@ def test_register_imports_only_what_it_uses():
         ["register", str(pair.source), str(pair.target), "--json"]
     )
     assert json.loads(output)["ok"] is True
-    assert {"numpy", "scipy", "onnxruntime"} <= packages  # the check sees the real imports
+    assert {"numpy", "pykdtree", "onnxruntime"} <= packages  # the check sees the real imports
     assert packages.isdisjoint(NOT_ON_REGISTER_PATH), packages & set(NOT_ON_REGISTER_PATH)
 
 

@@ -5,7 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ugp_core.geometry import (
-    build_kdtree,
+    KDTree,
     nearest_neighbor,
     nearest_neighbor_in_tree,
     radius_neighbors,
@@ -92,5 +92,5 @@ def test_bounded_nearest_neighbor_is_still_exact(seed, search_radius):
     rng = np.random.default_rng(seed)
     supports = rng.normal(size=(50, 3)).astype(np.float32)
     queries = rng.normal(scale=2.0, size=(80, 3)).astype(np.float32)
-    result = nearest_neighbor_in_tree(build_kdtree(supports), queries, search_radius)
+    result = nearest_neighbor_in_tree(KDTree(supports), queries, search_radius)
     np.testing.assert_array_equal(result, nearest_neighbor(queries, supports))

@@ -10,13 +10,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
+from ugp_core.geometry.kdtree import KDTree
 from ugp_core.geometry.se3 import apply_transform, make_transform, rotation_about_z
 from ugp_core.matching.refinement import NearestTargets, TargetIndex, point_to_plane_icp
 
 BOUND = 1.5
 
 
-def _fresh(tree: cKDTree, moved: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def _fresh(
+    tree: cKDTree | KDTree, moved: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
     distances, nearest = tree.query(moved, distance_upper_bound=radius)
     return np.isfinite(distances), nearest
 
@@ -34,8 +37,8 @@ def test_tracked_queries_equal_fresh_queries(seed, steps):
     rng = np.random.default_rng(seed)
     target = rng.uniform(-10, 10, (600, 3))
     source = rng.uniform(-12, 12, (500, 3))  # some points far from every target point
-    tree = cKDTree(target)
-    tracker = NearestTargets(tree, BOUND)
+    tree = cKDTree(target)  # an independent reference
+    tracker = NearestTargets(KDTree(target), BOUND)
     moved = source.copy()
     for scale, radius in steps:
         # Moves of every size: most points a little, some not at all, a few far.
@@ -47,7 +50,7 @@ def test_tracked_queries_equal_fresh_queries(seed, steps):
 
 
 def test_a_radius_beyond_the_bound_is_refused():
-    tracker = NearestTargets(cKDTree(np.zeros((3, 3))), 1.0)
+    tracker = NearestTargets(KDTree(np.zeros((3, 3))), 1.0)
     with pytest.raises(ValueError, match="bound"):
         tracker.query(np.zeros((2, 3)), 1.5)
 

@@ -397,7 +397,8 @@ def test_a_dense_volume_is_refused_naming_its_points_and_how_to_thin_it(model_pa
 
 
 def test_encoder_runs_take_turns_and_time_the_run_not_the_wait(model_path, registrar, pair):
-    from ugp_core.pipeline.onnx_encoder import OnnxEncoder, available_cpus
+    from ugp_core.cpus import available_cpus
+    from ugp_core.pipeline.onnx_encoder import OnnxEncoder
 
     assert OnnxEncoder(model_path, num_threads=available_cpus()).max_concurrent_runs == 1
     encoder = OnnxEncoder(model_path, num_threads=1)

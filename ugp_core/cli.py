@@ -60,8 +60,9 @@ def restore_ctrl_c() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the command in argv (None: sys.argv, the `ugp` program itself) and return its exit
     code. As the program, a command that set `exit_at_once` ends the process as soon as it
-    returns, its output flushed: the interpreter's teardown (unloading scipy and onnxruntime)
-    took 0.18-0.29 s after `ugp register` had printed its answer, on a loaded 2-core host."""
+    returns, its output flushed: the interpreter's teardown (unloading onnxruntime and the other
+    native libraries) took 0.18-0.29 s after `ugp register` had printed its answer, on a loaded
+    2-core host (measured while the KD-trees were still scipy's)."""
     restore_ctrl_c()
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ugp_core.geometry import apply_transform, build_kdtree
+from ugp_core.geometry import KDTree, apply_transform
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ def mean_nearest_neighbor_distance(
     moved = apply_transform(
         np.asarray(source, dtype=np.float64), np.asarray(transform, dtype=np.float64)
     )
-    distances, _ = build_kdtree(np.asarray(target, dtype=np.float64)).query(moved, k=1)
+    distances, _ = KDTree(target).query(moved, k=1)
     return float(np.mean(distances))
 
 

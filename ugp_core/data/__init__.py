@@ -1,6 +1,6 @@
 """Training and test data: LiDAR simulator, KITTI / nuScenes readers, registration pairs.
 
-Reading datasets needs numpy/scipy only; simulating (ugp_core.data.sequence, .raycast,
+Reading datasets needs numpy only; simulating (ugp_core.data.sequence, .raycast,
 .dataset_builder) needs open3d (the `sim` extra) and is imported explicitly.
 
     sequences = split_sequences("data/sim/hdl64", "train")       # or a real KITTI odometry root

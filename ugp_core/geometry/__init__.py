@@ -9,8 +9,8 @@ Per cloud (N raw points, float32):
 """
 
 from .bev import BEVConfig, BEVGrid, bev_grid, bev_patch_index, bev_pixel_index, rasterize_bev
+from .kdtree import KDTree
 from .neighbors import (
-    build_kdtree,
     nearest_neighbor,
     nearest_neighbor_in_tree,
     neighbor_counts_in_tree,
@@ -42,6 +42,7 @@ from .voxel import grid_subsample
 
 __all__ = [
     "DEFAULT_NEIGHBOR_LIMITS",
+    "KDTree",
     "BEVConfig",
     "BEVGrid",
     "NodePartition",
@@ -51,7 +52,6 @@ __all__ = [
     "bev_grid",
     "bev_patch_index",
     "bev_pixel_index",
-    "build_kdtree",
     "build_pyramid",
     "calibrate_neighbor_limits",
     "grid_subsample",

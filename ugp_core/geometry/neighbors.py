@@ -1,41 +1,24 @@
-"""Fixed-width radius neighbourhoods and nearest neighbours (scipy cKDTree).
+"""Fixed-width radius neighbourhoods and nearest neighbours (on ugp_core.geometry.kdtree).
 
 Shapes: `queries (M, 3)`, `supports (N, 3)` float -> `(M, limit) int64` neighbour indices into
 supports, nearest first, padded with the "shadow" index N (the model appends a zero feature row /
-far-away point at index N). Radius is inclusive (d <= radius), matching query_ball_point and the
-neighbour counts used by calibration.
+far-away point at index N). Radius is inclusive (d <= radius), matching the neighbour counts used
+by calibration.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-if TYPE_CHECKING:
-    from scipy.spatial import cKDTree
+from ugp_core.geometry.kdtree import KDTree
 
-# Leaf size of the KD-trees: on the pyramid's queries (k ~ 50 within 4.25 voxels) 32 costs ~5%
-# less CPU than scipy's default 16 (ugp_core/data/analytic_scan.py scans; 64 is no better).
-KDTREE_LEAF_SIZE = 32
-
-
-def build_kdtree(supports: np.ndarray) -> cKDTree:
-    """KD-tree over supports (N, 3) float; built unbalanced because that is ~2x faster to build
-    and query times on LiDAR-like clouds are the same."""
-    # Imported here: scipy.spatial costs 0.15-0.45 s to import, which a process that never builds
-    # a tree (`ugp --help`, the service before its first request) need not pay, and which
-    # Registrar overlaps with its onnxruntime session start.
-    from scipy.spatial import cKDTree
-
-    supports = np.asarray(supports)
-    if supports.ndim != 2 or supports.shape[1] != 3:
-        raise ValueError(f"supports must have shape (N, 3), got {supports.shape}")
-    return cKDTree(supports, leafsize=KDTREE_LEAF_SIZE, balanced_tree=False, compact_nodes=False)
+# neighbor_counts_in_tree's first k: above every stage's neighbour limit, so that one query
+# answers almost every point.
+_FIRST_COUNT_K = 64
 
 
 def radius_neighbors_in_tree(
-    tree: cKDTree, queries: np.ndarray, radius: float, limit: int
+    tree: KDTree, queries: np.ndarray, radius: float, limit: int
 ) -> np.ndarray:
     """radius_neighbors with a prebuilt tree (reuse one tree for several query sets).
 
@@ -53,13 +36,9 @@ def radius_neighbors_in_tree(
         return np.full((len(queries), limit), num_supports, dtype=np.int64)
     # query() excludes d == bound; nudging the bound up one ulp makes the radius inclusive.
     # Missing neighbours come back as index N, which is exactly the shadow-padding convention.
-    _, indices = tree.query(
-        queries,
-        k=limit,
-        distance_upper_bound=np.nextafter(float(radius), np.inf),
-        workers=-1,
-    )
-    return np.asarray(indices, dtype=np.int64).reshape(len(queries), limit)
+    bound = np.nextafter(float(radius), np.inf)
+    _, indices = tree.query(queries, k=limit, distance_upper_bound=bound)
+    return indices.reshape(len(queries), limit)
 
 
 def radius_neighbors(
@@ -70,11 +49,11 @@ def radius_neighbors(
     queries: (M, 3) float; supports: (N, 3) float; radius: metres; limit >= 1.
     Returns (M, limit) int64; entries past the last neighbour are N (shadow index).
     """
-    return radius_neighbors_in_tree(build_kdtree(supports), queries, radius, limit)
+    return radius_neighbors_in_tree(KDTree(supports), queries, radius, limit)
 
 
 def nearest_neighbor_in_tree(
-    tree: cKDTree, queries: np.ndarray, search_radius: float | None = None
+    tree: KDTree, queries: np.ndarray, search_radius: float | None = None
 ) -> np.ndarray:
     """nearest_neighbor with a prebuilt tree over supports (N >= 1, 3). Returns (M,) int64.
 
@@ -90,11 +69,10 @@ def nearest_neighbor_in_tree(
     if len(queries) == 0:
         return np.zeros(0, dtype=np.int64)
     bound = np.inf if search_radius is None else np.nextafter(float(search_radius), np.inf)
-    _, indices = tree.query(queries, k=1, distance_upper_bound=bound, workers=-1)
-    indices = np.asarray(indices, dtype=np.int64).reshape(len(queries))
+    _, indices = tree.query(queries, k=1, distance_upper_bound=bound)
     missing = indices == tree.n
     if missing.any():
-        indices[missing] = tree.query(queries[missing], k=1, workers=-1)[1]
+        indices[missing] = tree.query(queries[missing], k=1)[1]
     return indices
 
 
@@ -103,13 +81,22 @@ def nearest_neighbor(queries: np.ndarray, supports: np.ndarray) -> np.ndarray:
 
     queries: (M, 3) float; supports: (N, 3) float, N >= 1. Returns (M,) int64 in [0, N).
     """
-    return nearest_neighbor_in_tree(build_kdtree(supports), queries)
+    return nearest_neighbor_in_tree(KDTree(supports), queries)
 
 
-def neighbor_counts_in_tree(tree: cKDTree, queries: np.ndarray, radius: float) -> np.ndarray:
+def neighbor_counts_in_tree(tree: KDTree, queries: np.ndarray, radius: float) -> np.ndarray:
     """Uncapped number of supports within `radius` (inclusive) of each query: (M,) int64."""
     queries = np.asarray(queries)
-    if len(queries) == 0:
-        return np.zeros(0, dtype=np.int64)
-    counts = tree.query_ball_point(queries, float(radius), return_length=True, workers=-1)
-    return np.asarray(counts, dtype=np.int64).reshape(len(queries))
+    counts = np.zeros(len(queries), dtype=np.int64)
+    bound = np.nextafter(float(radius), np.inf)
+    # A k-nearest query counts up to k; the queries it fills up are asked again with twice k.
+    pending, k = np.arange(len(queries)), _FIRST_COUNT_K
+    while len(pending) and tree.n:
+        k = min(k, tree.n)
+        _, indices = tree.query(queries[pending], k=k, distance_upper_bound=bound)
+        found = (indices.reshape(len(pending), k) < tree.n).sum(axis=1)
+        counts[pending] = found
+        if k == tree.n:
+            break
+        pending, k = pending[found == k], 2 * k
+    return counts

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kdtree import KDTree
 from .neighbors import (
-    build_kdtree,
     nearest_neighbor_in_tree,
     neighbor_counts_in_tree,
     radius_neighbors_in_tree,
@@ -113,7 +113,7 @@ def build_pyramid(points: np.ndarray, config: PyramidConfig) -> Pyramid:
         raise ValueError("build_pyramid needs at least one point")
     stages = pyramid_points(points, config)
     # One tree per stage, shared by that stage's neighbour, subsampling and upsampling queries.
-    trees = [build_kdtree(p) for p in stages]
+    trees = [KDTree(p) for p in stages]
     limits = [int(k) for k in config.neighbor_limits]
     neighbors, subsampling = [], []
     for s in range(config.num_stages):
@@ -157,7 +157,7 @@ def calibrate_neighbor_limits(
         if len(cloud) == 0:
             continue
         for s, stage in enumerate(pyramid_points(cloud, config)):
-            counts[s].append(neighbor_counts_in_tree(build_kdtree(stage), stage, config.radius(s)))
+            counts[s].append(neighbor_counts_in_tree(KDTree(stage), stage, config.radius(s)))
     limits = []
     for s in range(config.num_stages):
         if not counts[s]:

@@ -27,15 +27,12 @@ number of shifts, at most PEAKS ICP runs on a quarter of the points and one on a
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ugp_core.geometry.kdtree import KDTree
 from ugp_core.geometry.se3 import apply_transform
 from ugp_core.matching.refinement import point_to_plane_icp
-
-if TYPE_CHECKING:
-    from scipy.spatial import cKDTree
 
 UPRIGHT_MAX_NZ = 0.8  # |normal z| below this: a vertical-ish surface, not ground or a roof
 COMMON_RADIUS = 30.0  # m, horizontal, from both sensor origins
@@ -140,7 +137,7 @@ def _peaks(profile: np.ndarray, shifts: np.ndarray) -> list[int]:
 def search_corridor(
     source_points: np.ndarray,
     source_normals: np.ndarray,
-    target_tree: cKDTree,
+    target_tree: KDTree,
     target_normals: np.ndarray,
     transform: np.ndarray,
     direction: np.ndarray,

@@ -14,14 +14,11 @@ the smallest translational eigenvalue per point is a small fraction of the large
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ugp_core.geometry.kdtree import KDTree
 from ugp_core.geometry.se3 import apply_transform, make_transform, rotation_from_axis_angle
-
-if TYPE_CHECKING:
-    from scipy.spatial import cKDTree
 
 NORMAL_NEIGHBOURS = 10
 MIN_MATCHES = 6  # the 6-dof step needs at least this many point-plane pairs
@@ -50,23 +47,21 @@ class IcpResult:
 
 @dataclass(frozen=True)
 class TargetIndex:
-    """What ICP needs of a target cloud, built once: tree (cKDTree of its (M, 3) float64 points,
+    """What ICP needs of a target cloud, built once: tree (KDTree of its (M, 3) float64 points,
     tree.data) and normals (M, 3) float64 unit surface normals."""
 
-    tree: cKDTree
+    tree: KDTree
     normals: np.ndarray
 
     @classmethod
     def build(cls, points: np.ndarray) -> TargetIndex:
         """The index of points (M, 3) (any real dtype)."""
-        from scipy.spatial import cKDTree  # lazily, see ugp_core.geometry.neighbors
-
-        tree = cKDTree(np.asarray(points, np.float64))
+        tree = KDTree(points)
         # A copy: the normals are a view into eigh's (M, 3, 3) eigenvectors, 3x their size.
         return cls(tree, np.ascontiguousarray(surface_normals(tree.data, tree)))
 
 
-def surface_normals(points: np.ndarray, tree: cKDTree) -> np.ndarray:
+def surface_normals(points: np.ndarray, tree: KDTree) -> np.ndarray:
     """(M, 3) unit normals of points (M, 3): the least-variance axis of each NORMAL_NEIGHBOURS."""
     _, neighbours = tree.query(points, k=min(NORMAL_NEIGHBOURS, len(points)))
     local = points[neighbours] - points[neighbours].mean(axis=1, keepdims=True)
@@ -114,7 +109,7 @@ class NearestTargets:
     first few only a handful of points are asked again. One instance belongs to one source cloud
     and one target tree."""
 
-    def __init__(self, tree: cKDTree, bound: float):
+    def __init__(self, tree: KDTree, bound: float):
         self.tree, self.bound = tree, float(bound)
         self._anchor: np.ndarray | None = None  # (N, 3) positions at each point's last query
         self._first = np.zeros(0)  # (N,) d1 (inf: no target within bound)
@@ -161,7 +156,7 @@ def point_to_plane_icp(
     initial: np.ndarray,
     radii: tuple[float, ...],
     max_iterations: int,
-    target_tree: cKDTree | None = None,
+    target_tree: KDTree | None = None,
     target_normals: np.ndarray | None = None,
     nearest_targets: NearestTargets | None = None,
 ) -> IcpResult:
@@ -172,9 +167,7 @@ def point_to_plane_icp(
     source = np.asarray(source, np.float64)
     target = np.asarray(target, np.float64)
     if target_tree is None:
-        from scipy.spatial import cKDTree  # lazily, see ugp_core.geometry.neighbors
-
-        target_tree = cKDTree(target)
+        target_tree = KDTree(target)
     tree = target_tree
     normals = surface_normals(target, tree) if target_normals is None else target_normals
     tracker = (

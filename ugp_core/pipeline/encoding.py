@@ -21,8 +21,9 @@ if TYPE_CHECKING:
 
 ENCODING_FORMAT = "ugp-encoding-v1"
 _FORMAT_KEY = "format"
-# Bytes per fine point of the lazily built `target_index` (cKDTree: float64 points, int64
-# indices, nodes; float64 normals), measured with tracemalloc on the bench pair: 69.
+# Bytes per fine point of the lazily built `target_index` (KDTree: float64 points, pykdtree's
+# uint32 order and nodes; float64 normals): 63 held, measured as the RSS growth over
+# TargetIndex.build of 1M uniform points, malloc_trim before and after.
 TARGET_INDEX_BYTES_PER_POINT = 80
 
 

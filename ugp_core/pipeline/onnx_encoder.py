@@ -10,6 +10,7 @@ import numpy as np
 import onnxruntime as ort
 from onnxruntime.capi import onnxruntime_pybind11_state as ort_errors
 
+from ugp_core.cpus import available_cpus
 from ugp_core.pipeline.model_metadata import ModelMetadata
 from ugp_core.preprocess import CloudInputs, named_encoder_arrays
 
@@ -96,14 +97,6 @@ def graph_optimization_level(name: str | None = None) -> ort.GraphOptimizationLe
             f"is not one of {sorted(GRAPH_OPTIMIZATION_LEVELS)}"
         )
     return GRAPH_OPTIMIZATION_LEVELS[name]
-
-
-def available_cpus() -> int:
-    """CPUs this process may run on (its affinity mask, which containers narrow)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def _session(

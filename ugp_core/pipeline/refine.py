@@ -30,11 +30,11 @@ structure overlaps the target's clearly better replaces it, verified afresh.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ugp_core.config import MatchingConfig
+from ugp_core.geometry.kdtree import KDTree
 from ugp_core.geometry.se3 import apply_transform
 from ugp_core.matching.corridor_search import search_corridor
 from ugp_core.matching.refinement import (
@@ -44,9 +44,6 @@ from ugp_core.matching.refinement import (
     point_to_plane_icp,
 )
 from ugp_core.pipeline.encoding import Encoding
-
-if TYPE_CHECKING:
-    from scipy.spatial import cKDTree
 
 # Beyond the 0.6 m verification radius, so that surfaces across the direction stop matching, and
 # well inside the 5-40 m between scans. Real OS1-64 keyframes (MulRan, 10 m apart): correct
@@ -87,7 +84,7 @@ class Refinement:
 
 
 def alignment_sharpness(
-    source_points: np.ndarray, target_tree: cKDTree, icp: IcpResult, radius: float
+    source_points: np.ndarray, target_tree: KDTree, icp: IcpResult, radius: float
 ) -> float:
     """Share of icp.fitness lost by the better of the two shifts of the aligned source
     source_points (N, 3) by +-SHARPNESS_SHIFT along icp.weakest_direction (see the module)."""
@@ -105,7 +102,7 @@ def alignment_sharpness(
 def facing_sharpness(
     source_points: np.ndarray,
     source_normals: np.ndarray,
-    target_tree: cKDTree,
+    target_tree: KDTree,
     icp: IcpResult,
     radius: float,
 ) -> float:

@@ -14,10 +14,8 @@ depend on the scan it is matched against. No torch anywhere on this path.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import math
 import os
-import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor, wait
@@ -110,15 +108,7 @@ class Registrar:
             )
         self.model_path = path
         retain_freed_memory()
-        # scipy.spatial (every KD-tree) takes 0.15-0.45 s to import, mostly Python under the GIL,
-        # while onnxruntime builds its session with the GIL released: importing it meanwhile
-        # takes it off a one-shot run's critical path (`ugp register`; bench/bench_startup.py).
-        preload = threading.Thread(
-            target=importlib.import_module, args=("scipy.spatial",), name="ugp-preload"
-        )
-        preload.start()
         self._encoder = OnnxEncoder(path, num_threads, memory_arena=memory_arena)
-        preload.join()
         self._model = self._encoder.metadata
         self.config = self._model.config
         self.metadata: dict[str, Any] = self._model.values
