@@ -14,8 +14,10 @@ depend on the scan it is matched against. No torch anywhere on this path.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import os
+import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor, wait
@@ -54,8 +56,14 @@ from ugp_core.pipeline.validation import validate_points
 from ugp_core.preprocess import preprocess_cloud
 
 DEFAULT_MODEL_PATH = bundled_model_path()
+LAZY_NUMPY_MODULES = ("numpy.random", "numpy.ma")
 
 PointSource = np.ndarray | str | os.PathLike
+
+
+def _import_lazy_numpy_modules() -> None:
+    for name in LAZY_NUMPY_MODULES:
+        importlib.import_module(name)
 
 
 @contextmanager
@@ -108,7 +116,14 @@ class Registrar:
             )
         self.model_path = path
         retain_freed_memory()
+        # numpy imports numpy.random (RANSAC's generator) and numpy.ma (np.median's NaN check) on
+        # first use: ~23 ms of Python under the GIL that a one-shot run would otherwise pay in
+        # the middle of its registration; here they load while onnxruntime builds its session
+        # with the GIL released.
+        preload = threading.Thread(target=_import_lazy_numpy_modules, name="ugp-preload")
+        preload.start()
         self._encoder = OnnxEncoder(path, num_threads, memory_arena=memory_arena)
+        preload.join()
         self._model = self._encoder.metadata
         self.config = self._model.config
         self.metadata: dict[str, Any] = self._model.values
