@@ -33,11 +33,10 @@ def _load_pykdtree() -> type:
     it loads. With one thread it never starts a thread pool, and that is what keeps a process
     forkable after a query: a pool does not survive fork(), so the child's next query would wait
     forever for threads it does not have (training's DataLoader forks; so do users'
-    multiprocessing pools). Nor do idle OpenMP threads spin beside onnxruntime's. One thread per
-    query costs nothing here: register() prepares its two clouds side by side, and a pool of
-    workers runs one cloud per core. The variable is restored at once, so libraries loaded later
-    (torch's own OpenMP runtime) read the caller's value; this runs at import, before the
-    pipeline starts threads."""
+    multiprocessing pools). Nor do idle OpenMP threads spin beside onnxruntime's. KDTree.query
+    spreads a large query over threads of its own instead, made per call. The variable is
+    restored at once, so libraries loaded later (torch's own OpenMP runtime) read the caller's
+    value; this runs at import, before the pipeline starts threads."""
     saved = os.environ.get("OMP_NUM_THREADS")
     os.environ["OMP_NUM_THREADS"] = "1"
     try:
