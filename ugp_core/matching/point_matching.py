@@ -34,8 +34,16 @@ class Correspondences:
 def _ranks_in_groups(groups: np.ndarray, scores: np.ndarray) -> np.ndarray:
     """For each of n candidates, how many candidates of its group score strictly higher.
 
-    groups: (n,) int64 group ids; scores: (n,) float32. Returns (n,) int64."""
-    order = np.lexsort((-scores, groups))
+    groups: (n,) int64 group ids in [0, 2^31); scores: (n,) float32, not NaN. Returns (n,)
+    int64."""
+    # One int64 key per candidate orders by group, then by falling score: flipping the other
+    # bits of a negative float32 makes its bit pattern, read as an int32, rise with its value.
+    # One argsort of the key is ~6x faster than np.lexsort((-scores, groups)) at 20k candidates;
+    # equal scores may come in either order, and each run of them takes the rank of its first
+    # place below, so the ranks are the same.
+    bits = np.ascontiguousarray(scores, dtype=np.float32).view(np.int32)
+    rising = (bits ^ ((bits >> 31) & 0x7FFFFFFF)).astype(np.int64)
+    order = np.argsort(groups.astype(np.int64) * 2**32 + (2**31 - 1 - rising))
     sorted_groups, sorted_scores = groups[order], scores[order]
     position = np.arange(len(order))
     group_start = np.r_[True, sorted_groups[1:] != sorted_groups[:-1]]
@@ -70,8 +78,12 @@ def select_point_pairs(
     # above the threshold are ranks in the whole row / column: a few per row (Sinkhorn rows sum
     # to 1) instead of k passes over the (B, K, L) scores per direction.
     above = (scores > threshold) & src_knn_masks[:, :, None] & tgt_knn_masks[:, None, :]
-    patch, src_idx, tgt_idx = np.nonzero(above)
-    candidate_scores = scores[patch, src_idx, tgt_idx]
+    # flatnonzero and two divmods: the (patch, row, column) of np.nonzero in the same order, ~8x
+    # faster on a (79, 61, 60) batch.
+    flat = np.flatnonzero(above)
+    patch, within = np.divmod(flat, num_src * num_tgt)
+    src_idx, tgt_idx = np.divmod(within, num_tgt)
+    candidate_scores = scores.reshape(-1)[flat]
     in_row = _ranks_in_groups(patch * num_src + src_idx, candidate_scores) < k
     in_col = _ranks_in_groups(patch * num_tgt + tgt_idx, candidate_scores) < k
     keep = (in_row & in_col) if mutual else (in_row | in_col)
