@@ -94,3 +94,23 @@ def test_register_as_the_program_ends_without_the_interpreters_teardown(tmp_path
         text=True,
     )
     assert returned.returncode == 2 and "teardown ran" in returned.stdout
+
+
+def test_the_registrar_loads_numpys_lazy_modules_before_any_registration():
+    """numpy.random (RANSAC) and numpy.ma (np.median) are imported by numpy on first use; the
+    Registrar imports them while its onnxruntime session builds, so that a one-shot run does not
+    pay them in the middle of its registration."""
+    if not bundled_model_path().is_file():
+        skip_outside_ci(f"no bundled model {bundled_model_path()}")
+    script = (
+        "import json, sys\n"
+        "from ugp_core.pipeline.registrar import LAZY_NUMPY_MODULES, Registrar\n"
+        "before = [m in sys.modules for m in LAZY_NUMPY_MODULES]\n"
+        "Registrar()\n"
+        "print(json.dumps([before, [m in sys.modules for m in LAZY_NUMPY_MODULES]]))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True
+    )
+    before, after = json.loads(done.stdout)
+    assert not any(before) and all(after)
