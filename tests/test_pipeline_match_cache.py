@@ -1,10 +1,13 @@
 """The cached-encoding match path with the bundled model on the sample pair: patch pairs matched
 in size groups give the correspondences of one (P, K, K) batch, and an encoding's lazily built
-target_index is kept with that object only, reused across matches without changing an answer."""
+target_index is kept with that object only, reused across matches without changing an answer,
+also by matches running at the same time (the service matches many sources against one cached
+target)."""
 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -106,3 +109,19 @@ def test_matching_with_a_reused_index_gives_the_answer_of_fresh_encodings(regist
     # The verification ran on the kept index (ICP's result is kept only where it raises the
     # fitness, which a near-exact global estimate may not leave room for).
     assert fresh.fitness > 0.5 and fresh.translation_conditioning > 0.0
+
+
+def test_concurrent_matches_on_shared_encodings_give_the_serial_answer(registrar, encodings):
+    """Four threads match the same two encodings (one KD-tree queried by all of them, its own
+    query threads included) and each gets the answer of a match run alone."""
+    source, target = _copy(encodings[0]), _copy(encodings[1])
+    alone = registrar.match(source, target)
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        answers = list(pool.map(lambda _: registrar.match(source, target), range(8)))
+    for answer in answers:
+        np.testing.assert_array_equal(answer.transform, alone.transform)
+        assert (answer.confidence, answer.inliers, answer.fitness) == (
+            alone.confidence,
+            alone.inliers,
+            alone.fitness,
+        )
