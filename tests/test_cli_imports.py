@@ -44,11 +44,16 @@ def _imported_packages(argv: list[str]) -> tuple[str, set[str]]:
         "        pass\n"
         "print(json.dumps([out.getvalue(), sorted({m.split('.')[0] for m in sys.modules})]))\n"
     )
+    output, packages = _json_printed_by(script)
+    return output, set(packages)
+
+
+def _json_printed_by(script: str):
+    """The JSON value a fresh interpreter running `script` prints (its only output)."""
     done = subprocess.run(
         [sys.executable, "-c", script], capture_output=True, text=True, check=True
     )
-    output, packages = json.loads(done.stdout)
-    return output, set(packages)
+    return json.loads(done.stdout)
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["register", "--help"], []])
@@ -109,8 +114,5 @@ def test_the_registrar_loads_numpys_lazy_modules_before_any_registration():
         "Registrar()\n"
         "print(json.dumps([before, [m in sys.modules for m in LAZY_NUMPY_MODULES]]))\n"
     )
-    done = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, check=True
-    )
-    before, after = json.loads(done.stdout)
+    before, after = _json_printed_by(script)
     assert not any(before) and all(after)

@@ -28,17 +28,12 @@ def radius_neighbors_in_tree(
         raise ValueError(f"limit must be >= 1, got {limit}")
     if not radius >= 0:
         raise ValueError(f"radius must be >= 0, got {radius}")
-    queries = np.asarray(queries)
-    if queries.ndim != 2 or queries.shape[1] != 3:
-        raise ValueError(f"queries must have shape (M, 3), got {queries.shape}")
-    num_supports = tree.n
-    if num_supports == 0 or len(queries) == 0:
-        return np.full((len(queries), limit), num_supports, dtype=np.int64)
     # query() excludes d == bound; nudging the bound up one ulp makes the radius inclusive.
-    # Missing neighbours come back as index N, which is exactly the shadow-padding convention.
+    # Missing neighbours (an empty tree's too) come back as index N, which is exactly the
+    # shadow-padding convention; query() checks the queries' shape.
     bound = np.nextafter(float(radius), np.inf)
     _, indices = tree.query(queries, k=limit, distance_upper_bound=bound)
-    return indices.reshape(len(queries), limit)
+    return indices.reshape(-1, limit)
 
 
 def radius_neighbors(
@@ -64,10 +59,6 @@ def nearest_neighbor_in_tree(
     if tree.n == 0:
         raise ValueError("nearest_neighbor needs at least one support point")
     queries = np.asarray(queries)
-    if queries.ndim != 2 or queries.shape[1] != 3:
-        raise ValueError(f"queries must have shape (M, 3), got {queries.shape}")
-    if len(queries) == 0:
-        return np.zeros(0, dtype=np.int64)
     bound = np.inf if search_radius is None else np.nextafter(float(search_radius), np.inf)
     _, indices = tree.query(queries, k=1, distance_upper_bound=bound)
     missing = indices == tree.n

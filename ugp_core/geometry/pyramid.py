@@ -119,7 +119,12 @@ def build_pyramid(points: np.ndarray, config: PyramidConfig) -> Pyramid:
     for s in range(config.num_stages):
         # neighbors[s] and subsampling[s] search the same tree with the same radius and limit: one
         # query call over both query sets saves a thread fan-out per stage.
-        queries = stages[s] if s == config.num_stages - 1 else np.concatenate(stages[s : s + 2])
+        # The trees' float64 copies of the points, so that the queries need no conversion.
+        queries = (
+            trees[s].data
+            if s == config.num_stages - 1
+            else np.concatenate([tree.data for tree in trees[s : s + 2]])
+        )
         found = radius_neighbors_in_tree(trees[s], queries, config.radius(s), limits[s])
         neighbors.append(found[: len(stages[s])])
         if s < config.num_stages - 1:
@@ -129,7 +134,7 @@ def build_pyramid(points: np.ndarray, config: PyramidConfig) -> Pyramid:
     upsampling = tuple(
         nearest_neighbor_in_tree(
             trees[s + 1],
-            stages[s],
+            trees[s].data,
             search_radius=_UPSAMPLING_SLACK * np.sqrt(3.0) * config.voxel(s + 1),
         )
         for s in range(config.num_stages - 1)

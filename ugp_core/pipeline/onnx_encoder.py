@@ -154,12 +154,11 @@ class OnnxEncoder:
         each run, 802-1057 ms keeping it; peak RSS 511 -> 478 MB). It saves the page faults of
         fresh allocations (one process, 2 threads, loaded 2-core host, off -> on: encode CPU
         1.61 -> 0.95 s for the sample source, 2.12 -> 1.17 s for the target; peak RSS 534 -> 463
-        and 641 -> 514 MB), but its
-        power-of-two regions overshoot on dense volumes (bench/bench_encoder_memory.py, 1 thread:
-        a 100k-point 84 x 84 x 8 m box peaks +1969 MiB against 1374 without, above
-        encoder_memory_estimate's 1622; the sample scans +322 / +320 against 392 / 476): for
-        one-shot runs on LiDAR scans (`ugp register`), not for a process that bounds its memory
-        by the estimate (the service)."""
+        and 641 -> 514 MB), but its power-of-two regions overshoot on dense volumes
+        (bench/bench_encoder_memory.py, 1 thread: a 100k-point 84 x 84 x 8 m box peaks +1969 MiB
+        against 1374 without, above encoder_memory_estimate's 1622; the sample scans +322 / +320
+        against 392 / 476): for one-shot runs on LiDAR scans (`ugp register`), not for a process
+        that bounds its memory by the estimate (the service)."""
         if num_threads is None and os.environ.get(THREADS_ENV):
             try:
                 num_threads = int(os.environ[THREADS_ENV])
